@@ -1,0 +1,22 @@
+"""gepwb: an evolutionary symbolic-regression workbench for engine modelling.
+
+The public Python API is scikit-learn style::
+
+    from gepwb import GEPRegressor
+    model = GEPRegressor(generations=500, random_state=0).fit(X, y, feature_names=["a", "b"])
+    print(model.sympy(), model.latex())
+"""
+
+from __future__ import annotations
+
+__version__ = "0.1.0"
+
+__all__ = ["GEPRegressor", "__version__"]
+
+
+def __getattr__(name: str):  # lazy: keep ``import gepwb`` cheap for the CLI
+    if name == "GEPRegressor":
+        from gepwb.engine.regressor import GEPRegressor
+
+        return GEPRegressor
+    raise AttributeError(f"module 'gepwb' has no attribute {name!r}")

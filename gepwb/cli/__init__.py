@@ -1,0 +1,1 @@
+"""Floor 3: the ``gepwb`` command line."""
