@@ -36,7 +36,9 @@ class Lags:
 
     def __post_init__(self) -> None:
         if self.na < 0 or self.nb < 0 or self.nk < 0:
-            raise DataError(f"lag orders must be non-negative, got na={self.na} nb={self.nb} nk={self.nk}")
+            raise DataError(
+                f"lag orders must be non-negative, got na={self.na} nb={self.nb} nk={self.nk}"
+            )
         if self.na + self.nb == 0:
             raise DataError("na + nb must be at least 1")
 

@@ -57,12 +57,16 @@ class Dataset:
         """One column as a float array; a missing name raises :class:`DataError`."""
         if name not in self.columns:
             where = f" in {self.source}" if self.source else ""
-            raise DataError(f"column '{name}' not found{where}; columns are {', '.join(self.columns)}")
+            raise DataError(
+                f"column '{name}' not found{where}; columns are {', '.join(self.columns)}"
+            )
         return self.values[:, self.columns.index(name)]
 
     def matrix(self, names: Sequence[str]) -> np.ndarray:
         """Columns ``names`` stacked as an (rows, len(names)) array."""
-        return np.column_stack([self.column(n) for n in names]) if names else np.empty((self.n_rows, 0))
+        if not names:
+            return np.empty((self.n_rows, 0))
+        return np.column_stack([self.column(n) for n in names])
 
     def require_finite(self, names: Iterable[str]) -> None:
         """Raise :class:`DataError` if any of ``names`` holds NaN or inf."""

@@ -1,0 +1,172 @@
+"""Vectorised evaluation of a whole population of Karva chromosomes over the data rows.
+
+No expression is turned into source text or a Python callable per individual. Instead:
+
+1. every gene gets a canonical key made of its *expressed* symbols and the constants its ``?``
+   leaves actually use (:func:`gene_keys`), so genes that differ only in their non-coding
+   regions count as identical;
+2. each distinct key is evaluated once (:func:`unique_gene_outputs`), by the numba kernel of
+   :mod:`gepwb.engine.kernel_numba` when numba is installed or by the pure-numpy kernel below;
+3. the chromosome outputs are the linked gene outputs (``add`` or ``mul``).
+
+The two kernels implement the protected semantics of :mod:`gepwb.engine.primitives` and are
+tested against each other and against SymPy.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from gepwb.engine.genome import GenomeSpec
+
+try:  # optional accelerator
+    from gepwb.engine import kernel_numba as _nb
+except ImportError:  # pragma: no cover - exercised when numba is missing
+    _nb = None
+
+HAVE_NUMBA = _nb is not None
+
+
+def resolve_backend(backend: str) -> str:
+    """"auto" -> "numba" when available, else "numpy"."""
+    if backend == "auto":
+        return "numba" if HAVE_NUMBA else "numpy"
+    if backend == "numba" and not HAVE_NUMBA:
+        raise ImportError("numba is not installed: pip install 'gepwb[fast]' or use 'numpy'")
+    if backend not in ("numba", "numpy"):
+        raise ValueError(f"unknown evaluation backend {backend!r}")
+    return backend
+
+
+def expressed_lengths(spec: GenomeSpec, coding: np.ndarray) -> np.ndarray:
+    """ORF length of each gene (last axis = head + tail symbols)."""
+    arity = spec.arity_table()[coding]
+    # position p closes the tree when 1 + sum(arity[:p+1]) == p + 1
+    closes = np.cumsum(arity, axis=-1) == np.arange(coding.shape[-1])
+    return np.argmax(closes, axis=-1) + 1
+
+
+def gene_keys(spec: GenomeSpec, genes: np.ndarray, consts: np.ndarray) -> np.ndarray:
+    """Canonical int64 key per gene: expressed symbols (rest -1) then used constants' bits."""
+    flat = genes.reshape(-1, spec.gene_length)
+    coding = flat[:, : spec.coding_length]
+    length = expressed_lengths(spec, coding)
+    expressed = np.arange(spec.coding_length) < length[:, None]
+    key = np.where(expressed, coding, -1)
+    if not spec.uses_constants:
+        return key
+    n_q = np.sum((coding == spec.const_symbol) & expressed, axis=1)
+    dc = flat[:, spec.coding_length :]
+    cflat = consts.reshape(flat.shape[0], spec.n_constants)
+    used = np.take_along_axis(cflat, dc, axis=1)
+    used = np.where(np.arange(spec.dc) < n_q[:, None], used, 0.0)
+    return np.concatenate([key, used.view(np.int64)], axis=1)
+
+
+_HASH_MULT = np.random.default_rng(20100801).integers(1, 2**62, size=4096, dtype=np.int64) | 1
+
+
+def unique_rows(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Exact ``np.unique(keys, axis=0, return_index, return_inverse)`` without its cost.
+
+    Rows are hashed to one int64 (a wrapping multiply-add), the 1-D hashes are uniqued, and
+    every row is then compared with its representative; only on a hash collision does it fall
+    back to the exact (slow) row-wise unique.
+    """
+    n, w = keys.shape
+    mult = _HASH_MULT[:w] if w <= _HASH_MULT.size else np.resize(_HASH_MULT, w)
+    with np.errstate(over="ignore"):
+        h = (keys * mult).sum(axis=1)
+    _, first, inverse = np.unique(h, return_index=True, return_inverse=True)
+    if not np.array_equal(keys[first][inverse], keys):
+        _, first, inverse = np.unique(keys, axis=0, return_index=True, return_inverse=True)
+    return first, inverse.ravel()
+
+
+def unique_gene_outputs(
+    spec: GenomeSpec,
+    genes: np.ndarray,
+    consts: np.ndarray,
+    XT: np.ndarray,
+    backend: str = "auto",
+) -> tuple[np.ndarray, np.ndarray]:
+    """Evaluate each distinct gene once.
+
+    ``genes`` (..., L), ``consts`` (..., C), ``XT`` the data as (features, rows). Returns the
+    outputs of the distinct genes, shape (n_unique, rows), and for every input gene the row of
+    its output, shaped like ``genes.shape[:-1]``.
+    """
+    lead = genes.shape[:-1]
+    flat = genes.reshape(-1, spec.gene_length)
+    cflat = consts.reshape(flat.shape[0], spec.n_constants)
+    keys = gene_keys(spec, genes, consts)
+    first, inverse = unique_rows(keys)
+    ug, uc = flat[first], cflat[first]
+    if resolve_backend(backend) == "numba":
+        out = _nb.eval_genes(spec, ug, uc, XT)
+    else:
+        out = eval_genes_numpy(spec, ug, uc, XT)
+    return out, inverse.reshape(lead)
+
+
+def link(gene_out: np.ndarray, index: np.ndarray, linker: str) -> np.ndarray:
+    """Chromosome outputs (P, rows) from distinct gene outputs and the (P, G) index."""
+    parts = gene_out[index]  # (P, G, rows)
+    with np.errstate(all="ignore"):
+        return parts.sum(axis=1) if linker == "add" else parts.prod(axis=1)
+
+
+def population_outputs(
+    spec: GenomeSpec,
+    genes: np.ndarray,
+    consts: np.ndarray,
+    XT: np.ndarray,
+    linker: str,
+    backend: str = "auto",
+) -> np.ndarray:
+    """Outputs of chromosomes ``genes`` (P, G, L) on the data ``XT`` (features, rows)."""
+    out, index = unique_gene_outputs(spec, genes, consts, XT, backend)
+    return link(out, index, linker)
+
+
+# ----------------------------------------------------------------------------- numpy kernel
+
+
+def eval_genes_numpy(
+    spec: GenomeSpec, genes: np.ndarray, consts: np.ndarray, XT: np.ndarray
+) -> np.ndarray:
+    """Pure-numpy Karva evaluation of n genes at once, one head position at a time.
+
+    Values are kept for every position of every gene (shape (n, L, rows)); positions are
+    filled from the tail back to the root, so each function finds its children ready. Children
+    of position p start at ``1 + sum(arity[:p])`` (breadth-first layout).
+    """
+    n = genes.shape[0]
+    rows = XT.shape[1]
+    coding = genes[:, : spec.coding_length]
+    arity = spec.arity_table()[coding]
+    first_child = 1 + np.cumsum(arity, axis=1) - arity
+    values = np.zeros((n, spec.coding_length, rows))
+    F = spec.n_functions
+    is_feat = (coding >= F) & (coding < F + spec.n_features)
+    gi, pi = np.nonzero(is_feat)
+    values[gi, pi] = XT[coding[gi, pi] - F]
+    if spec.uses_constants:
+        is_q = coding == spec.const_symbol
+        rank = np.cumsum(is_q, axis=1) - 1
+        dc = genes[:, spec.coding_length :]
+        gi, pi = np.nonzero(is_q)
+        # ranks past the Dc length belong to unexpressed positions; clip them harmlessly
+        r = np.minimum(rank[gi, pi], spec.dc - 1)
+        values[gi, pi] = consts[gi, dc[gi, r]][:, None]
+    with np.errstate(all="ignore"):
+        for p in range(spec.head - 1, -1, -1):
+            sym = coding[:, p]
+            c = first_child[:, p]
+            for s, prim in enumerate(spec.functions):
+                idx = np.flatnonzero(sym == s)
+                if idx.size == 0:
+                    continue
+                args = [values[idx, c[idx] + k] for k in range(prim.arity)]
+                values[idx, p] = prim.numpy(*args)
+    return values[:, 0, :]

@@ -1,0 +1,72 @@
+"""Independent GEP runs in parallel with joblib.
+
+Each run gets its own seed, spawned from the user's ``random_state`` by
+``numpy.random.SeedSequence``; a run's result depends only on its seed, so the set of results,
+and the champion chosen from them, is the same for any number of workers. The joblib backend is
+configurable ("loky", "threading", "multiprocessing", or "dask" with a ``distributed.Client``
+connected, from the ``gepwb[dask]`` extra).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import replace
+
+import numpy as np
+from joblib import Parallel, delayed, parallel_config
+
+from gepwb.engine.algorithm import Data, GEPConfig, RunResult, run_gep
+from gepwb.engine.genome import GenomeSpec
+
+
+def run_seeds(random_state: int | None, n_runs: int) -> list[np.random.SeedSequence]:
+    """One independent seed per run, derived from ``random_state`` only."""
+    return np.random.SeedSequence(random_state).spawn(n_runs)
+
+
+def best_run(results: list[RunResult]) -> int:
+    """Index of the run with the lowest loss (finite first; ties to the lowest index)."""
+    losses = np.array([r.loss for r in results], dtype=float)
+    losses = np.where(np.isfinite(losses), losses, np.inf)
+    return int(np.argmin(losses))
+
+
+def run_many(
+    spec: GenomeSpec,
+    config: GEPConfig,
+    data: Data,
+    random_state: int | None,
+    n_runs: int = 1,
+    n_jobs: int = 1,
+    backend: str | None = None,
+    progress: Callable[[int], None] | None = None,
+) -> list[RunResult]:
+    """``n_runs`` independent runs on ``n_jobs`` workers, returned in run order.
+
+    With one run, ``progress(gen)`` is called each generation; with several, ``progress(k)``
+    once per finished run.
+    """
+    if n_runs < 1:
+        raise ValueError("n_runs must be at least 1")
+    seeds = run_seeds(random_state, n_runs)
+    configs = [config] * n_runs
+    if config.checkpoint and n_runs > 1:  # one checkpoint file per run
+        configs = [replace(config, checkpoint=f"{config.checkpoint}.run{k}") for k in range(n_runs)]
+    if n_runs == 1 or n_jobs == 1:
+        out = []
+        for k, s in enumerate(seeds):
+            out.append(run_gep(spec, configs[k], data, s, progress if n_runs == 1 else None))
+            if progress is not None and n_runs > 1:
+                progress(k + 1)
+        return out
+    kwargs = {"backend": backend} if backend else {}
+    with parallel_config(**kwargs):
+        jobs = Parallel(n_jobs=n_jobs, return_as="generator")(
+            delayed(run_gep)(spec, c, data, s) for c, s in zip(configs, seeds, strict=True)
+        )
+        out = []
+        for k, res in enumerate(jobs):
+            out.append(res)
+            if progress is not None:
+                progress(k + 1)
+    return out
