@@ -154,8 +154,10 @@ def _individual_class() -> type:
 
 def _fingerprint(spec: GenomeSpec, config: GEPConfig, data: Data, seed: Any) -> str:
     h = hashlib.sha256()
-    h.update(repr((spec, {k: v for k, v in asdict(config).items() if k != "checkpoint"},
-                   seed)).encode())
+    # the budget and the checkpoint path may change between sessions: a run can be extended
+    kept = {k: v for k, v in asdict(config).items() if k not in ("checkpoint", "generations",
+                                                                 "checkpoint_every")}
+    h.update(repr((spec, kept, seed)).encode())
     for a in (data.XT, data.y):
         h.update(np.ascontiguousarray(a).tobytes())
     return h.hexdigest()
