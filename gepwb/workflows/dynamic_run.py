@@ -1,0 +1,193 @@
+"""Floor 3: fit, score and write the run folder of a dynamic (u -> y) baseline.
+
+One workflow for every dynamic model of the shared contract (Hammerstein, NARX sigmoidnet, FFNN,
+RBF, Elman): ``fit(u, y)``, ``predict(u, y)`` (one-step-ahead), ``simulate(u, y_init)``
+(free run, NaN from the sample where it diverged), ``max_lag_`` and ``parameters_dict()``.
+
+The run folder (built in :func:`gepwb.runfolder.staged_dir`, so nothing is half-written):
+
+- ``manifest.json``: command, parameters, versions, data files with their SHA-256;
+- ``metrics.json``: ``{"train": {"one_step": S, "free_run": S}, "validation": {...}}`` where S
+  holds R (Eq. 8.3), MSE (Eq. 8.4/8.16), MAE (plain), MAPE (divides by the measurement) and
+  RMSE, scored on samples ``max_lag_`` on; a diverged free run is
+  ``{"diverged": true, "diverged_at": sample, "R": null, ...}`` (never NaN numbers);
+- ``predictions.csv``: ``row, split, y_true, y_one_step, y_free_run`` (row = index in that
+  split's CSV; the first ``max_lag_`` rows are the measured initial conditions, not scored;
+  free-run cells after a divergence are empty);
+- ``parameters.json``: ``model.parameters_dict()``;
+- ``plot_train.png`` (and ``plot_validation.png``): measured vs one-step vs free run, the shape
+  of Figs 8.17-8.19 and 8.22-8.33;
+- ``sweep.csv`` when sweep rows are given (``--sweep``).
+"""
+
+from __future__ import annotations
+
+import io
+import math
+import os
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gepwb.data import DataError, atomic_write_bytes, file_sha256, write_csv, write_json
+from gepwb.errors import GepwbError, ModelError
+from gepwb.metrics import mae, mape, mse, r, rmse
+from gepwb.runfolder import staged_dir, write_manifest
+
+SCORE_NAMES = ("R", "MSE", "MAE", "MAPE", "RMSE")
+PREDICTION_COLUMNS = ["row", "split", "y_true", "y_one_step", "y_free_run"]
+
+
+def _finite_or_none(x: float) -> float | None:
+    return float(x) if math.isfinite(x) else None
+
+
+def score_block(y_true: np.ndarray, y_pred: np.ndarray) -> dict[str, float | None]:
+    """R, MSE, MAE, MAPE, RMSE of gepwb.metrics; a non-finite score becomes None."""
+    funcs = {"R": r, "MSE": mse, "MAE": mae, "MAPE": mape, "RMSE": rmse}
+    with np.errstate(all="ignore"):
+        return {k: _finite_or_none(funcs[k](y_true, y_pred)) for k in SCORE_NAMES}
+
+
+def free_run_block(y_true: np.ndarray, y_sim: np.ndarray, start: int) -> dict[str, Any]:
+    """Scores of a free run from ``start``; a run with non-finite values is flagged diverged."""
+    bad = np.flatnonzero(~np.isfinite(y_sim[start:]))
+    if bad.size:
+        return {"diverged": True, "diverged_at": int(start + bad[0]),
+                **{k: None for k in SCORE_NAMES}}
+    return {"diverged": False, **score_block(y_true[start:], y_sim[start:])}
+
+
+def _record(name: str, pair: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    try:
+        u, y = pair
+    except (TypeError, ValueError):
+        raise GepwbError(f"{name} must be a (u, y) pair") from None
+    u = np.asarray(u, dtype=float).ravel()
+    y = np.asarray(y, dtype=float).ravel()
+    if u.shape != y.shape:
+        raise DataError(f"{name}: input has {u.size} samples but output has {y.size}")
+    for label, v in (("input", u), ("output", y)):
+        if not np.all(np.isfinite(v)):
+            raise DataError(f"{name} {label} has non-finite values")
+    return u, y
+
+
+def evaluate(model: Any, u: np.ndarray, y: np.ndarray, split: str) -> dict[str, Any]:
+    """One-step and free-run outputs and scores of a fitted model on one record."""
+    m = int(model.max_lag_)
+    if u.size <= m + 1:
+        raise DataError(f"{split} record of {u.size} samples is too short for max lag {m}")
+    y1 = np.asarray(model.predict(u, y), dtype=float)
+    ys = np.asarray(model.simulate(u, y[:m]), dtype=float)
+    if y1.shape != y.shape or ys.shape != y.shape:
+        raise ModelError(f"{type(model).__name__} returned predictions of the wrong length")
+    return {
+        "one_step": y1, "free_run": ys,
+        "scores": {"one_step": score_block(y[m:], y1[m:]), "free_run": free_run_block(y, ys, m)},
+    }
+
+
+def dynamic_plot_png(y: np.ndarray, y1: np.ndarray, ys: np.ndarray, *, title: str,
+                     ylabel: str = "y", max_lag: int = 0) -> bytes:
+    """Measured vs one-step vs free-run, two panels (Figs 8.17-8.19 style)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib.figure import Figure
+
+    t = np.arange(y.size)
+    fig = Figure(figsize=(9.0, 6.0), dpi=100)
+    for i, (pred, label) in enumerate(((y1, "one-step-ahead"), (ys, "free-run simulation"))):
+        ax = fig.add_subplot(2, 1, i + 1)
+        ax.plot(t, y, "k-", lw=1.0, label="measured")
+        ax.plot(t[max_lag:], pred[max_lag:], ":", color="tab:red", lw=1.4, label=label)
+        ax.set_ylabel(ylabel)
+        ax.legend(loc="upper right", fontsize=8)
+        ax.grid(True, alpha=0.3)
+    ax.set_xlabel("sample")
+    fig.suptitle(title)
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png")
+    return buf.getvalue()
+
+
+def write_sweep(path: str | os.PathLike[str], rows: Sequence[Mapping[str, Any]]) -> Path:
+    """``sweep.csv`` from dict rows (columns: union of keys in first-seen order; None -> empty)."""
+    if not rows:
+        raise GepwbError("sweep produced no rows")
+    columns: list[str] = []
+    for row in rows:
+        columns += [k for k in row if k not in columns]
+    table = []
+    for row in rows:
+        cells = []
+        for k in columns:
+            v = row.get(k)
+            if v is None or (isinstance(v, float) and not math.isfinite(v)):
+                cells.append("")
+            elif isinstance(v, (list, tuple)):
+                cells.append(";".join(str(x) for x in v))
+            else:
+                cells.append(str(v).replace(",", ";").replace("\n", " ")
+                             if isinstance(v, str) else v)
+        table.append(cells)
+    return write_csv(path, columns, table)
+
+
+def _prediction_rows(split: str, y: np.ndarray, res: Mapping[str, Any]) -> list[list[Any]]:
+    rows = []
+    for i in range(y.size):
+        yf = float(res["free_run"][i])
+        rows.append([i, split, float(y[i]), float(res["one_step"][i]),
+                     yf if math.isfinite(yf) else ""])
+    return rows
+
+
+def run_dynamic(
+    model: Any,
+    train: tuple[np.ndarray, np.ndarray],
+    validation: tuple[np.ndarray, np.ndarray] | None,
+    out_dir: str | os.PathLike[str],
+    *,
+    command: str,
+    parameters: Mapping[str, Any],
+    data_files: Mapping[str, str | os.PathLike[str]] | None = None,
+    sweep_rows: Sequence[Mapping[str, Any]] | None = None,
+    output_name: str = "y",
+) -> dict[str, Any]:
+    """Fit ``model`` on ``train``, score one-step and free run on train (and validation), and
+    write the run folder at ``out_dir``. Returns ``{"metrics", "parameters", "out_dir"}``."""
+    u_tr, y_tr = _record("train", train)
+    records = {"train": (u_tr, y_tr)}
+    if validation is not None:
+        records["validation"] = _record("validation", validation)
+    model.fit(u_tr, y_tr)
+    results = {split: evaluate(model, u, y, split) for split, (u, y) in records.items()}
+    metrics = {split: res["scores"] for split, res in results.items()}
+    params_out = model.parameters_dict()
+    files = {k: {"path": str(v), "sha256": file_sha256(v)} for k, v in (data_files or {}).items()}
+    with staged_dir(out_dir) as stage:
+        write_manifest(stage, command=command, parameters=parameters, extra={
+            "model": type(model).__name__, "data_files": files, "max_lag": int(model.max_lag_),
+            "n_samples": {s: int(rec[1].size) for s, rec in records.items()},
+            "scored_from_sample": int(model.max_lag_),
+        })
+        write_json(stage / "metrics.json", metrics)
+        rows: list[list[Any]] = []
+        for split, (_, y) in records.items():
+            rows += _prediction_rows(split, y, results[split])
+        write_csv(stage / "predictions.csv", PREDICTION_COLUMNS, rows)
+        write_json(stage / "parameters.json", params_out)
+        for split, (_, y) in records.items():
+            res = results[split]
+            png = dynamic_plot_png(y, res["one_step"], res["free_run"], ylabel=output_name,
+                                   max_lag=int(model.max_lag_),
+                                   title=f"{type(model).__name__}: {split}")
+            atomic_write_bytes(stage / f"plot_{split}.png", png)
+        if sweep_rows is not None:
+            write_sweep(stage / "sweep.csv", sweep_rows)
+    return {"metrics": metrics, "parameters": params_out, "out_dir": str(out_dir)}
