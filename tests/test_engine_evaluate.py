@@ -169,3 +169,26 @@ def test_linear_scaling_recovers_intercept_and_slope():
     fit, loss, a, b = score_population(spec, x[None, :], y)
     assert a[0] == pytest.approx(3.0) and b[0] == pytest.approx(-2.5)
     assert loss[0] == pytest.approx(0.0, abs=1e-20)
+
+
+def test_compiled_keys_and_scores_match_numpy():
+    if not ev.HAVE_NUMBA:
+        pytest.skip("numba not installed")
+    from gepwb.engine import kernel_numba
+    from gepwb.engine.fitness import FITNESS_NAMES
+
+    for n_const in (0, 4):
+        spec = GenomeSpec.build(head=7, n_genes=3, feature_names=["a", "b"],
+                                functions="+,-,*,/,sqrt,exp", n_constants=n_const)
+        g, c = spec.random_population(np.random.default_rng(n_const), 80)
+        assert np.array_equal(ev.gene_keys(spec, g, c), kernel_numba.gene_keys(spec, g, c))
+    rng = np.random.default_rng(1)
+    y = rng.normal(size=15)
+    out = rng.normal(size=(40, 15)) * 3
+    out[3, 4], out[5], out[7] = np.nan, np.inf, 1.0
+    for name in FITNESS_NAMES:
+        for scaled in (True, False):
+            spec = FitnessSpec(name, scaled, 2.0, 0.1)
+            for u, v in zip(score_population(spec, out, y),
+                            score_population(spec, out, y, compiled=True), strict=True):
+                np.testing.assert_allclose(u, v, rtol=1e-10)

@@ -1,9 +1,68 @@
-"""Placeholder: the owning helper replaces this module with the real sub-command."""
+"""``gepwb bench ferreira|throughput``: benchmarks that print figures."""
 
 from __future__ import annotations
 
 import argparse
 
+from gepwb.cli.common import positive_int
+from gepwb.data import write_json
+
+
+def _ferreira(args: argparse.Namespace) -> int:
+    from gepwb.workflows.bench import ferreira
+
+    res = ferreira(runs=args.runs, jobs=args.jobs, seed=args.seed,
+                   simplify=not args.no_simplify)
+    if args.json:
+        write_json(args.json, res)
+    print(f"ferreira: {res['successes']}/{res['runs']} successes, {res['seconds']:.3f} s "
+          f"({1000 * res['seconds_per_run']:.2f} ms per run, {args.jobs} job(s)), "
+          f"{res['evaluations']} evaluations, warm-up {res['warmup_seconds']:.2f} s")
+    return 0
+
+
+def _throughput(args: argparse.Namespace) -> int:
+    from gepwb.workflows.bench import throughput
+
+    data = names = None
+    if args.data:
+        from gepwb.data import read_csv
+
+        ds = read_csv(args.data, require=[args.target, *args.features])
+        X, y = ds.matrix(args.features)[: args.rows], ds.column(args.target)[: args.rows]
+        data, names = (X, y), args.features
+    res = throughput(rows=args.rows, population=args.population, generations=args.generations,
+                     jobs=args.jobs, runs=args.runs, seed=args.seed, data=data,
+                     feature_names=names)
+    if args.json:
+        write_json(args.json, res)
+    print(f"throughput: {res['runs']} run(s) x {res['population']} x {res['generations']} "
+          f"generations on {res['rows']} rows with {res['jobs']} job(s): "
+          f"{res['seconds']:.2f} s, {res['evaluations']} evaluations "
+          f"({res['evaluations'] / res['seconds']:.0f} per s)")
+    return 0
+
 
 def register(sub: argparse._SubParsersAction) -> None:
-    """Nothing registered yet."""
+    p = sub.add_parser("bench", help="benchmarks (Ferreira's symbolic regression, throughput)")
+    inner = p.add_subparsers(dest="bench", metavar="BENCH", required=True)
+    f = inner.add_parser("ferreira", help="Ferreira (2001) symbolic regression a^4+a^3+a^2+a")
+    f.add_argument("--runs", type=positive_int, default=100)
+    f.add_argument("--jobs", type=positive_int, default=1)
+    f.add_argument("--seed", type=int, default=2001)
+    f.add_argument("--json", default=None, help="write the result as JSON to this file")
+    f.add_argument("--no-simplify", action="store_true", help="skip SymPy simplification")
+    f.set_defaults(func=_ferreira)
+    t = inner.add_parser("throughput", help="one long run: P x G individual-generations")
+    t.add_argument("--rows", type=positive_int, default=63)
+    t.add_argument("--population", type=positive_int, default=50)
+    t.add_argument("--generations", type=positive_int, default=20000)
+    t.add_argument("--runs", type=positive_int, default=1)
+    t.add_argument("--jobs", type=positive_int, default=1)
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--data", default=None, help="CSV to take the rows from")
+    t.add_argument("--target", default="torque_nm")
+    t.add_argument("--features", type=lambda s: s.split(","),
+                   default=["spark_advance_deg", "throttle_pct", "speed_rpm"])
+    t.add_argument("--json", default=None)
+    t.set_defaults(func=_throughput)

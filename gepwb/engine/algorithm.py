@@ -34,7 +34,7 @@ from deap import base, creator, tools
 
 from gepwb import metrics
 from gepwb.engine import operators as ops
-from gepwb.engine.evaluate import population_outputs
+from gepwb.engine.evaluate import population_outputs, resolve_backend
 from gepwb.engine.fitness import FitnessSpec, score_population
 from gepwb.engine.genome import GenomeSpec
 from gepwb.engine.selection import make_selector
@@ -173,9 +173,14 @@ def _save_checkpoint(path: str, state: dict[str, Any]) -> None:
 
 
 def _tracked(spec: GenomeSpec, config: GEPConfig, data: Data, g: np.ndarray, c: np.ndarray,
-             a: float, b: float) -> dict[str, float]:
-    """RMSE and R of one individual on the training and test data."""
+             a: float, b: float, loss: float) -> dict[str, float]:
+    """RMSE and R of one individual on the training and test data.
+
+    With RMSE fitness and no test data (a benchmark) the train RMSE is the loss itself and the
+    rest is skipped, so tracking costs nothing there."""
     out: dict[str, float] = {}
+    if data.XT_test is None and config.fitness.name == "rmse":
+        return {"train_rmse": loss}
     parts = [("train", data.XT, data.y), ("test", data.XT_test, data.y_test)]
     for name, XT, y in parts:
         if XT is None or y is None:
@@ -205,11 +210,14 @@ def run_gep(
     fingerprint = _fingerprint(spec, config, data, seed)
     stream_size = ops.UniformStream.bound(spec, P - 1)
 
+    compiled = resolve_backend(config.backend) == "numba"
+
     def evaluate(g: np.ndarray, c: np.ndarray) -> tuple[np.ndarray, ...]:
         out = population_outputs(spec, g, c, data.XT, config.linker, config.backend)
-        return score_population(config.fitness, out, data.y)
+        return score_population(config.fitness, out, data.y, compiled)
 
-    stats = tools.Statistics()
+    # DEAP statistics over the fitness array (one compile per generation)
+    stats = tools.Statistics(key=np.asarray)
     stats.register("avg_fitness", np.mean)
     stats.register("best_fitness", np.max)
     logbook = tools.Logbook()
@@ -250,10 +258,11 @@ def run_gep(
             ind.loss = float(loss[best])
             ind.fitness.values = (float(fit[best]),)
             hof.update([ind])
-            tracked = _tracked(spec, config, data, genes[best], consts[best], ia[best], ib[best])
+            tracked = _tracked(spec, config, data, genes[best], consts[best], ia[best], ib[best],
+                               float(loss[best]))
             last_key = key
         row = {"gen": gen, "nevals": nevals_gen, "train_loss": float(loss[best]),
-               **stats.compile(fit), **tracked}
+               **stats.compile([fit]), **tracked}
         logbook.record(**row)
         history.append(row)
         if progress is not None:

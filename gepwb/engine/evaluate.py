@@ -99,10 +99,11 @@ def unique_gene_outputs(
     lead = genes.shape[:-1]
     flat = genes.reshape(-1, spec.gene_length)
     cflat = consts.reshape(flat.shape[0], spec.n_constants)
-    keys = gene_keys(spec, genes, consts)
+    compiled = resolve_backend(backend) == "numba"
+    keys = _nb.gene_keys(spec, genes, consts) if compiled else gene_keys(spec, genes, consts)
     first, inverse = unique_rows(keys)
     ug, uc = flat[first], cflat[first]
-    if resolve_backend(backend) == "numba":
+    if compiled:
         out = _nb.eval_genes(spec, ug, uc, XT)
     else:
         out = eval_genes_numpy(spec, ug, uc, XT)

@@ -97,10 +97,21 @@ def selection_fitness(spec: FitnessSpec, loss: np.ndarray, n_cases: int) -> np.n
     return np.where(np.isfinite(fit) & (fit > 0), fit, 0.0)
 
 
+KIND_CODES = {"mse": 0, "rmse": 1, "mae": 2, "r2": 3, "selection-range": 4}
+
+
 def score_population(
-    spec: FitnessSpec, outputs: np.ndarray, y: np.ndarray
+    spec: FitnessSpec, outputs: np.ndarray, y: np.ndarray, compiled: bool = False
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """(fitness, loss, intercept, slope) of every individual's raw ``outputs``."""
+    """(fitness, loss, intercept, slope) of every individual's raw ``outputs``.
+
+    ``compiled`` uses the fused numba kernel (same definitions, one pass per individual).
+    """
+    if compiled:
+        from gepwb.engine import kernel_numba
+
+        return kernel_numba.score(KIND_CODES[spec.name], spec.linear_scaling,
+                                  float(spec.selection_range), float(spec.precision), outputs, y)
     if spec.linear_scaling:
         a, b = linear_scale(outputs, y)
         with np.errstate(all="ignore"):

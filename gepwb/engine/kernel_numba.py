@@ -132,3 +132,121 @@ def eval_genes(
         out,
     )
     return out
+
+
+
+@njit(cache=True)
+def _keys(genes, consts, arity, const_sym, coding_len, dc_len, sym_out, const_out):
+    n = genes.shape[0]
+    for g in range(n):
+        need = 1
+        i = 0
+        while i < need:
+            need += arity[genes[g, i]]
+            i += 1
+        n_q = 0
+        for p in range(coding_len):
+            if p < need:
+                s = genes[g, p]
+                sym_out[g, p] = s
+                if s == const_sym:
+                    n_q += 1
+            else:
+                sym_out[g, p] = -1
+        for k in range(dc_len):
+            if k < n_q:
+                const_out[g, k] = consts[g, genes[g, coding_len + k]]
+            else:
+                const_out[g, k] = 0.0
+
+
+def gene_keys(spec: GenomeSpec, genes: np.ndarray, consts: np.ndarray) -> np.ndarray:
+    """The same keys as :func:`gepwb.engine.evaluate.gene_keys`, compiled."""
+    flat = np.ascontiguousarray(genes.reshape(-1, spec.gene_length), dtype=np.int64)
+    n = flat.shape[0]
+    sym = np.empty((n, spec.coding_length), dtype=np.int64)
+    cv = np.empty((n, spec.dc))
+    c = consts.reshape(n, spec.n_constants) if spec.uses_constants else np.zeros((n, 1))
+    _keys(flat, np.ascontiguousarray(c, dtype=np.float64), spec.arity_table(),
+          spec.const_symbol, spec.coding_length, spec.dc, sym, cv)
+    if not spec.uses_constants:
+        return sym
+    return np.concatenate([sym, cv.view(np.int64)], axis=1)
+
+
+@njit(cache=True)
+def _score(outputs, y, kind, linear, M, precision, fit, loss, a_out, b_out):
+    """kind: 0 mse, 1 rmse, 2 mae, 3 r2, 4 selection-range (see gepwb.engine.fitness)."""
+    P, n = outputs.shape
+    ym = 0.0
+    for r in range(n):
+        ym += y[r]
+    ym /= n
+    ss_tot = 0.0
+    for r in range(n):
+        ss_tot += (y[r] - ym) ** 2
+    for i in range(P):
+        finite = True
+        fm = 0.0
+        for r in range(n):
+            v = outputs[i, r]
+            if not math.isfinite(v):
+                finite = False
+                break
+            fm += v
+        if not finite:
+            fit[i], loss[i], a_out[i], b_out[i] = 0.0, math.inf, 0.0, 1.0
+            continue
+        a, b = 0.0, 1.0
+        if linear:
+            fm /= n
+            var = 0.0
+            cov = 0.0
+            for r in range(n):
+                d = outputs[i, r] - fm
+                var += d * d
+                cov += d * (y[r] - ym)
+            b = cov / var if (var > 1e-300 and math.isfinite(var)) else 0.0
+            a = ym - b * fm
+        acc = 0.0
+        ok = True
+        for r in range(n):
+            e = a + b * outputs[i, r] - y[r]
+            if not math.isfinite(e):
+                ok = False
+                break
+            if kind == 2:
+                acc += abs(e)
+            elif kind == 4:
+                e = abs(e)
+                if e <= precision:
+                    e = 0.0
+                acc += max(0.0, M - e)
+            else:
+                acc += e * e
+        if not ok:
+            fit[i], loss[i], a_out[i], b_out[i] = 0.0, math.inf, a, b
+            continue
+        if kind == 0 or kind == 2:
+            lo = acc / n
+        elif kind == 1:
+            lo = math.sqrt(acc / n)
+        elif kind == 3:
+            lo = acc / ss_tot if ss_tot > 0 else acc
+        else:
+            lo = M * n - acc
+        if not math.isfinite(lo):
+            fit[i], loss[i], a_out[i], b_out[i] = 0.0, math.inf, a, b
+            continue
+        f = M * n - lo if kind == 4 else 1000.0 / (1.0 + lo)
+        fit[i] = f if (math.isfinite(f) and f > 0) else 0.0
+        loss[i], a_out[i], b_out[i] = lo, a, b
+
+
+def score(kind: int, linear: bool, M: float, precision: float, outputs: np.ndarray,
+          y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    P = outputs.shape[0]
+    fit, loss, a, b = np.empty(P), np.empty(P), np.empty(P), np.empty(P)
+    _score(np.ascontiguousarray(outputs), np.ascontiguousarray(y, dtype=np.float64), kind,
+           linear, M, precision, fit, loss, a, b)
+    return fit, loss, a, b

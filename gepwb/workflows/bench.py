@@ -1,0 +1,117 @@
+"""Benchmarks that print figures (never timed tests).
+
+- :func:`ferreira`: Ferreira's (2001) symbolic regression, y = a^4 + a^3 + a^2 + a on her ten
+  fitness cases, with her settings (Table 2 of the paper): F = {+, -, *, /}, P = 30, G = 50,
+  h = 6, three genes linked by +, mutation 0.051, one-point 0.2, two-point 0.5, gene
+  recombination 0.1, IS/RIS/gene transposition 0.1 with IS/RIS lengths {1, 2, 3}, roulette
+  selection with the best cloned, selection-range fitness with M = 100 and precision 0.01. A run
+  succeeds when every case is within 0.01 (fitness 1000).
+- :func:`throughput`: one long run (default: population 50, 20,000 generations = 1,000,000
+  individual-generations) on a table of rows, for wall time per evaluation.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+
+from gepwb.engine.algorithm import Data, GEPConfig, OperatorRates
+from gepwb.engine.fitness import FitnessSpec
+from gepwb.engine.genome import GenomeSpec
+from gepwb.engine.karva import decode
+from gepwb.engine.parallel import run_many
+
+FERREIRA_CASES = np.array([2.81, 6.0, 7.043, 8.0, 10.0, 11.38, 12.0, 14.0, 15.0, 20.0])
+
+
+def ferreira_problem() -> tuple[GenomeSpec, GEPConfig, Data]:
+    spec = GenomeSpec.build(head=6, n_genes=3, feature_names=["a"], functions="+,-,*,/")
+    rates = OperatorRates(
+        mutation=0.051, inversion=0.0, is_transposition=0.1, ris_transposition=0.1,
+        gene_transposition=0.1, one_point=0.2, two_point=0.5, gene_recombination=0.1,
+        dc_mutation=0.0, dc_inversion=0.0, dc_transposition=0.0, constant_mutation=0.0,
+        transposon_lengths=(1, 2, 3),
+    )
+    config = GEPConfig(
+        population=30, generations=50, linker="add", rates=rates, selection="roulette",
+        fitness=FitnessSpec("selection-range", linear_scaling=False, selection_range=100.0,
+                            precision=0.01),
+    )
+    a = FERREIRA_CASES
+    return spec, config, Data(a[None, :].copy(), a**4 + a**3 + a**2 + a)
+
+
+def ferreira(runs: int = 100, jobs: int = 1, seed: int = 2001,
+             simplify: bool = True) -> dict[str, Any]:
+    """Run the benchmark; the JSON-able result has runs, successes, seconds, evaluations and
+    formulas (each run's best as a SymPy string in ``a``)."""
+    import sympy as sp
+
+    from gepwb.export import to_sympy
+
+    spec, config, data = ferreira_problem()
+    t0 = time.perf_counter()
+    run_many(spec, config, data, seed + 1, n_runs=1)  # warm-up: numba compilation / caches
+    warmup = time.perf_counter() - t0
+    t0, c0 = time.perf_counter(), time.process_time()
+    results = run_many(spec, config, data, seed, n_runs=runs, n_jobs=jobs)
+    seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
+    best = config.fitness.max_fitness(data.y.size)
+    successes = sum(r.fitness >= best - 1e-9 for r in results)
+    formulas = []
+    for r in results:
+        expr = to_sympy(decode(spec, r.genes, r.consts, "add"), exact=True)
+        if simplify:
+            expr = sp.simplify(expr)
+        formulas.append(str(expr))
+    return {
+        "problem": "Ferreira (2001) symbolic regression: a**4 + a**3 + a**2 + a",
+        "runs": runs,
+        "jobs": jobs,
+        "seed": seed,
+        "successes": int(successes),
+        "seconds": seconds,
+        "seconds_per_run": seconds / runs,
+        "cpu_seconds_main_process": cpu,
+        "warmup_seconds": warmup,
+        "evaluations": int(sum(r.n_evaluations for r in results)),
+        "formulas": formulas,
+    }
+
+
+def throughput(rows: int = 63, population: int = 50, generations: int = 20000, jobs: int = 1,
+               runs: int = 1, seed: int = 0, data: tuple[np.ndarray, np.ndarray] | None = None,
+               feature_names: list[str] | None = None) -> dict[str, Any]:
+    """Wall time of ``runs`` runs of ``population * generations`` individual-generations.
+
+    ``data`` is (X, y); by default a fixed smooth 3-input function on ``rows`` random rows.
+    The GEP settings are the thesis's Table 8.4 defaults (head 8, 3 genes, +, 10 RNCs).
+    """
+    if data is None:
+        rng = np.random.default_rng(seed)
+        X = rng.uniform(0.5, 2.0, (rows, 3))
+        y = X[:, 0] * np.exp(0.3 * X[:, 1]) + X[:, 2] ** 2
+    else:
+        X, y = data
+    names = feature_names or [f"x{i}" for i in range(X.shape[1])]
+    spec = GenomeSpec.build(head=8, n_genes=3, feature_names=names,
+                            functions="+,-,*,/,sqrt,exp,ln,sq", n_constants=10)
+    config = GEPConfig(population=population, generations=generations)
+    d = Data(np.ascontiguousarray(X.T), np.asarray(y, dtype=float))
+    run_many(spec, GEPConfig(population=population, generations=5), d, seed, n_runs=1)
+    t0 = time.perf_counter()
+    results = run_many(spec, config, d, seed, n_runs=runs, n_jobs=jobs)
+    seconds = time.perf_counter() - t0
+    return {
+        "rows": int(X.shape[0]),
+        "population": population,
+        "generations": generations,
+        "runs": runs,
+        "jobs": jobs,
+        "individual_generations": population * generations * runs,
+        "evaluations": int(sum(r.n_evaluations for r in results)),
+        "seconds": seconds,
+        "best_losses": [r.loss for r in results],
+    }
