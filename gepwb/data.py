@@ -259,3 +259,45 @@ def split_indices(
         )
     perm = np.random.default_rng(seed).permutation(n_rows)
     return np.sort(perm[n_test:]), np.sort(perm[:n_test])
+
+
+# ----------------------------------------------------------------------------- lagged signals
+
+
+def lag_name(column: str, lag: int) -> str:
+    """Name of a lagged copy of a column, e.g. ``torque_nm_lag1`` for torque_nm(t-1).
+
+    The name stays a Python identifier so that every exporter can use it as an argument."""
+    return f"{column}_lag{lag}" if lag else column
+
+
+def lagged(ds: Dataset, lags: dict[str, Sequence[int]], target: str | None = None) -> Dataset:
+    """A NARX regressor table: for each column, its copies delayed by the given lags.
+
+    ``lagged(ds, {"torque_nm": [1, 2], "throttle_pct": [1, 2, 3]}, target="torque_nm")`` has the
+    columns ``torque_nm_lag1, torque_nm_lag2, throttle_pct_lag1, ..., torque_nm`` and starts at
+    the first row where every lag is available (``row`` in the metadata maps back). These
+    columns are ordinary terminals for the GEP engine: y(t-1), u(t-2), ... (thesis Eq. 8.17).
+    """
+    if not lags:
+        raise DataError("no lags given")
+    max_lag = max((max(v) for v in lags.values() if len(v)), default=0)
+    if any(int(k) < 0 for v in lags.values() for k in v):
+        raise DataError("lags must be non-negative")
+    if ds.n_rows <= max_lag + 1:
+        raise DataError(f"{ds.n_rows} rows are too few for a maximum lag of {max_lag}")
+    rows = np.arange(max_lag, ds.n_rows)
+    names: list[str] = []
+    cols: list[np.ndarray] = []
+    for column, ks in lags.items():
+        base = ds.column(column)
+        for k in ks:
+            names.append(lag_name(column, int(k)))
+            cols.append(base[rows - int(k)])
+    if target is not None:
+        names.append(target)
+        cols.append(ds.column(target)[rows])
+    meta = dict(ds.meta)
+    meta["lagged_from"] = {"source": ds.source, "lags": {k: list(v) for k, v in lags.items()},
+                           "first_row": int(max_lag)}
+    return Dataset(names, np.column_stack(cols), meta, ds.source)
