@@ -216,10 +216,10 @@ def run_gep(
         out = population_outputs(spec, g, c, data.XT, config.linker, config.backend)
         return score_population(config.fitness, out, data.y, compiled)
 
-    # DEAP statistics over the fitness array (one compile per generation)
+    # DEAP statistics over the population's fitness array (one compile per generation)
     stats = tools.Statistics(key=np.asarray)
-    stats.register("avg_fitness", np.mean)
-    stats.register("best_fitness", np.max)
+    stats.register("avg_fitness", lambda v: float(v[0].mean()))
+    stats.register("best_fitness", lambda v: float(v[0].max()))
     logbook = tools.Logbook()
     hof = tools.HallOfFame(1, similar=np.array_equal)
 
@@ -232,6 +232,8 @@ def run_gep(
                              "seed differ)")
         rng = np.random.default_rng()
         rng.bit_generator.state = state["rng"]
+        stream = ops.UniformStream(rng, 0)  # draws nothing: the saved block is restored
+        stream.u, stream.pos = state["stream_u"], state["stream_pos"]
         genes, consts = state["genes"], state["consts"]
         fit, loss, ia, ib = state["fit"], state["loss"], state["a"], state["b"]
         gen, n_evals, history = state["gen"], state["n_evals"], list(state["history"])
@@ -242,6 +244,7 @@ def run_gep(
     else:
         rng = np.random.default_rng(seed)
         genes, consts = spec.random_population(rng, P)
+        stream = ops.UniformStream(rng, 16 * stream_size)
         fit, loss, ia, ib = evaluate(genes, consts)
         gen, n_evals, history = 0, P, []
         nevals_gen = P
@@ -275,7 +278,7 @@ def run_gep(
         og, oc = genes[chosen], consts[chosen]
         ofit, oloss, oa, ob = fit[chosen], loss[chosen], ia[chosen], ib[chosen]
         changed = np.zeros(P - 1, dtype=bool)
-        stream = ops.UniformStream(rng, stream_size)
+        stream.ensure(stream_size, 16 * stream_size)
         for name in VARIATION_ORDER:
             getattr(tb, name)(og, oc, stream, changed)
         idx = np.flatnonzero(changed)
@@ -293,7 +296,8 @@ def run_gep(
         gen += 1
         if ckpt and (gen % max(config.checkpoint_every, 1) == 0):
             _save_checkpoint(ckpt, {
-                "fingerprint": fingerprint, "rng": rng.bit_generator.state, "genes": genes,
+                "fingerprint": fingerprint, "rng": rng.bit_generator.state,
+                "stream_u": stream.u.copy(), "stream_pos": stream.pos.copy(), "genes": genes,
                 "consts": consts, "fit": fit, "loss": loss, "a": ia, "b": ib, "gen": gen,
                 "n_evals": n_evals, "nevals_gen": nevals_gen, "history": history, "hof": list(hof),
             })

@@ -100,8 +100,10 @@ def unique_gene_outputs(
     flat = genes.reshape(-1, spec.gene_length)
     cflat = consts.reshape(flat.shape[0], spec.n_constants)
     compiled = resolve_backend(backend) == "numba"
-    keys = _nb.gene_keys(spec, genes, consts) if compiled else gene_keys(spec, genes, consts)
-    first, inverse = unique_rows(keys)
+    if compiled:
+        first, inverse = _nb.dedupe(_nb.gene_keys(spec, genes, consts))
+    else:
+        first, inverse = unique_rows(gene_keys(spec, genes, consts))
     ug, uc = flat[first], cflat[first]
     if compiled:
         out = _nb.eval_genes(spec, ug, uc, XT)
@@ -127,6 +129,8 @@ def population_outputs(
 ) -> np.ndarray:
     """Outputs of chromosomes ``genes`` (P, G, L) on the data ``XT`` (features, rows)."""
     out, index = unique_gene_outputs(spec, genes, consts, XT, backend)
+    if resolve_backend(backend) == "numba":
+        return _nb.link(out, index.reshape(genes.shape[0], -1), linker)
     return link(out, index, linker)
 
 

@@ -149,11 +149,8 @@ class GenomeSpec:
 
     # --------------------------------------------------------------- random genomes
     def random_head(self, rng: np.random.Generator, shape: tuple[int, ...]) -> np.ndarray:
-        """Head symbols: functions and terminals with equal odds for the two classes."""
-        is_func = rng.random(shape) < 0.5
-        funcs = rng.integers(0, self.n_functions, size=shape)
-        terms = rng.integers(self.n_functions, self.n_symbols, size=shape)
-        return np.where(is_func, funcs, terms)
+        """Head symbols drawn uniformly from the whole alphabet (Ferreira 2001, §3.2)."""
+        return rng.integers(0, self.n_symbols, size=shape)
 
     def random_tail(self, rng: np.random.Generator, shape: tuple[int, ...]) -> np.ndarray:
         return rng.integers(self.n_functions, self.n_symbols, size=shape)
@@ -172,11 +169,6 @@ class GenomeSpec:
         genes = np.empty((size, self.n_genes, self.gene_length), dtype=np.int64)
         h, ht = self.head, self.head + self.tail
         genes[:, :, :h] = self.random_head(rng, (size, self.n_genes, h))
-        # the root is a function more often than not, so initial trees are not trivial
-        root_func = rng.random((size, self.n_genes)) < 0.8
-        genes[:, :, 0] = np.where(
-            root_func, rng.integers(0, self.n_functions, (size, self.n_genes)), genes[:, :, 0]
-        )
         genes[:, :, h:ht] = self.random_tail(rng, (size, self.n_genes, self.tail))
         if self.dc:
             genes[:, :, ht:] = self.random_dc(rng, (size, self.n_genes, self.dc))

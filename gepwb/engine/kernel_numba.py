@@ -3,6 +3,10 @@
 Same semantics as :func:`gepwb.engine.evaluate.eval_genes_numpy` and the numpy forms of
 :mod:`gepwb.engine.primitives`; only the expressed part (ORF) of each gene is evaluated. The
 compiled code is cached on disk by numba (``cache=True``), so only the first run pays for it.
+
+The elementary functions come from the C library here and from numpy's own (vectorised) loops
+in the numpy kernel and the exports; they agree to an ulp or so, except sin and cos of huge
+arguments (|x| beyond about 1e15), whose argument reduction differs between implementations.
 """
 
 from __future__ import annotations
@@ -250,3 +254,70 @@ def score(kind: int, linear: bool, M: float, precision: float, outputs: np.ndarr
     _score(np.ascontiguousarray(outputs), np.ascontiguousarray(y, dtype=np.float64), kind,
            linear, M, precision, fit, loss, a, b)
     return fit, loss, a, b
+
+
+@njit(cache=True)
+def _dedupe(keys, first, inverse):
+    """Exact row de-duplication with an open-addressing hash table; returns the count."""
+    n, w = keys.shape
+    size = 1
+    while size < 2 * n + 1:
+        size *= 2
+    table = np.full(size, -1, dtype=np.int64)
+    count = 0
+    for i in range(n):
+        h = np.uint64(1469598103934665603)
+        for j in range(w):
+            h = (h ^ np.uint64(keys[i, j])) * np.uint64(1099511628211)
+        slot = np.int64(h & np.uint64(size - 1))
+        while True:
+            rep = table[slot]
+            if rep < 0:
+                table[slot] = count
+                first[count] = i
+                inverse[i] = count
+                count += 1
+                break
+            r = first[rep]
+            same = True
+            for j in range(w):
+                if keys[i, j] != keys[r, j]:
+                    same = False
+                    break
+            if same:
+                inverse[i] = rep
+                break
+            slot = (slot + 1) & (size - 1)
+    return count
+
+
+def dedupe(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(first, inverse) of the distinct rows of ``keys``, in order of first appearance."""
+    n = keys.shape[0]
+    first = np.empty(n, dtype=np.int64)
+    inverse = np.empty(n, dtype=np.int64)
+    count = _dedupe(np.ascontiguousarray(keys), first, inverse)
+    return first[:count], inverse
+
+
+@njit(cache=True)
+def _link(gene_out, index, mul, out):
+    P, G = index.shape
+    rows = gene_out.shape[1]
+    for i in range(P):
+        for r in range(rows):
+            out[i, r] = gene_out[index[i, 0], r]
+        for g in range(1, G):
+            k = index[i, g]
+            if mul:
+                for r in range(rows):
+                    out[i, r] *= gene_out[k, r]
+            else:
+                for r in range(rows):
+                    out[i, r] += gene_out[k, r]
+
+
+def link(gene_out: np.ndarray, index: np.ndarray, linker: str) -> np.ndarray:
+    out = np.empty((index.shape[0], gene_out.shape[1]))
+    _link(gene_out, np.ascontiguousarray(index, dtype=np.int64), linker == "mul", out)
+    return out

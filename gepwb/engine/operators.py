@@ -26,11 +26,21 @@ from gepwb.engine.jit import jit
 
 
 class UniformStream:
-    """Uniform numbers in [0, 1) handed out in order (``u`` the block, ``pos`` the cursor)."""
+    """Uniform numbers in [0, 1) handed out in order (``u`` the block, ``pos`` the cursor).
+
+    ``ensure(n)`` draws a fresh block from the generator when fewer than ``n`` numbers are
+    left, so the generator is called once every many generations, always at the same points.
+    """
 
     def __init__(self, rng: np.random.Generator, size: int) -> None:
-        self.u = rng.random(size)
+        self.rng = rng
+        self.u = rng.random(size) if size else np.zeros(0)
         self.pos = np.zeros(1, dtype=np.int64)
+
+    def ensure(self, n: int, block: int | None = None) -> None:
+        if self.u.size - int(self.pos[0]) < n:
+            self.u = self.rng.random(max(n, block or n))
+            self.pos[0] = 0
 
     @staticmethod
     def bound(spec: GenomeSpec, n: int) -> int:
