@@ -294,7 +294,7 @@ def run_gep(
         ia = np.concatenate([ia[best : best + 1], oa])
         ib = np.concatenate([ib[best : best + 1], ob])
         gen += 1
-        if ckpt and (gen % max(config.checkpoint_every, 1) == 0):
+        if ckpt and (gen % max(config.checkpoint_every, 1) == 0 or gen == config.generations):
             _save_checkpoint(ckpt, {
                 "fingerprint": fingerprint, "rng": rng.bit_generator.state,
                 "stream_u": stream.u.copy(), "stream_pos": stream.pos.copy(), "genes": genes,

@@ -58,26 +58,31 @@ def _pow(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.power(np.abs(a), b)
 
 
+def _safe_number(x: sp.Expr) -> bool:
+    """True for a finite real number whose magnitude exceeds EPS (no protection needed)."""
+    return bool(x.is_number and x.is_finite and x.is_real and abs(float(x)) > EPS)
+
+
 def _sp_div(a: sp.Expr, b: sp.Expr) -> sp.Expr:
-    if b.is_number and abs(float(b)) > EPS:
+    if _safe_number(b):
         return a / b
     return sp.Piecewise((a / b, sp.Abs(b) > EPS), (sp.Integer(1), True))
 
 
 def _sp_inv(x: sp.Expr) -> sp.Expr:
-    if x.is_number and abs(float(x)) > EPS:
+    if _safe_number(x):
         return 1 / x
     return sp.Piecewise((1 / x, sp.Abs(x) > EPS), (sp.Integer(1), True))
 
 
 def _sp_ln(x: sp.Expr) -> sp.Expr:
-    if x.is_number and abs(float(x)) > EPS:
+    if _safe_number(x):
         return sp.log(sp.Abs(x))
     return sp.Piecewise((sp.log(sp.Abs(x)), sp.Abs(x) > EPS), (sp.Integer(0), True))
 
 
 def _sp_log10(x: sp.Expr) -> sp.Expr:
-    if x.is_number and abs(float(x)) > EPS:
+    if _safe_number(x):
         return sp.log(sp.Abs(x), 10)
     return sp.Piecewise((sp.log(sp.Abs(x), 10), sp.Abs(x) > EPS), (sp.Integer(0), True))
 

@@ -1,0 +1,351 @@
+"""Feed-forward neural NARX model trained by Levenberg-Marquardt (thesis §5.5.1, §5.6.2, §8.2.5).
+
+The thesis's FFNN (§8.2.5.2.1, Fig. 8.25) is an 8-10-1 network: the regressors
+``y(t-1..ny), u(t-1..nu)`` with ``nu = ny = 4`` (Eq. 8.23), one hidden layer of ten tansig units
+(Eq. 8.26, ``1 - 2 / (1 + exp(2v)) = tanh(v)``) and a linear output, trained by the
+Levenberg-Marquardt update of Eq. 5.31 / 8.29 on the one-step (series-parallel, Fig. 8.24) error.
+
+Here the LM iteration is MINPACK's, through ``scipy.optimize.least_squares(method="lm")``, fed an
+exact analytic Jacobian (:func:`jacobian`). Regressors and output are standardised inside the
+model (the thesis scaled to [-0.5, 0.5]; standardising is equivalent up to an affine map of the
+first-layer weights). Weights start from a Nguyen-Widrow draw; several restarts keep the one with
+the lowest *finite* training error.
+
+Also here, shared with :mod:`baselines.elman`: the :class:`Standardiser`, the Nguyen-Widrow
+initialisation, dynamic scoring and the order / hidden-size sweep of Tables 8.11-8.12.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from baselines.lagged import (
+    Lags,
+    check_record,
+    divergence_bound,
+    free_run,
+    one_step,
+    regressors,
+    scored_slice,
+)
+from gepwb import metrics
+from gepwb.data import DataError
+from gepwb.errors import GepwbError, ModelError
+from gepwb.params import ParamsMixin
+
+
+@dataclass(frozen=True)
+class Standardiser:
+    """``(x - mean) / scale`` per column; a constant column keeps scale 1."""
+
+    mean: np.ndarray
+    scale: np.ndarray
+
+    @classmethod
+    def fit(cls, x: np.ndarray) -> Standardiser:
+        x = np.asarray(x, dtype=float)
+        mean = x.mean(axis=0)
+        scale = x.std(axis=0)
+        scale = np.where(scale > 1e-12 * np.maximum(np.abs(mean), 1.0), scale, 1.0)
+        return cls(np.atleast_1d(mean), np.atleast_1d(scale))
+
+    def transform(self, x: np.ndarray) -> np.ndarray:
+        return (x - self.mean) / self.scale
+
+    def inverse(self, z: np.ndarray) -> np.ndarray:
+        return z * self.scale + self.mean
+
+
+def nguyen_widrow(
+    rng: np.random.Generator, n_in: int, hidden: int, *, input_halfwidth: float = 2.0
+) -> tuple[np.ndarray, np.ndarray]:
+    """Nguyen & Widrow (1990) first-layer weights ``(W1 (hidden, n_in), b1 (hidden,))``.
+
+    Each unit's weight vector gets norm ``beta = 0.7 hidden**(1/n_in)`` (for inputs in [-1, 1]);
+    standardised inputs span about +-``input_halfwidth``, so the weights are divided by it. The
+    biases are uniform in [-beta, beta], spreading the units' active regions over the inputs.
+    """
+    beta = 0.7 * hidden ** (1.0 / n_in)
+    w = rng.uniform(-0.5, 0.5, size=(hidden, n_in))
+    norms = np.linalg.norm(w, axis=1, keepdims=True)
+    w = beta * w / np.where(norms > 0, norms, 1.0)
+    b = rng.uniform(-beta, beta, size=hidden)
+    return w / input_halfwidth, b
+
+
+def check_hyper(name: str, value: Any, minimum: int = 1) -> int:
+    """An integer hyper-parameter at least ``minimum``, else a one-line GepwbError."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
+        raise GepwbError(f"{name} must be an integer >= {minimum}, got {value!r}")
+    return int(value)
+
+
+def forward(theta: np.ndarray, x: np.ndarray, hidden: int) -> tuple[np.ndarray, np.ndarray]:
+    """Network output and hidden activations for standardised regressors ``x`` (N, n)."""
+    w1, b1, w2, b2 = unpack(theta, x.shape[1], hidden)
+    a = np.tanh(x @ w1.T + b1)
+    return a @ w2 + b2, a
+
+
+def unpack(theta: np.ndarray, n_in: int, hidden: int):
+    """Split the parameter vector ``[W1 (row-major), b1, w2, b2]``."""
+    k = hidden * n_in
+    w1 = theta[:k].reshape(hidden, n_in)
+    b1 = theta[k : k + hidden]
+    w2 = theta[k + hidden : k + 2 * hidden]
+    return w1, b1, w2, float(theta[-1])
+
+
+def jacobian(theta: np.ndarray, x: np.ndarray, hidden: int) -> np.ndarray:
+    """Exact d(output)/d(theta), shape (N, n_params): the J of Eqs. 5.25 and 8.27.
+
+    With ``a = tanh(W1 x + b1)`` and ``out = w2 . a + b2``: d out/d W1[j, i] =
+    w2[j] (1 - a_j^2) x_i, d out/d b1[j] = w2[j] (1 - a_j^2), d out/d w2[j] = a_j, d out/d b2 = 1.
+    """
+    n_in = x.shape[1]
+    _, _, w2, _ = unpack(theta, n_in, hidden)
+    _, a = forward(theta, x, hidden)
+    d = (1.0 - a * a) * w2
+    dw1 = (d[:, :, None] * x[:, None, :]).reshape(x.shape[0], hidden * n_in)
+    return np.hstack([dw1, d, a, np.ones((x.shape[0], 1))])
+
+
+class FFNNNARX(ParamsMixin):
+    """NARX ``y(t) = f(y(t-1..na), u(t-nk..t-nk-nb+1))`` with a tansig-linear network.
+
+    Defaults are the thesis's 8-10-1 model (``na = nb = 4``, ten hidden units, §8.2.5.2.1).
+    ``max_nfev`` bounds the LM function evaluations of each restart (500 by default: on the rig's
+    PRBS record the training error is flat after ~100 and 3 x 2000 evaluations took over a
+    minute on this 2-core machine).
+    """
+
+    def __init__(
+        self,
+        *,
+        na: int = 4,
+        nb: int = 4,
+        nk: int = 1,
+        hidden: int = 10,
+        n_restarts: int = 3,
+        max_nfev: int = 500,
+        random_state: int = 0,
+    ) -> None:
+        self.na = na
+        self.nb = nb
+        self.nk = nk
+        self.hidden = hidden
+        self.n_restarts = n_restarts
+        self.max_nfev = max_nfev
+        self.random_state = random_state
+
+    # -- fitting ---------------------------------------------------------------------------
+    def fit(self, u: np.ndarray, y: np.ndarray) -> FFNNNARX:
+        hidden = check_hyper("hidden", self.hidden)
+        n_restarts = check_hyper("n_restarts", self.n_restarts)
+        max_nfev = check_hyper("max_nfev", self.max_nfev)
+        lags = Lags(int(self.na), int(self.nb), int(self.nk))
+        u, y = check_record(u, y, lags)
+        phi, target = regressors(u, y, lags)
+        n_params = hidden * (lags.n_regressors + 2) + 1
+        if target.size < n_params:
+            raise DataError(
+                f"{target.size} training rows are fewer than the {n_params} network weights "
+                f"(hidden={hidden}); use a longer record or fewer hidden units"
+            )
+        self.x_scaler_ = Standardiser.fit(phi)
+        self.y_scaler_ = Standardiser.fit(target[:, None])
+        xs = self.x_scaler_.transform(phi)
+        ys = self.y_scaler_.transform(target[:, None]).ravel()
+
+        rng = np.random.default_rng(self.random_state)
+        best, costs = None, []
+        for _ in range(n_restarts):
+            w1, b1 = nguyen_widrow(rng, lags.n_regressors, hidden)
+            w2 = rng.uniform(-0.5, 0.5, size=hidden)
+            theta0 = np.concatenate([w1.ravel(), b1, w2, [0.0]])
+            with np.errstate(over="ignore", invalid="ignore"):
+                res = least_squares(
+                    lambda th: forward(th, xs, hidden)[0] - ys,
+                    theta0,
+                    jac=lambda th: jacobian(th, xs, hidden),
+                    method="lm",
+                    max_nfev=max_nfev,
+                )
+            cost = float(np.mean(res.fun**2)) if np.all(np.isfinite(res.x)) else np.nan
+            costs.append(cost)
+            if np.isfinite(cost) and (best is None or cost < best[0]):
+                best = (cost, res.x.copy(), int(res.nfev))
+        if best is None:
+            raise ModelError("FFNN training gave no finite solution in any restart")
+        self.lags_ = lags
+        self.max_lag_ = lags.max_lag
+        self.theta_ = best[1]
+        self.train_mse_scaled_ = best[0]
+        self.nfev_ = best[2]
+        self.restart_mse_scaled_ = costs
+        self.bound_ = divergence_bound(y)
+        return self
+
+    # -- prediction ------------------------------------------------------------------------
+    def _check_fitted(self) -> None:
+        if not hasattr(self, "theta_"):
+            raise ModelError(f"{type(self).__name__} is not fitted; call fit(u, y) first")
+
+    def _f(self, phi: np.ndarray) -> np.ndarray:
+        out, _ = forward(self.theta_, self.x_scaler_.transform(phi), int(self.hidden))
+        return self.y_scaler_.inverse(out[:, None]).ravel()
+
+    def predict(self, u: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """One-step-ahead prediction from measured past outputs (series-parallel)."""
+        self._check_fitted()
+        u, y = check_record(u, y, self.lags_)
+        return one_step(self._f, u, y, self.lags_)
+
+    def simulate(self, u: np.ndarray, y_init: np.ndarray) -> np.ndarray:
+        """Free-run simulation from ``y_init[:max_lag_]``; NaN from a divergence on.
+
+        Sets ``diverged_`` to whether |y| left ``bound_`` (1e3 x the training record's scale).
+        """
+        self._check_fitted()
+        u = finite_input(u, self.lags_)
+        ys, self.diverged_ = free_run(
+            lambda row: self._f(row[None, :])[0], u, y_init, self.lags_, bound=self.bound_
+        )
+        return ys
+
+    # -- export ----------------------------------------------------------------------------
+    def parameters_dict(self) -> dict[str, Any]:
+        """JSON-able learned parameters (weights in standardised units, plus the scalers)."""
+        self._check_fitted()
+        w1, b1, w2, b2 = unpack(self.theta_, self.lags_.n_regressors, int(self.hidden))
+        return {
+            "model": "FFNNNARX",
+            "structure": f"{self.lags_.n_regressors}-{self.hidden}-1 tansig/linear",
+            "na": self.lags_.na,
+            "nb": self.lags_.nb,
+            "nk": self.lags_.nk,
+            "hidden": int(self.hidden),
+            "regressors": self.lags_.names(),
+            "x_mean": self.x_scaler_.mean.tolist(),
+            "x_scale": self.x_scaler_.scale.tolist(),
+            "y_mean": float(self.y_scaler_.mean[0]),
+            "y_scale": float(self.y_scaler_.scale[0]),
+            "W1": w1.tolist(),
+            "b1": b1.tolist(),
+            "w2": w2.tolist(),
+            "b2": b2,
+            "train_mse_scaled": self.train_mse_scaled_,
+            "restart_mse_scaled": self.restart_mse_scaled_,
+            "nfev": self.nfev_,
+            "divergence_bound": self.bound_,
+        }
+
+    @classmethod
+    def from_parameters_dict(cls, params: dict[str, Any]) -> FFNNNARX:
+        """Rebuild a fitted model from :meth:`parameters_dict` output (e.g. parameters.json)."""
+        try:
+            model = cls(na=int(params["na"]), nb=int(params["nb"]), nk=int(params["nk"]),
+                        hidden=int(params["hidden"]))
+            model.lags_ = Lags(model.na, model.nb, model.nk)
+            model.max_lag_ = model.lags_.max_lag
+            model.x_scaler_ = Standardiser(np.asarray(params["x_mean"], float),
+                                           np.asarray(params["x_scale"], float))
+            model.y_scaler_ = Standardiser(np.asarray([params["y_mean"]], float),
+                                           np.asarray([params["y_scale"]], float))
+            model.theta_ = np.concatenate([np.asarray(params["W1"], float).ravel(),
+                                           np.asarray(params["b1"], float),
+                                           np.asarray(params["w2"], float), [float(params["b2"])]])
+            model.bound_ = float(params["divergence_bound"])
+            model.train_mse_scaled_ = params.get("train_mse_scaled")
+            model.restart_mse_scaled_ = params.get("restart_mse_scaled", [])
+            model.nfev_ = params.get("nfev")
+        except (KeyError, TypeError, ValueError) as exc:
+            raise GepwbError(f"bad FFNN parameters: {exc!r}") from None
+        if model.theta_.size != model.hidden * (model.lags_.n_regressors + 2) + 1:
+            raise GepwbError("bad FFNN parameters: weight shapes do not match na, nb, hidden")
+        return model
+
+
+def finite_input(u: np.ndarray, lags: Lags) -> np.ndarray:
+    """A finite 1-D input long enough for the lags, else a one-line DataError."""
+    u = np.asarray(u, dtype=float).ravel()
+    if u.size <= lags.max_lag:
+        raise DataError(f"input of {u.size} samples is too short for max lag {lags.max_lag}")
+    if not np.all(np.isfinite(u)):
+        raise DataError(f"input signal has non-finite values (first at sample "
+                        f"{int(np.flatnonzero(~np.isfinite(u))[0])})")
+    return u
+
+
+# -- scoring and sweeps (Tables 8.11-8.13) ----------------------------------------------------
+def dynamic_scores(model: Any, u: np.ndarray, y: np.ndarray) -> dict[str, dict[str, float]]:
+    """``{"one_step": scores, "free_run": scores}`` on one record, from sample max_lag_ on.
+
+    A diverged free run scores NaN (never a number) and carries ``"diverged": True``.
+    """
+    u = np.asarray(u, dtype=float).ravel()
+    y = np.asarray(y, dtype=float).ravel()
+    s = scored_slice(model.max_lag_)
+    one = model.predict(u, y)
+    sim = model.simulate(u, y[: model.max_lag_])
+    free = metrics.scores(y[s], sim[s])
+    free["diverged"] = bool(np.any(~np.isfinite(sim[s])))
+    return {"one_step": metrics.scores(y[s], one[s]), "free_run": free}
+
+
+def sweep_rows(
+    make_model: Callable[[int, int, int], Any],
+    train: tuple[np.ndarray, np.ndarray],
+    validation: tuple[np.ndarray, np.ndarray] | None,
+    *,
+    orders: Iterable[tuple[int, int]],
+    hidden: Sequence[int],
+) -> list[dict[str, Any]]:
+    """Fit ``make_model(na, nb, hidden)`` over a grid; one flat row of scores per model."""
+    rows = []
+    for na, nb in orders:
+        for h in hidden:
+            t0 = time.perf_counter()
+            model = make_model(int(na), int(nb), int(h)).fit(*train)
+            row: dict[str, Any] = {"na": int(na), "nb": int(nb), "hidden": int(h),
+                                   "fit_seconds": time.perf_counter() - t0}
+            for split, rec in (("train", train), ("validation", validation)):
+                if rec is None:
+                    continue
+                for mode, sc in dynamic_scores(model, *rec).items():
+                    for key in ("R", "MSE", "MAPE"):
+                        row[f"{split}_{mode}_{key}"] = sc[key]
+                    if mode == "free_run":
+                        row[f"{split}_free_run_diverged"] = sc["diverged"]
+            rows.append(row)
+    return rows
+
+
+#: The grid of Tables 8.11 and 8.12: nu = ny in {2, 3, 4}, hidden units 7-10.
+THESIS_ORDERS = ((2, 2), (3, 3), (4, 4))
+THESIS_HIDDEN = (7, 8, 9, 10)
+
+
+def sweep(
+    u_train: np.ndarray,
+    y_train: np.ndarray,
+    u_val: np.ndarray | None = None,
+    y_val: np.ndarray | None = None,
+    *,
+    orders: Iterable[tuple[int, int]] = THESIS_ORDERS,
+    hidden: Sequence[int] = THESIS_HIDDEN,
+    nk: int = 1,
+    **kwargs: Any,
+) -> list[dict[str, Any]]:
+    """Table 8.11: FFNN one-step and free-run R/MSE/MAPE over (na, nb) x hidden sizes."""
+    val = None if u_val is None else (u_val, y_val)
+    return sweep_rows(
+        lambda na, nb, h: FFNNNARX(na=na, nb=nb, nk=nk, hidden=h, **kwargs),
+        (u_train, y_train), val, orders=orders, hidden=hidden,
+    )

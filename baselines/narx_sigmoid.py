@@ -1,0 +1,332 @@
+"""NARX model with a sigmoidnet nonlinearity (thesis §8.2.4, Eqs. 8.17-8.20, Tables 8.9-8.10).
+
+The regressors of Eq. 8.17 are ``x(t) = [y(t-1) .. y(t-na), u(t-nk) .. u(t-nk-nb+1)]`` and the
+predictor is the sigmoidnet of Eq. 8.19 (the form of MATLAB's ``sigmoidnet``)::
+
+    F(x) = (x - r) P L + sum_k a_k kappa((x - r) Q b_k + c_k) + d,    kappa(z) = 1/(1 + e^-z)
+
+with ``r`` the regressor mean, ``P`` and ``Q`` projection matrices, ``L`` the linear
+coefficients, ``b_k`` the dilations, ``c_k`` the translations, ``a_k`` the output coefficients
+and ``d`` the output offset (Eq. 8.20 is the sigmoid ``kappa``).
+
+Projections. As in MATLAB, ``P`` and ``Q`` come from a principal component analysis of the
+estimation regressors: here ``P = Q = D^-1 V``, i.e. each regressor is standardised by its
+standard deviation (``D``) and the result rotated onto its principal axes (``V``); axes whose
+singular value is below ``RANK_TOL`` times the largest (linearly dependent regressors) are
+dropped, which is why Table 8.9 prints a 9 x 8 ``P``. The directions are not whitened, so a
+near-dependent direction keeps its small scale instead of being blown up to unit variance.
+
+Estimation (prediction-error minimisation, Ljung; the thesis used MATLAB's ``nlarx``): the
+linear part ``L, d`` is first fitted by least squares; the units get random dilations and
+translations that put each sigmoid's transition inside the data, their ``a_k`` by least squares
+on the linear residual; then all parameters are refined together by Levenberg-Marquardt
+(``scipy.optimize.least_squares(method="lm")``) with the analytic Jacobian of the one-step
+residuals. ``n_restarts`` random starts are made and the lowest finite training cost is kept.
+``n_units=0`` gives a plain ARX model fitted by least squares.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Iterable, Sequence
+from typing import Any
+
+import numpy as np
+from scipy.optimize import least_squares
+from scipy.special import expit
+
+from baselines.lagged import (
+    Lags,
+    check_record,
+    divergence_bound,
+    free_run,
+    one_step,
+    regressors,
+    scored_slice,
+)
+from gepwb import metrics
+from gepwb.data import DataError
+from gepwb.errors import ModelError
+from gepwb.params import ParamsMixin
+
+#: Principal axes with singular value below this fraction of the largest are dropped.
+RANK_TOL = 1e-9
+
+
+def _check_int(name: str, value: Any, low: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
+        raise DataError(f"{name} must be an integer >= {low}, got {value!r}")
+    return int(value)
+
+
+def _check_simulation_input(u: np.ndarray, y_init: np.ndarray, max_lag: int) -> np.ndarray:
+    u = np.asarray(u, dtype=float).ravel()
+    if u.size <= max_lag:
+        raise DataError(f"input of {u.size} samples is too short to simulate (need > {max_lag})")
+    if not np.all(np.isfinite(u)):
+        bad = int(np.flatnonzero(~np.isfinite(u))[0])
+        raise DataError(f"input signal has non-finite values (first at sample {bad})")
+    y0 = np.asarray(y_init, dtype=float).ravel()[:max_lag]
+    if y0.size < max_lag or not np.all(np.isfinite(y0)):
+        raise DataError(f"free run needs {max_lag} finite initial outputs")
+    return u
+
+
+def principal_projection(phi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Regressor mean ``r`` and projection ``P = Q`` (standardise, rotate, drop dependent axes)."""
+    r = phi.mean(axis=0)
+    std = phi.std(axis=0)
+    std[std == 0] = 1.0
+    xs = (phi - r) / std
+    _, s, vt = np.linalg.svd(xs, full_matrices=False)
+    keep = s > RANK_TOL * s[0] if s.size and s[0] > 0 else np.zeros(s.size, dtype=bool)
+    if not np.any(keep):
+        raise DataError("all regressors are constant in the training record")
+    return r, vt[keep].T / std[:, None]
+
+
+class SigmoidNARX(ParamsMixin):
+    """Sigmoidnet NARX (Eq. 8.19) fitted by prediction-error minimisation.
+
+    Defaults are the thesis's model: na = 5, nb = 4, nk = 1 (§8.2.4.3) and 10 sigmoid units.
+    """
+
+    def __init__(
+        self,
+        *,
+        na: int = 5,
+        nb: int = 4,
+        nk: int = 1,
+        n_units: int = 10,
+        n_restarts: int = 3,
+        max_nfev: int = 200,
+        random_state: int = 0,
+    ) -> None:
+        self.na = na
+        self.nb = nb
+        self.nk = nk
+        self.n_units = n_units
+        self.n_restarts = n_restarts
+        self.max_nfev = max_nfev
+        self.random_state = random_state
+
+    # ------------------------------------------------------------------ model
+    def _unpack(self, theta: np.ndarray, p: int, q: int) -> tuple[np.ndarray, ...]:
+        n = self.n_units
+        i = 0
+        lin = theta[i:i + p]
+        i += p
+        a = theta[i:i + n]
+        i += n
+        b = theta[i:i + n * q].reshape(n, q)
+        i += n * q
+        c = theta[i:i + n]
+        i += n
+        return lin, a, b, c, theta[i]
+
+    @staticmethod
+    def _pack(lin: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray, d: float) -> np.ndarray:
+        return np.concatenate([lin, a, b.ravel(), c, [d]])
+
+    def _eval(self, z: np.ndarray, theta: np.ndarray, p: int, q: int) -> np.ndarray:
+        lin, a, b, c, d = self._unpack(theta, p, q)
+        return z @ lin + expit(z @ b.T + c) @ a + d
+
+    def _jacobian(self, z: np.ndarray, theta: np.ndarray, p: int, q: int) -> np.ndarray:
+        lin, a, b, c, _ = self._unpack(theta, p, q)
+        s = expit(z @ b.T + c)
+        g = s * (1.0 - s) * a  # d/dc_k of a_k kappa(.)
+        jb = (g[:, :, None] * z[:, None, :]).reshape(z.shape[0], -1)
+        return np.hstack([z, s, jb, g, np.ones((z.shape[0], 1))])
+
+    def _start(self, z: np.ndarray, y: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """Linear part by least squares, random units, their ``a_k`` on the residual."""
+        n, q = self.n_units, z.shape[1]
+        design = np.hstack([z, np.ones((z.shape[0], 1))])
+        coef = np.linalg.lstsq(design, y, rcond=None)[0]
+        if n == 0:
+            return self._pack(coef[:-1], np.empty(0), np.empty((0, q)), np.empty(0), coef[-1])
+        resid = y - design @ coef
+        b = rng.normal(0.0, 1.0 / math.sqrt(q), size=(n, q))
+        anchors = z[rng.integers(0, z.shape[0], size=n)]
+        c = -np.einsum("kq,kq->k", b, anchors)
+        s = expit(z @ b.T + c)
+        s_c = s - s.mean(axis=0)
+        a = np.linalg.lstsq(s_c, resid, rcond=None)[0]
+        d = coef[-1] - float(s.mean(axis=0) @ a)
+        return self._pack(coef[:-1], a, b, c, d)
+
+    # ------------------------------------------------------------------ API
+    def fit(self, u: np.ndarray, y: np.ndarray) -> SigmoidNARX:
+        """Estimate Eq. 8.19 from one training record (1-D input ``u``, output ``y``)."""
+        lags = Lags(_check_int("na", self.na, 0), _check_int("nb", self.nb, 0),
+                    _check_int("nk", self.nk, 0))
+        n_units = _check_int("n_units", self.n_units, 0)
+        _check_int("n_restarts", self.n_restarts, 1)
+        _check_int("max_nfev", self.max_nfev, 1)
+        u, y = check_record(u, y, lags)
+        phi, target = regressors(u, y, lags)
+        r, proj = principal_projection(phi)
+        z = (phi - r) @ proj
+        p = proj.shape[1]
+        n_par = p + n_units * (p + 2) + 1
+        if target.size < n_par:
+            raise DataError(
+                f"record gives {target.size} training rows but the model has {n_par} parameters"
+            )
+        t0 = time.perf_counter()
+        rng = np.random.default_rng(self.random_state)
+        best: tuple[float, np.ndarray, int, str] | None = None
+        for _ in range(self.n_restarts if n_units else 1):
+            theta0 = self._start(z, target, rng)
+            if n_units:
+                sol = least_squares(
+                    lambda th: self._eval(z, th, p, p) - target,
+                    theta0,
+                    jac=lambda th: self._jacobian(z, th, p, p),
+                    method="lm",
+                    max_nfev=self.max_nfev,
+                )
+                theta, nfev, msg = sol.x, int(sol.nfev), str(sol.message)
+            else:
+                theta, nfev, msg = theta0, 0, "linear least squares"
+            cost = float(np.sum((self._eval(z, theta, p, p) - target) ** 2))
+            if math.isfinite(cost) and (best is None or cost < best[0]):
+                best = (cost, theta, nfev, msg)
+        if best is None:
+            raise ModelError("sigmoidnet fit failed: every restart gave a non-finite cost")
+        self.lags_ = lags
+        self.max_lag_ = lags.max_lag
+        self.r_ = r
+        self.P_ = proj
+        self.Q_ = proj
+        self.theta_ = best[1]
+        self.train_mse_ = best[0] / target.size
+        self.nfev_ = best[2]
+        self.optimizer_message_ = best[3]
+        self.fit_seconds_ = time.perf_counter() - t0
+        self.bound_ = divergence_bound(y)
+        return self
+
+    def _check_fitted(self) -> None:
+        if not hasattr(self, "theta_"):
+            raise ModelError("SigmoidNARX is not fitted; call fit(u, y) first")
+
+    def _f(self, phi: np.ndarray) -> np.ndarray:
+        p = self.P_.shape[1]
+        return self._eval((np.atleast_2d(phi) - self.r_) @ self.P_, self.theta_, p, p)
+
+    def predict(self, u: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """One-step-ahead prediction from measured past outputs; first max_lag_ entries = y."""
+        self._check_fitted()
+        u, y = check_record(u, y, self.lags_)
+        return one_step(self._f, u, y, self.lags_)
+
+    def simulate(self, u: np.ndarray, y_init: np.ndarray) -> np.ndarray:
+        """Free-run simulation from ``y_init[:max_lag_]``; NaN from the sample it diverged on."""
+        self._check_fitted()
+        u = _check_simulation_input(u, y_init, self.max_lag_)
+        ys, _ = free_run(lambda row: self._f(row)[0], u, y_init, self.lags_, bound=self.bound_)
+        return ys
+
+    def parameters_dict(self) -> dict[str, Any]:
+        """Eq. 8.19's learned quantities (r, P, Q, L, b_k, a_k, c_k, d), JSON-able."""
+        self._check_fitted()
+        p = self.P_.shape[1]
+        lin, a, b, c, d = self._unpack(self.theta_, p, p)
+        return {
+            "model": "sigmoidnet NARX, Eq. 8.19",
+            "na": self.lags_.na, "nb": self.lags_.nb, "nk": self.lags_.nk,
+            "regressors": self.lags_.names(),
+            "n_units": int(self.n_units),
+            "r": self.r_.tolist(),
+            "P": self.P_.tolist(),
+            "Q": self.Q_.tolist(),
+            "L": lin.tolist(),
+            "b": b.tolist(),
+            "a": a.tolist(),
+            "c": c.tolist(),
+            "d": float(d),
+            "train_one_step_mse": float(self.train_mse_),
+            "nfev": self.nfev_,
+            "optimizer_message": self.optimizer_message_,
+        }
+
+
+# ---------------------------------------------------------------------- sweeps
+def dynamic_scores(model: Any, u: np.ndarray, y: np.ndarray) -> dict[str, Any]:
+    """One-step and free-run MSE/R of a fitted dynamic model on one record.
+
+    Scores use samples from ``max_lag_`` on. A diverged free run is flagged and its scores are
+    None (never a silent NaN).
+    """
+    u = np.asarray(u, dtype=float).ravel()
+    y = np.asarray(y, dtype=float).ravel()
+    sl = scored_slice(model.max_lag_)
+    pred = model.predict(u, y)
+    sim = model.simulate(u, y)
+    diverged = bool(np.any(~np.isfinite(sim[sl])))
+    out: dict[str, Any] = {
+        "one_step_MSE": metrics.mse(y[sl], pred[sl]),
+        "one_step_R": metrics.r(y[sl], pred[sl]),
+        "free_run_MSE": None if diverged else metrics.mse(y[sl], sim[sl]),
+        "free_run_R": None if diverged else metrics.r(y[sl], sim[sl]),
+        "free_run_diverged": diverged,
+    }
+    return out
+
+
+def score_rows(
+    model: Any,
+    records: Sequence[tuple[str, np.ndarray, np.ndarray]],
+) -> dict[str, Any]:
+    """``{split}_{one_step|free_run}_{MSE|R}`` for each (split, u, y) record."""
+    row: dict[str, Any] = {}
+    for split, u, y in records:
+        for key, value in dynamic_scores(model, u, y).items():
+            row[f"{split}_{key}"] = value
+    return row
+
+
+def _order_pair(order: int | tuple[int, int]) -> tuple[int, int]:
+    if isinstance(order, tuple):
+        return int(order[0]), int(order[1])
+    return int(order), max(int(order) - 1, 1)
+
+
+def sweep_orders(
+    u_train: np.ndarray,
+    y_train: np.ndarray,
+    u_val: np.ndarray | None = None,
+    y_val: np.ndarray | None = None,
+    *,
+    orders: Iterable[int | tuple[int, int]] = range(1, 8),
+    n_units: Iterable[int] = (10,),
+    nk: int = 1,
+    n_restarts: int = 3,
+    max_nfev: int = 200,
+    random_state: int = 0,
+) -> list[dict[str, Any]]:
+    """Order / unit-count sweep in the manner of Table 8.10.
+
+    An integer order ``m`` means na = m, nb = max(m - 1, 1), so order 5 is the thesis's
+    na = 5, nb = 4 model; pass ``(na, nb)`` tuples to choose otherwise. Each row holds the
+    orders, the unit count, the fit time and the one-step and free-run MSE/R on the training
+    record and (when given) the validation record.
+    """
+    records = [("train", u_train, y_train)]
+    if u_val is not None and y_val is not None:
+        records.append(("validation", u_val, y_val))
+    rows = []
+    for order in orders:
+        na, nb = _order_pair(order)
+        for units in n_units:
+            model = SigmoidNARX(na=na, nb=nb, nk=nk, n_units=units, n_restarts=n_restarts,
+                                max_nfev=max_nfev, random_state=random_state)
+            model.fit(u_train, y_train)
+            row: dict[str, Any] = {"na": na, "nb": nb, "nk": nk, "n_units": units,
+                                   "fit_seconds": model.fit_seconds_}
+            row.update(score_rows(model, records))
+            rows.append(row)
+    return rows

@@ -1,0 +1,124 @@
+"""C99 source of a GEP formula (``formula.c``), for embedded engine controllers.
+
+The source holds ``static inline`` protected helpers (``gepwb_pdiv``, ``gepwb_pinv``,
+``gepwb_pln``, ``gepwb_plog10``, with the semantics of :mod:`gepwb.engine.primitives`, each
+guarded so that several exported models can share a translation unit) and
+``double model(double <feature>, ...)``. Each primitive's C template comes from its record; the
+order of operations is the evaluator's, so with IEEE doubles and no floating-point contraction
+(``-std=c99`` or ``-ffp-contract=off``; never ``-ffast-math``) it gives the numbers of
+:meth:`gepwb.engine.karva.Formula.evaluate` to within the libm's last-digit rounding.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Sequence
+
+from gepwb.engine.karva import Formula
+from gepwb.engine.primitives import EPS
+from gepwb.errors import GepwbError
+from gepwb.export.python_export import link_source, render_tree, scaled_source
+from gepwb.export.sympy_export import primitives_used
+
+C_KEYWORDS = frozenset(
+    "auto break case char const continue default do double else enum extern float for goto if "
+    "inline int long register restrict return short signed sizeof static struct switch typedef "
+    "union unsigned void volatile while _Bool _Complex _Imaginary".split()
+)
+#: names the generated code itself calls; a feature cannot shadow them
+C_CALLED = frozenset(
+    "fabs pow exp log log10 sqrt sin cos tanh INFINITY NAN GEPWB_EPS "
+    "gepwb_pdiv gepwb_pinv gepwb_pln gepwb_plog10".split()
+)
+_C_IDENT = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+_TEMP = re.compile(r"^_[gt][0-9]+$")
+
+C_HELPERS = {
+    "div": "static inline double gepwb_pdiv(double a, double b)\n"
+    "{\n    return fabs(b) > GEPWB_EPS ? a / b : 1.0;\n}",
+    "inv": "static inline double gepwb_pinv(double x)\n"
+    "{\n    return fabs(x) > GEPWB_EPS ? 1.0 / x : 1.0;\n}",
+    "ln": "static inline double gepwb_pln(double x)\n"
+    "{\n    return fabs(x) > GEPWB_EPS ? log(fabs(x)) : 0.0;\n}",
+    "log10": "static inline double gepwb_plog10(double x)\n"
+    "{\n    return fabs(x) > GEPWB_EPS ? log10(fabs(x)) : 0.0;\n}",
+}
+
+
+def c_literal(x: float) -> str:
+    """A C double literal that reads back to the same double."""
+    if math.isnan(x):
+        return "NAN"
+    if math.isinf(x):
+        return "INFINITY" if x > 0 else "(-INFINITY)"
+    s = repr(float(x))
+    return f"({s})" if s.startswith("-") else s
+
+
+def check_c_names(names: Sequence[str], function_name: str = "model") -> None:
+    """Raise :class:`GepwbError` unless every name can be a C parameter of the model."""
+    if not _C_IDENT.match(function_name) or function_name in C_KEYWORDS | C_CALLED:
+        raise GepwbError(f"model name {function_name!r} is not a usable C identifier")
+    for name in names:
+        if not _C_IDENT.match(name) or name in C_KEYWORDS:
+            raise GepwbError(f"feature name {name!r} is not a C identifier")
+        if name in C_CALLED or _TEMP.match(name):
+            raise GepwbError(f"feature name {name!r} clashes with a name of the exported C code")
+    if len(set(names)) != len(names):
+        raise GepwbError("feature names are not unique")
+
+
+def to_c(formula: Formula, name: str = "model") -> str:
+    """C99 source defining ``double name(double <feature>, ...)`` for the formula."""
+    features = list(formula.feature_names)
+    check_c_names(features, name)
+    body: list[str] = []
+    counter = [0]
+
+    def bind(src: str) -> str:
+        counter[0] += 1
+        tmp = f"_t{counter[0]}"
+        body.append(f"const double {tmp} = {src};")
+        return tmp
+
+    gene_names = []
+    used_features: set[int] = set()
+
+    def variable(j: int) -> str:
+        used_features.add(j)
+        return features[j]
+
+    for i, gene in enumerate(formula.genes):
+        src = render_tree(
+            gene, template=lambda p: p.c, variable=variable, constant=c_literal, bind=bind
+        )
+        gene_names.append(f"_g{i + 1}")
+        body.append(f"const double _g{i + 1} = {src};")
+    result = scaled_source(formula, link_source(formula, gene_names), c_literal)
+
+    used = primitives_used(formula)
+    params = ", ".join(f"double {f}" for f in features) or "void"
+    lines = [
+        "/* GEP model exported by gepwb (C99).",
+        f" * {name}({', '.join(features)}): the formula of the run.",
+        " * Protected semantics (EPS = 1e-10): a / b is 1 and 1 / x is 1 where the divisor is",
+        " * within EPS of 0; ln|x| and log10|x| are 0 where |x| <= EPS; sqrt and pow act on |x|.",
+        " * Compile with -std=c99 (or -ffp-contract=off), without -ffast-math, for the numbers",
+        " * of gepwb's evaluator. Link with -lm.",
+        " */",
+        "#include <math.h>",
+        "",
+        "#ifndef GEPWB_EPS",
+        f"#define GEPWB_EPS {EPS!r}",
+        "#endif",
+    ]
+    for p in used:
+        if p.name in C_HELPERS:
+            guard = f"GEPWB_HELPER_{p.name.upper()}"
+            lines += ["", f"#ifndef {guard}", f"#define {guard}", C_HELPERS[p.name], "#endif"]
+    lines += ["", f"double {name}({params});", "", f"double {name}({params})", "{"]
+    lines += [f"    (void){features[j]};" for j in range(len(features)) if j not in used_features]
+    lines += [f"    {stmt}" for stmt in body]
+    lines += [f"    return {result};", "}"]
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,190 @@
+"""numpy-only Python source of a GEP formula (``formula.py``).
+
+The module the exporter writes needs nothing but numpy: the protected helpers (``_pdiv``,
+``_pinv``, ``_pln``, ``_plog10``, with the semantics of :mod:`gepwb.engine.primitives`) are
+defined once, and ``model(*, <features>)`` takes the features as keyword arguments (arrays or
+scalars, broadcast together) and returns a float array. The code mirrors the order of
+operations of :meth:`gepwb.engine.karva.Formula.evaluate` (genes linked left to right, then
+``intercept + slope * linked``), so it reproduces the evaluator to rounding.
+
+The tree walker :func:`render_tree` is shared with the C exporter: each primitive's source
+template comes from its record, and an argument a template uses twice (``x^2``, ``x^3`` in C)
+is first bound to a temporary, so the source never grows exponentially.
+"""
+
+from __future__ import annotations
+
+import keyword
+import math
+import re
+from collections.abc import Callable, Sequence
+
+from gepwb.engine.karva import Formula, Tree
+from gepwb.engine.primitives import EPS, PRIMITIVES, Primitive
+from gepwb.errors import GepwbError
+from gepwb.export.sympy_export import primitives_used
+
+_ATOM = re.compile(r"^(?:[A-Za-z_][A-Za-z0-9_.]*|\(?-?[0-9][0-9.eE+\-]*\)?)$")
+_TEMP = re.compile(r"^_[gt][0-9]+$")
+
+PY_HELPERS = {
+    "div": '''def _pdiv(a, b):
+    """a / b, and 1 where |b| <= EPS (protected division)."""
+    ok = np.abs(b) > EPS
+    return np.where(ok, a / np.where(ok, b, 1.0), 1.0)
+''',
+    "inv": '''def _pinv(x):
+    """1 / x, and 1 where |x| <= EPS (protected inverse)."""
+    ok = np.abs(x) > EPS
+    return np.where(ok, 1.0 / np.where(ok, x, 1.0), 1.0)
+''',
+    "ln": '''def _pln(x):
+    """ln|x|, and 0 where |x| <= EPS (protected natural logarithm)."""
+    ax = np.abs(x)
+    ok = ax > EPS
+    return np.where(ok, np.log(np.where(ok, ax, 1.0)), 0.0)
+''',
+    "log10": '''def _plog10(x):
+    """log10|x|, and 0 where |x| <= EPS (protected decimal logarithm)."""
+    ax = np.abs(x)
+    ok = ax > EPS
+    return np.where(ok, np.log10(np.where(ok, ax, 1.0)), 0.0)
+''',
+}
+
+
+def render_tree(
+    tree: Tree,
+    *,
+    template: Callable[[Primitive], str],
+    variable: Callable[[int], str],
+    constant: Callable[[float], str],
+    bind: Callable[[str], str],
+) -> str:
+    """Source of one expression tree.
+
+    ``template(prim)`` gives the primitive's source template (``{0}``, ``{1}`` for arguments);
+    ``variable(i)`` and ``constant(v)`` render leaves; ``bind(src)`` emits a statement that
+    stores ``src`` in a fresh temporary and returns its name (used for an argument that a
+    template repeats and that is not already a name or a literal).
+    """
+    kind = tree[0]
+    if kind == "x":
+        return variable(int(tree[1]))
+    if kind == "c":
+        return constant(float(tree[1]))
+    prim = PRIMITIVES[tree[1]]
+    tpl = template(prim)
+    args = []
+    for k, child in enumerate(tree[2]):
+        src = render_tree(child, template=template, variable=variable, constant=constant, bind=bind)
+        if tpl.count(f"{{{k}}}") > 1 and not _ATOM.match(src):
+            src = bind(src)
+        args.append(src)
+    return tpl.format(*args)
+
+
+def python_literal(x: float) -> str:
+    """A Python/numpy literal for a float that reads back to the same double."""
+    if math.isnan(x):
+        return "np.nan"
+    if math.isinf(x):
+        return "np.inf" if x > 0 else "(-np.inf)"
+    s = repr(float(x))
+    return f"({s})" if s.startswith("-") else s
+
+
+def check_python_names(names: Sequence[str], function_name: str = "model") -> None:
+    """Raise :class:`GepwbError` unless every name can be a keyword argument of the model."""
+    reserved = {"np", "EPS", "_pdiv", "_pinv", "_pln", "_plog10", "_out", "_shape"}
+    if not function_name.isidentifier() or keyword.iskeyword(function_name):
+        raise GepwbError(f"model name {function_name!r} is not a Python identifier")
+    for name in names:
+        if not name.isidentifier() or keyword.iskeyword(name):
+            raise GepwbError(f"feature name {name!r} is not a Python identifier")
+        if name in reserved or _TEMP.match(name):
+            raise GepwbError(f"feature name {name!r} clashes with a name of the exported code")
+    if len(set(names)) != len(names):
+        raise GepwbError("feature names are not unique")
+
+
+def link_source(formula: Formula, gene_names: Sequence[str]) -> str:
+    """``((g1 + g2) + g3)``: the genes linked left to right, as the evaluator reduces them."""
+    op = {"add": "+", "mul": "*"}.get(formula.linker)
+    if op is None:
+        raise GepwbError(f"unknown linking function {formula.linker!r}")
+    src = gene_names[0]
+    for g in gene_names[1:]:
+        src = f"({src} {op} {g})"
+    return src
+
+
+def scaled_source(formula: Formula, linked: str, literal: Callable[[float], str]) -> str:
+    """``intercept + slope * linked`` (terms that are exact no-ops left out)."""
+    slope, intercept = float(formula.slope), float(formula.intercept)
+    out = linked if slope == 1.0 else f"{literal(slope)} * {linked}"
+    return out if intercept == 0.0 else f"{literal(intercept)} + {out}"
+
+
+def to_python(formula: Formula, name: str = "model") -> str:
+    """Source of a numpy-only module defining ``name(*, <features>)`` for the formula."""
+    features = list(formula.feature_names)
+    check_python_names(features, name)
+    body: list[str] = []
+    counter = [0]
+
+    def bind(src: str) -> str:
+        counter[0] += 1
+        tmp = f"_t{counter[0]}"
+        body.append(f"{tmp} = {src}")
+        return tmp
+
+    gene_names = []
+    for i, gene in enumerate(formula.genes):
+        src = render_tree(
+            gene,
+            template=lambda p: p.py,
+            variable=lambda j: features[j],
+            constant=python_literal,
+            bind=bind,
+        )
+        gene_names.append(f"_g{i + 1}")
+        body.append(f"_g{i + 1} = {src}")
+    body.append(
+        f"_out = {scaled_source(formula, link_source(formula, gene_names), python_literal)}"
+    )
+
+    used = primitives_used(formula)
+    helpers = [PY_HELPERS[p.name] for p in used if p.name in PY_HELPERS]
+    kwargs = ", ".join(features)
+    signature = f"def {name}(*, {kwargs}):" if features else f"def {name}():"
+    lines = [
+        '"""GEP model exported by gepwb (numpy only).',
+        "",
+        f"{name}({', '.join(f'{f}=...' for f in features)}) -> numpy array; arguments are",
+        "arrays or scalars, broadcast together.",
+        '"""',
+        "",
+        "import numpy as np",
+        "",
+        f"EPS = {EPS!r}",
+        "FEATURES = (" + "".join(f"{f!r}, " for f in features).rstrip() + ")",
+        "",
+    ]
+    for h in helpers:
+        lines += ["", h]
+    lines += ["", signature, f'    """The formula; features: {", ".join(features) or "none"}."""']
+    lines += [f"    {f} = np.asarray({f}, dtype=float)" for f in features]
+    shapes = ", ".join(f"{f}.shape" for f in features)
+    lines.append(f"    _shape = np.broadcast_shapes({shapes})")
+    lines.append('    with np.errstate(all="ignore"):')
+    lines += [f"        {stmt}" for stmt in body]
+    lines.append("    return np.array(np.broadcast_to(_out, _shape), dtype=float)")
+    return "\n".join(lines) + "\n"
+
+
+def load_python_model(source: str, name: str = "model") -> Callable[..., object]:
+    """Execute :func:`to_python` source in a fresh namespace and return its model function."""
+    namespace: dict[str, object] = {"__name__": "gepwb_exported_model"}
+    exec(compile(source, "<gepwb formula.py>", "exec"), namespace)  # noqa: S102
+    return namespace[name]  # type: ignore[return-value]
