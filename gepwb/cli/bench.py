@@ -43,6 +43,22 @@ def _throughput(args: argparse.Namespace) -> int:
     return 0
 
 
+def _map(args: argparse.Namespace) -> int:
+    from gepwb.workflows.bench import map_comparison
+
+    res = map_comparison(args.data, args.target, args.features, args.seeds,
+                         generations=args.generations, population=args.population,
+                         head=args.head, genes=args.genes, functions=args.functions,
+                         n_runs=args.runs, n_jobs=args.jobs)
+    if args.json:
+        write_json(args.json, res)
+    r2 = " ".join(f"{v:.4f}" for v in res["test_r2"])
+    print(f"map: {args.target} from {','.join(args.features)}: median test R2 "
+          f"{res['median_test_r2']:.4f} (min {res['min_test_r2']:.4f}; per seed {r2}), "
+          f"{res['seconds_per_fit']:.2f} s per fit")
+    return 0
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("bench", help="benchmarks (Ferreira's symbolic regression, throughput)")
     inner = p.add_subparsers(dest="bench", metavar="BENCH", required=True)
@@ -66,3 +82,18 @@ def register(sub: argparse._SubParsersAction) -> None:
                    default=["spark_advance_deg", "throttle_pct", "speed_rpm"])
     t.add_argument("--json", default=None)
     t.set_defaults(func=_throughput)
+    m = inner.add_parser("map", help="median test R2 over seeded 80/20 splits of an engine map "
+                         "(the splits of sklearn's train_test_split, as shared/tools uses)")
+    m.add_argument("--data", required=True)
+    m.add_argument("--target", required=True)
+    m.add_argument("--features", required=True, type=lambda s: s.split(","))
+    m.add_argument("--seeds", type=positive_int, default=5)
+    m.add_argument("--generations", type=positive_int, default=1000)
+    m.add_argument("--population", type=positive_int, default=100)
+    m.add_argument("--head", type=positive_int, default=8)
+    m.add_argument("--genes", type=positive_int, default=4)
+    m.add_argument("--functions", default="+,-,*,/,sqrt,sq,exp,ln")
+    m.add_argument("--runs", type=positive_int, default=2)
+    m.add_argument("--jobs", type=positive_int, default=1)
+    m.add_argument("--json", default=None)
+    m.set_defaults(func=_map)

@@ -115,3 +115,35 @@ def throughput(rows: int = 63, population: int = 50, generations: int = 20000, j
         "seconds": seconds,
         "best_losses": [r.loss for r in results],
     }
+
+
+def sklearn_split(n_rows: int, seed: int, test_size: float = 0.2) -> tuple[np.ndarray, np.ndarray]:
+    """The split of ``sklearn.model_selection.train_test_split(test_size=0.2,
+    random_state=seed)`` (a ``RandomState(seed)`` permutation; the first ceil(0.2 n) rows are
+    the test set), so gepwb and the peers in ``shared/tools`` see the same rows."""
+    n_test = int(np.ceil(test_size * n_rows))
+    perm = np.random.RandomState(seed).permutation(n_rows)
+    return perm[n_test:], perm[:n_test]
+
+
+def map_comparison(csv: str, target: str, features: list[str], seeds: int = 5,
+                   **gep_params: Any) -> dict[str, Any]:
+    """Median test R^2 of GEPRegressor over ``seeds`` 80/20 splits of an engine map."""
+    from gepwb import GEPRegressor, metrics
+    from gepwb.data import read_csv
+
+    ds = read_csv(csv, require=[target, *features])
+    X, y = ds.matrix(features), ds.column(target)
+    r2s, secs, formulas = [], [], []
+    for seed in range(seeds):
+        tr, te = sklearn_split(len(y), seed)
+        t0 = time.perf_counter()
+        model = GEPRegressor(random_state=seed, **gep_params).fit(X[tr], y[tr],
+                                                                   feature_names=features)
+        secs.append(time.perf_counter() - t0)
+        r2s.append(metrics.r2(y[te], model.predict(X[te])))
+        formulas.append(str(model.sympy(exact=False)))
+    return {"data": csv, "target": target, "features": features, "seeds": seeds,
+            "parameters": gep_params, "test_r2": r2s, "median_test_r2": float(np.median(r2s)),
+            "min_test_r2": float(np.min(r2s)), "seconds_per_fit": float(np.mean(secs)),
+            "formulas": formulas}
