@@ -21,6 +21,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "gepwb.cli.simulate",
     "gepwb.cli.rig",
     "gepwb.cli.baseline",
+    "gepwb.cli.compare",
 )
 
 

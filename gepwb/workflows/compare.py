@@ -1,0 +1,139 @@
+"""Side-by-side comparisons: GEP against the baselines, beside the thesis's published numbers.
+
+- :func:`compare_steady`: GEP and the ANN on one steady-state table with the same random split
+  (the thesis's 63/18 by default), scored by :mod:`gepwb.metrics`, next to Tables 8.2 and 8.5.
+- :func:`compare_dynamic`: the five dynamic baselines on a training and a validation record,
+  each scored twice, one-step-ahead and in free-run simulation (never mixed up).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from gepwb import metrics
+from gepwb.data import read_csv, split_indices
+
+#: Tables 8.2 and 8.5 (test set): R, MSE and MAPE as printed (None where not printed)
+PUBLISHED_STEADY = {
+    ("ANN", "torque_nm"): {"R": 0.99505, "MSE": None, "MAPE": 1.74},
+    ("ANN", "bsfc_g_per_kwh"): {"R": 0.98331, "MSE": None, "MAPE": 2.7588},
+    ("GEP", "torque_nm"): {"R": 0.9869, "MSE": 4.1878, "MAPE": None},
+    ("GEP", "bsfc_g_per_kwh"): {"R": 0.9855, "MSE": 167.985, "MAPE": None},
+}
+
+#: Table 8.13 (validation): test R and MAPE of the neural NARX models
+PUBLISHED_DYNAMIC = {"ffnn": (0.97317, 2.2111), "rbf": (0.97727, 2.4624),
+                     "elman": (0.97812, 1.9483)}
+
+STEADY_FEATURES = ("spark_advance_deg", "throttle_pct", "speed_rpm")
+
+
+def compare_steady(csv: str, targets: Sequence[str] = ("torque_nm", "bsfc_g_per_kwh"),
+                   features: Sequence[str] = STEADY_FEATURES, test_size: int = 18,
+                   seed: int = 0, generations: int = 2000, n_runs: int = 4,
+                   n_jobs: int = 1) -> list[dict[str, Any]]:
+    """One row per (model, target): train/test R, MSE, MAPE, fit seconds, published figures."""
+    from baselines.ann import SteadyANN
+    from gepwb import GEPRegressor
+
+    ds = read_csv(csv, require=[*targets, *features])
+    X = ds.matrix(list(features))
+    tr, te = split_indices(ds.n_rows, test_size=test_size, seed=seed)
+    rows = []
+    for target in targets:
+        y = ds.column(target)
+        models = {
+            "GEP": GEPRegressor(generations=generations, n_runs=n_runs, n_jobs=n_jobs,
+                                functions="+,-,*,/,sqrt,exp,ln,sq", random_state=seed),
+            "ANN": SteadyANN(hidden=15 if "bsfc" in target else 13, random_state=seed),
+        }
+        for name, model in models.items():
+            t0 = time.perf_counter()
+            if name == "GEP":
+                model.fit(X[tr], y[tr], feature_names=list(features))
+            else:
+                model.fit(X[tr], y[tr])
+            secs = time.perf_counter() - t0
+            pred = model.predict(X)
+            row: dict[str, Any] = {"model": name, "target": target, "fit_seconds": secs}
+            for split, idx in (("train", tr), ("test", te)):
+                s = metrics.scores(y[idx], pred[idx])
+                row.update({f"{split}_{k}": s[k] for k in ("R", "MSE", "MAPE")})
+            pub = PUBLISHED_STEADY.get((name, target), {})
+            row.update({f"thesis_test_{k}": v for k, v in pub.items()})
+            rows.append(row)
+    return rows
+
+
+def default_dynamic_models(seed: int = 0) -> dict[str, Any]:
+    """The five baselines with the thesis's structures (Hammerstein at order 1 when the
+    input has two levels: a higher polynomial order is then unidentifiable)."""
+    from baselines.elman import ElmanNARX
+    from baselines.ffnn import FFNNNARX
+    from baselines.hammerstein import HammersteinModel
+    from baselines.narx_sigmoid import SigmoidNARX
+    from baselines.rbf import RBFNARX
+
+    return {
+        "hammerstein": HammersteinModel(order=2, na=4, nb=3, random_state=seed),
+        "narx": SigmoidNARX(na=5, nb=4, nk=1, random_state=seed),
+        "ffnn": FFNNNARX(na=4, nb=4, hidden=10, random_state=seed),
+        "rbf": RBFNARX(na=4, nb=4, max_centres=10, random_state=seed),
+        "elman": ElmanNARX(na=4, nb=4, hidden=10, random_state=seed),
+    }
+
+
+def compare_dynamic(train_csv: str, validation_csv: str, input_col: str = "throttle_pct",
+                    output_col: str = "torque_nm", seed: int = 0,
+                    models: dict[str, Any] | None = None) -> list[dict[str, Any]]:
+    """One row per model: one-step and free-run R / MSE / MAPE on train and validation."""
+    from gepwb.workflows.dynamic_run import evaluate
+    from rig.signals import n_levels
+
+    tr = read_csv(train_csv, require=[input_col, output_col])
+    va = read_csv(validation_csv, require=[input_col, output_col])
+    u, y = tr.column(input_col), tr.column(output_col)
+    uv, yv = va.column(input_col), va.column(output_col)
+    models = models or default_dynamic_models(seed)
+    if "hammerstein" in models and n_levels(u) <= models["hammerstein"].order:
+        models["hammerstein"].set_params(order=1)
+    rows = []
+    for name, model in models.items():
+        t0 = time.perf_counter()
+        model.fit(u, y)
+        secs = time.perf_counter() - t0
+        row: dict[str, Any] = {"model": name, "fit_seconds": secs}
+        if name == "hammerstein":
+            row["order"] = model.order
+            row["stable"] = bool(model.stable_)
+        for split, (uu, yy) in (("train", (u, y)), ("validation", (uv, yv))):
+            res = evaluate(model, uu, yy, split)
+            for mode in ("one_step", "free_run"):
+                block = res["scores"][mode]
+                for k in ("R", "MSE", "MAPE"):
+                    row[f"{split}_{mode}_{k}"] = block.get(k)
+                if mode == "free_run":
+                    row[f"{split}_free_run_diverged"] = block.get("diverged", False)
+        if name in PUBLISHED_DYNAMIC:
+            row["thesis_test_R"], row["thesis_test_MAPE"] = PUBLISHED_DYNAMIC[name]
+        rows.append(row)
+    return rows
+
+
+def format_table(rows: list[dict[str, Any]], columns: Sequence[str]) -> str:
+    """A plain-text table of ``columns`` (floats to 5 significant digits)."""
+    def cell(v: Any) -> str:
+        if v is None:
+            return "-"
+        if isinstance(v, (float, np.floating)):
+            return f"{v:.5g}"
+        return str(v)
+
+    table = [list(columns)] + [[cell(r.get(c)) for c in columns] for r in rows]
+    widths = [max(len(row[i]) for row in table) for i in range(len(columns))]
+    return "\n".join("  ".join(c.rjust(w) for c, w in zip(row, widths, strict=True))
+                     for row in table)

@@ -1,0 +1,23 @@
+"""The side-by-side comparison of GEP and the ANN on the rig's steady-state table."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from gepwb.workflows.compare import PUBLISHED_STEADY, compare_steady, format_table
+
+DATA = Path(__file__).resolve().parents[1] / "datasets" / "steady_state_81.csv"
+
+
+def test_compare_steady_scores_both_models_on_the_same_split():
+    rows = compare_steady(str(DATA), targets=["torque_nm"], generations=30, n_runs=1)
+    assert [r["model"] for r in rows] == ["GEP", "ANN"]
+    ann = rows[1]
+    # the thesis's ANN reached test R 0.99505 on the real engine (Table 8.2); on the rig's
+    # smoother data the same network must do at least as well as the issue's 0.99
+    assert ann["test_R"] >= 0.99
+    assert rows[0]["thesis_test_R"] == PUBLISHED_STEADY[("GEP", "torque_nm")]["R"]
+    assert 0.0 < rows[0]["test_R"] <= 1.0
+    text = format_table(rows, ["model", "target", "test_R"])
+    assert text.splitlines()[0].split() == ["model", "target", "test_R"]
+    assert len(text.splitlines()) == 3
