@@ -35,7 +35,7 @@ from deap import base, creator, tools
 from gepwb import metrics
 from gepwb.engine import operators as ops
 from gepwb.engine.evaluate import population_outputs, resolve_backend
-from gepwb.engine.fitness import FitnessSpec, score_population
+from gepwb.engine.fitness import KIND_CODES, FitnessSpec, score_population
 from gepwb.engine.genome import GenomeSpec
 from gepwb.engine.selection import make_selector
 from gepwb.errors import GepwbError
@@ -212,9 +212,18 @@ def run_gep(
 
     compiled = resolve_backend(config.backend) == "numba"
 
+    fz = config.fitness
+    XT, y = np.ascontiguousarray(data.XT, dtype=float), np.ascontiguousarray(data.y, dtype=float)
+
     def evaluate(g: np.ndarray, c: np.ndarray) -> tuple[np.ndarray, ...]:
-        out = population_outputs(spec, g, c, data.XT, config.linker, config.backend)
-        return score_population(config.fitness, out, data.y, compiled)
+        if compiled:  # the whole pipeline in one call (see kernel_numba)
+            from gepwb.engine import kernel_numba
+
+            return kernel_numba.evaluate_and_score(
+                spec, g, c, XT, y, config.linker, KIND_CODES[fz.name], fz.linear_scaling,
+                float(fz.selection_range), float(fz.precision))
+        out = population_outputs(spec, g, c, XT, config.linker, config.backend)
+        return score_population(fz, out, y)
 
     # DEAP statistics over the population's fitness array (one compile per generation)
     stats = tools.Statistics(key=np.asarray)
@@ -274,25 +283,22 @@ def run_gep(
         if gen >= config.generations or reached:
             break
         # ---- breed the next generation
-        chosen = tb.select(fit, P - 1, rng)
-        og, oc = genes[chosen], consts[chosen]
-        ofit, oloss, oa, ob = fit[chosen], loss[chosen], ia[chosen], ib[chosen]
+        # slot 0: the best, cloned unchanged; slots 1..P-1: the selected, to be varied
+        chosen = np.empty(P, dtype=np.int64)
+        chosen[0] = best
+        chosen[1:] = tb.select(fit, P - 1, rng)
+        genes, consts = genes[chosen], consts[chosen]
+        fit, loss, ia, ib = fit[chosen], loss[chosen], ia[chosen], ib[chosen]
+        og, oc = genes[1:], consts[1:]  # views: the operators work in place
         changed = np.zeros(P - 1, dtype=bool)
         stream.ensure(stream_size, 16 * stream_size)
         for name in VARIATION_ORDER:
             getattr(tb, name)(og, oc, stream, changed)
-        idx = np.flatnonzero(changed)
+        idx = np.flatnonzero(changed) + 1
         if idx.size:
-            f2, l2, a2, b2 = evaluate(og[idx], oc[idx])
-            ofit[idx], oloss[idx], oa[idx], ob[idx] = f2, l2, a2, b2
+            fit[idx], loss[idx], ia[idx], ib[idx] = evaluate(genes[idx], consts[idx])
         nevals_gen = int(idx.size)
         n_evals += nevals_gen
-        genes = np.concatenate([genes[best : best + 1], og])
-        consts = np.concatenate([consts[best : best + 1], oc])
-        fit = np.concatenate([fit[best : best + 1], ofit])
-        loss = np.concatenate([loss[best : best + 1], oloss])
-        ia = np.concatenate([ia[best : best + 1], oa])
-        ib = np.concatenate([ib[best : best + 1], ob])
         gen += 1
         if ckpt and (gen % max(config.checkpoint_every, 1) == 0 or gen == config.generations):
             _save_checkpoint(ckpt, {

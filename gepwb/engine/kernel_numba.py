@@ -321,3 +321,49 @@ def link(gene_out: np.ndarray, index: np.ndarray, linker: str) -> np.ndarray:
     out = np.empty((index.shape[0], gene_out.shape[1]))
     _link(gene_out, np.ascontiguousarray(index, dtype=np.int64), linker == "mul", out)
     return out
+
+
+@njit(cache=True)
+def _evaluate_and_score(genes, consts, XT, y, arity, opcode, n_func, n_feat, const_sym,
+                        coding_len, dc_len, mul, kind, linear, M, precision,
+                        fit, loss, a_out, b_out):
+    """keys -> de-duplication -> distinct genes evaluated once -> linking -> scoring."""
+    P, G, L = genes.shape
+    flat = genes.reshape(P * G, L)
+    cflat = consts.reshape(P * G, consts.shape[2])
+    n = P * G
+    sym = np.empty((n, coding_len), dtype=np.int64)
+    cv = np.empty((n, dc_len))
+    _keys(flat, cflat, arity, const_sym, coding_len, dc_len, sym, cv)
+    keys = np.empty((n, coding_len + dc_len), dtype=np.int64)
+    keys[:, :coding_len] = sym
+    if dc_len:
+        keys[:, coding_len:] = cv.view(np.int64)
+    first = np.empty(n, dtype=np.int64)
+    inverse = np.empty(n, dtype=np.int64)
+    count = _dedupe(keys, first, inverse)
+    ug = np.empty((count, L), dtype=np.int64)
+    uc = np.empty((count, cflat.shape[1]))
+    for k in range(count):
+        ug[k] = flat[first[k]]
+        uc[k] = cflat[first[k]]
+    gene_out = np.empty((count, XT.shape[1]))
+    _eval(ug, uc, XT, arity, opcode, n_func, n_feat, const_sym, coding_len, gene_out)
+    out = np.empty((P, XT.shape[1]))
+    _link(gene_out, inverse.reshape(P, G), mul, out)
+    _score(out, y, kind, linear, M, precision, fit, loss, a_out, b_out)
+
+
+def evaluate_and_score(spec: GenomeSpec, genes: np.ndarray, consts: np.ndarray,
+                       XT: np.ndarray, y: np.ndarray, linker: str, kind: int, linear: bool,
+                       M: float, precision: float) -> tuple[np.ndarray, ...]:
+    """(fitness, loss, intercept, slope) of chromosomes (P, G, L) in one compiled call."""
+    P = genes.shape[0]
+    fit, loss, a, b = np.empty(P), np.empty(P), np.empty(P), np.empty(P)
+    c = consts if consts.shape[2] else np.zeros(genes.shape[:2] + (1,))
+    _evaluate_and_score(np.ascontiguousarray(genes, dtype=np.int64),
+                        np.ascontiguousarray(c, dtype=np.float64), XT, y, spec.arity_table(),
+                        spec.op_codes(), spec.n_functions, spec.n_features, spec.const_symbol,
+                        spec.coding_length, spec.dc, linker == "mul", kind, linear, M,
+                        precision, fit, loss, a, b)
+    return fit, loss, a, b
