@@ -173,3 +173,17 @@ def test_dask_backend_gives_the_same_result():
                       dashboard_address=None) as cluster, Client(cluster):
         remote = GEPRegressor(n_jobs=2, backend="dask", **kw).fit(X, y)
     assert remote.runs_ == local.runs_
+
+
+def test_numpy_and_numba_backends_evolve_the_same_run():
+    from gepwb.engine.evaluate import HAVE_NUMBA
+
+    if not HAVE_NUMBA:
+        pytest.skip("numba not installed")
+    X, y = _problem()
+    kw = dict(generations=25, population=20, random_state=8, functions="+,-,*,/")
+    a = GEPRegressor(eval_backend="numpy", **kw).fit(X, y)
+    b = GEPRegressor(eval_backend="numba", **kw).fit(X, y)
+    assert a.best_ == b.best_
+    assert [h["train_loss"] for h in a.history_] == pytest.approx(
+        [h["train_loss"] for h in b.history_], rel=1e-12)
