@@ -16,6 +16,7 @@ from gepwb.errors import GepwbError
 
 COMMAND_MODULES: tuple[str, ...] = (
     "gepwb.cli.evolve",
+    "gepwb.cli.evolve_narx",
     "gepwb.cli.export",
     "gepwb.cli.bench",
     "gepwb.cli.simulate",

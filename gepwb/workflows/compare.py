@@ -71,12 +71,14 @@ def compare_steady(csv: str, targets: Sequence[str] = ("torque_nm", "bsfc_g_per_
 
 def default_dynamic_models(seed: int = 0) -> dict[str, Any]:
     """The five baselines with the thesis's structures (Hammerstein at order 1 when the
-    input has two levels: a higher polynomial order is then unidentifiable)."""
+    input has two levels: a higher polynomial order is then unidentifiable), and GEP in NARX
+    form."""
     from baselines.elman import ElmanNARX
     from baselines.ffnn import FFNNNARX
     from baselines.hammerstein import HammersteinModel
     from baselines.narx_sigmoid import SigmoidNARX
     from baselines.rbf import RBFNARX
+    from gepwb.engine.narx import GEPNARX
 
     return {
         "hammerstein": HammersteinModel(order=2, na=4, nb=3, random_state=seed),
@@ -84,6 +86,7 @@ def default_dynamic_models(seed: int = 0) -> dict[str, Any]:
         "ffnn": FFNNNARX(na=4, nb=4, hidden=10, random_state=seed),
         "rbf": RBFNARX(na=4, nb=4, max_centres=10, random_state=seed),
         "elman": ElmanNARX(na=4, nb=4, hidden=10, random_state=seed),
+        "gep": GEPNARX(na=3, nb=3, nk=1, generations=1000, random_state=seed),
     }
 
 
