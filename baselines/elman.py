@@ -34,15 +34,8 @@ from typing import Any
 import numpy as np
 import torch
 
-from baselines.ffnn import (
-    THESIS_HIDDEN,
-    THESIS_ORDERS,
-    Standardiser,
-    check_hyper,
-    finite_input,
-    nguyen_widrow,
-    sweep_rows,
-)
+from baselines.common import FittedMixin, check_int, finite_input, sweep_rows
+from baselines.ffnn import THESIS_HIDDEN, THESIS_ORDERS, Standardiser, nguyen_widrow
 from baselines.lagged import Lags, check_record, divergence_bound, free_run, regressors
 from gepwb.data import DataError
 from gepwb.errors import GepwbError, ModelError
@@ -129,8 +122,10 @@ def _train_once(
     return (final if finite else math.nan), weights
 
 
-class ElmanNARX(ParamsMixin):
+class ElmanNARX(FittedMixin, ParamsMixin):
     """Elman network on NARX regressors; defaults are the thesis's 8-10-1 (Table 8.12)."""
+
+    _fitted_attribute = "weights_"
 
     def __init__(
         self,
@@ -159,9 +154,9 @@ class ElmanNARX(ParamsMixin):
 
     # -- fitting ---------------------------------------------------------------------------
     def fit(self, u: np.ndarray, y: np.ndarray) -> ElmanNARX:
-        hidden = check_hyper("hidden", self.hidden)
-        epochs = check_hyper("epochs", self.epochs)
-        n_restarts = check_hyper("n_restarts", self.n_restarts)
+        hidden = check_int("hidden", self.hidden)
+        epochs = check_int("epochs", self.epochs)
+        n_restarts = check_int("n_restarts", self.n_restarts)
         if self.optimizer not in OPTIMIZERS:
             raise GepwbError(f"optimizer must be one of {', '.join(OPTIMIZERS)}, "
                              f"got {self.optimizer!r}")
@@ -210,10 +205,6 @@ class ElmanNARX(ParamsMixin):
         return self
 
     # -- prediction ------------------------------------------------------------------------
-    def _check_fitted(self) -> None:
-        if not hasattr(self, "weights_"):
-            raise ModelError(f"{type(self).__name__} is not fitted; call fit(u, y) first")
-
     def _warmup(self) -> int:
         return CONTEXT_WARMUP if self.context_init == "steady" else 0
 

@@ -12,29 +12,22 @@ first-layer weights). Weights start from a Nguyen-Widrow draw; several restarts 
 the lowest *finite* training error.
 
 Also here, shared with :mod:`baselines.elman`: the :class:`Standardiser`, the Nguyen-Widrow
-initialisation, dynamic scoring and the order / hidden-size sweep of Tables 8.11-8.12.
+initialisation and the order / hidden-size sweep of Tables 8.11-8.12 (its scoring and row
+building live in :mod:`baselines.common`).
 """
 
 from __future__ import annotations
 
-import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from scipy.optimize import least_squares
 
-from baselines.lagged import (
-    Lags,
-    check_record,
-    divergence_bound,
-    free_run,
-    one_step,
-    regressors,
-    scored_slice,
-)
-from gepwb import metrics
+from baselines.common import RegressorMapNARX, check_int, finite_input, sweep_rows
+from baselines.common import dynamic_scores as dynamic_scores  # re-export (tests, elman)
+from baselines.lagged import Lags, check_record, divergence_bound, free_run, regressors
 from gepwb.data import DataError
 from gepwb.errors import GepwbError, ModelError
 from gepwb.params import ParamsMixin
@@ -79,11 +72,8 @@ def nguyen_widrow(
     return w / input_halfwidth, b
 
 
-def check_hyper(name: str, value: Any, minimum: int = 1) -> int:
-    """An integer hyper-parameter at least ``minimum``, else a one-line GepwbError."""
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
-        raise GepwbError(f"{name} must be an integer >= {minimum}, got {value!r}")
-    return int(value)
+#: Former name of :func:`baselines.common.check_int` (one-line GepwbError by default).
+check_hyper = check_int
 
 
 def forward(theta: np.ndarray, x: np.ndarray, hidden: int) -> tuple[np.ndarray, np.ndarray]:
@@ -116,7 +106,7 @@ def jacobian(theta: np.ndarray, x: np.ndarray, hidden: int) -> np.ndarray:
     return np.hstack([dw1, d, a, np.ones((x.shape[0], 1))])
 
 
-class FFNNNARX(ParamsMixin):
+class FFNNNARX(RegressorMapNARX, ParamsMixin):
     """NARX ``y(t) = f(y(t-1..na), u(t-nk..t-nk-nb+1))`` with a tansig-linear network.
 
     Defaults are the thesis's 8-10-1 model (``na = nb = 4``, ten hidden units, §8.2.5.2.1).
@@ -124,6 +114,8 @@ class FFNNNARX(ParamsMixin):
     PRBS record the training error is flat after ~100 and 3 x 2000 evaluations took over a
     minute on this 2-core machine).
     """
+
+    _fitted_attribute = "theta_"
 
     def __init__(
         self,
@@ -146,9 +138,9 @@ class FFNNNARX(ParamsMixin):
 
     # -- fitting ---------------------------------------------------------------------------
     def fit(self, u: np.ndarray, y: np.ndarray) -> FFNNNARX:
-        hidden = check_hyper("hidden", self.hidden)
-        n_restarts = check_hyper("n_restarts", self.n_restarts)
-        max_nfev = check_hyper("max_nfev", self.max_nfev)
+        hidden = check_int("hidden", self.hidden)
+        n_restarts = check_int("n_restarts", self.n_restarts)
+        max_nfev = check_int("max_nfev", self.max_nfev)
         lags = Lags(int(self.na), int(self.nb), int(self.nk))
         u, y = check_record(u, y, lags)
         phi, target = regressors(u, y, lags)
@@ -192,20 +184,10 @@ class FFNNNARX(ParamsMixin):
         self.bound_ = divergence_bound(y)
         return self
 
-    # -- prediction ------------------------------------------------------------------------
-    def _check_fitted(self) -> None:
-        if not hasattr(self, "theta_"):
-            raise ModelError(f"{type(self).__name__} is not fitted; call fit(u, y) first")
-
+    # -- prediction (predict: RegressorMapNARX) -------------------------------------------
     def _f(self, phi: np.ndarray) -> np.ndarray:
         out, _ = forward(self.theta_, self.x_scaler_.transform(phi), int(self.hidden))
         return self.y_scaler_.inverse(out[:, None]).ravel()
-
-    def predict(self, u: np.ndarray, y: np.ndarray) -> np.ndarray:
-        """One-step-ahead prediction from measured past outputs (series-parallel)."""
-        self._check_fitted()
-        u, y = check_record(u, y, self.lags_)
-        return one_step(self._f, u, y, self.lags_)
 
     def simulate(self, u: np.ndarray, y_init: np.ndarray) -> np.ndarray:
         """Free-run simulation from ``y_init[:max_lag_]``; NaN from a divergence on.
@@ -270,61 +252,6 @@ class FFNNNARX(ParamsMixin):
         if model.theta_.size != model.hidden * (model.lags_.n_regressors + 2) + 1:
             raise GepwbError("bad FFNN parameters: weight shapes do not match na, nb, hidden")
         return model
-
-
-def finite_input(u: np.ndarray, lags: Lags) -> np.ndarray:
-    """A finite 1-D input long enough for the lags, else a one-line DataError."""
-    u = np.asarray(u, dtype=float).ravel()
-    if u.size <= lags.max_lag:
-        raise DataError(f"input of {u.size} samples is too short for max lag {lags.max_lag}")
-    if not np.all(np.isfinite(u)):
-        raise DataError(f"input signal has non-finite values (first at sample "
-                        f"{int(np.flatnonzero(~np.isfinite(u))[0])})")
-    return u
-
-
-# -- scoring and sweeps (Tables 8.11-8.13) ----------------------------------------------------
-def dynamic_scores(model: Any, u: np.ndarray, y: np.ndarray) -> dict[str, dict[str, float]]:
-    """``{"one_step": scores, "free_run": scores}`` on one record, from sample max_lag_ on.
-
-    A diverged free run scores NaN (never a number) and carries ``"diverged": True``.
-    """
-    u = np.asarray(u, dtype=float).ravel()
-    y = np.asarray(y, dtype=float).ravel()
-    s = scored_slice(model.max_lag_)
-    one = model.predict(u, y)
-    sim = model.simulate(u, y[: model.max_lag_])
-    free = metrics.scores(y[s], sim[s])
-    free["diverged"] = bool(np.any(~np.isfinite(sim[s])))
-    return {"one_step": metrics.scores(y[s], one[s]), "free_run": free}
-
-
-def sweep_rows(
-    make_model: Callable[[int, int, int], Any],
-    train: tuple[np.ndarray, np.ndarray],
-    validation: tuple[np.ndarray, np.ndarray] | None,
-    *,
-    orders: Iterable[tuple[int, int]],
-    hidden: Sequence[int],
-) -> list[dict[str, Any]]:
-    """Fit ``make_model(na, nb, hidden)`` over a grid; one flat row of scores per model."""
-    rows = []
-    for na, nb in orders:
-        for h in hidden:
-            t0 = time.perf_counter()
-            model = make_model(int(na), int(nb), int(h)).fit(*train)
-            row: dict[str, Any] = {"na": int(na), "nb": int(nb), "hidden": int(h),
-                                   "fit_seconds": time.perf_counter() - t0}
-            for split, rec in (("train", train), ("validation", validation)):
-                if rec is None:
-                    continue
-                for mode, sc in dynamic_scores(model, *rec).items():
-                    for key in ("R", "MSE", "MAPE"):
-                        row[f"{split}_{mode}_{key}"] = sc[key]
-                    if mode == "free_run":
-                        row[f"{split}_free_run_diverged"] = sc["diverged"]
-            rows.append(row)
-    return rows
 
 
 #: The grid of Tables 8.11 and 8.12: nu = ny in {2, 3, 4}, hidden units 7-10.

@@ -28,11 +28,13 @@ returns NaN from the sample where it diverged (baselines.lagged.free_run).
 from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
+from functools import partial
 from typing import Any
 
 import numpy as np
 import scipy.linalg
 
+from baselines.common import FittedMixin, check_int, mse_r_scores, score_rows, split_records
 from baselines.lagged import (
     Lags,
     check_record,
@@ -42,7 +44,6 @@ from baselines.lagged import (
     regressors,
 )
 from gepwb.errors import ModelError
-from gepwb.metrics import mse, r
 from gepwb.params import ParamsMixin
 
 #: Table 8.6 of the thesis (n = 2, na = 4, nb = 3 with b_0..b_3).
@@ -58,12 +59,6 @@ def count_levels(u: np.ndarray, rel_tol: float = 1e-9) -> int:
     u = np.sort(np.asarray(u, dtype=float).ravel())
     scale = max(float(np.max(np.abs(u))), 1e-300)
     return int(1 + np.count_nonzero(np.diff(u) > rel_tol * scale))
-
-
-def _check_int(name: str, value: Any, minimum: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
-        raise ModelError(f"{name} must be an integer >= {minimum}, got {value!r}")
-    return int(value)
 
 
 def rls(phi: np.ndarray, y: np.ndarray, *, forgetting: float, p0: float) -> tuple[np.ndarray,
@@ -88,8 +83,10 @@ def rls(phi: np.ndarray, y: np.ndarray, *, forgetting: float, p0: float) -> tupl
     return theta, y_prior
 
 
-class HammersteinModel(ParamsMixin):
+class HammersteinModel(FittedMixin, ParamsMixin):
     """Polynomial-ARX Hammerstein model identified by two-step RLS (Eqs. 8.7-8.15, step iv)."""
+
+    _fitted_attribute = "a_"
 
     def __init__(
         self,
@@ -116,10 +113,10 @@ class HammersteinModel(ParamsMixin):
 
     # ------------------------------------------------------------------ set-up
     def _lags(self) -> Lags:
-        _check_int("order", self.order, 1)
-        _check_int("na", self.na, 0)
-        _check_int("nb", self.nb, 1)
-        _check_int("nk", self.nk, 0)
+        check_int("order", self.order, 1, error=ModelError)
+        check_int("na", self.na, 0, error=ModelError)
+        check_int("nb", self.nb, 1, error=ModelError)
+        check_int("nk", self.nk, 0, error=ModelError)
         return Lags(int(self.na), int(self.nb), int(self.nk))
 
     def _design(self, u: np.ndarray, y: np.ndarray, scale: float) -> tuple[np.ndarray, np.ndarray]:
@@ -214,10 +211,6 @@ class HammersteinModel(ParamsMixin):
         self.stable_ = bool(np.all(np.abs(self.roots_) < 1.0))
 
     # ------------------------------------------------------------------ use
-    def _check_fitted(self) -> None:
-        if not hasattr(self, "a_"):
-            raise ModelError("HammersteinModel is not fitted; call fit(u, y) first")
-
     def nonlinearity(self, u: np.ndarray) -> np.ndarray:
         """x = sum_j gamma_j u^j (Eq. 8.8, gamma_1 = 1)."""
         self._check_fitted()
@@ -322,16 +315,14 @@ def from_published_table_8_6(sign: str = "thesis", *, bound: float | None = None
                                             nk=0, bound=bound, **params)
 
 
-def _score_row(model: HammersteinModel, u: np.ndarray, y: np.ndarray, split: str) -> dict:
-    m = model.max_lag_
-    y1 = model.predict(u, y)
-    ys = model.simulate(u, y, allow_unstable=True)
-    diverged = bool(np.any(~np.isfinite(ys[m:])))
-    row = {f"{split}_one_step_MSE": mse(y[m:], y1[m:]), f"{split}_one_step_R": r(y[m:], y1[m:]),
-           f"{split}_free_run_diverged": diverged,
-           f"{split}_free_run_MSE": None if diverged else mse(y[m:], ys[m:]),
-           f"{split}_free_run_R": None if diverged else r(y[m:], ys[m:])}
-    return row
+#: Column order of a Hammerstein sweep row's scores (per split), as sweep.csv has always had.
+_SCORE_KEYS = ("one_step_MSE", "one_step_R", "free_run_diverged", "free_run_MSE", "free_run_R")
+
+
+def _scores(model: HammersteinModel, u: np.ndarray, y: np.ndarray) -> dict[str, Any]:
+    """mse_r_scores with the free run allowed to diverge (unstable orders are flagged)."""
+    sc = mse_r_scores(model, u, y, simulate=partial(model.simulate, allow_unstable=True))
+    return {key: sc[key] for key in _SCORE_KEYS}
 
 
 def order_sweep(
@@ -347,6 +338,7 @@ def order_sweep(
     if vary not in ("linear", "poly"):
         raise ModelError(f"vary must be 'linear' or 'poly', got {vary!r}")
     orders = list(orders) if orders is not None else list(range(1, 8 if vary == "linear" else 5))
+    records = split_records(u, y, u_val, y_val)
     rows = []
     for m in orders:
         p = dict(params)
@@ -363,10 +355,7 @@ def order_sweep(
         row.update({"status": "ok", "message": "", "stable": model.stable_,
                     "max_abs_root": float(np.max(np.abs(model.roots_), initial=0.0))})
         row.update({f"gamma_{j + 1}": g for j, g in enumerate(model.gamma_)})
-        row.update(_score_row(model, np.asarray(u, float), np.asarray(y, float), "train"))
-        if u_val is not None and y_val is not None:
-            row.update(_score_row(model, np.asarray(u_val, float), np.asarray(y_val, float),
-                                  "validation"))
+        row.update(score_rows(model, records, scorer=_scores))
         rows.append(row)
     return rows
 

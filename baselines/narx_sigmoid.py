@@ -29,48 +29,27 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable
 from typing import Any
 
 import numpy as np
 from scipy.optimize import least_squares
 from scipy.special import expit
 
-from baselines.lagged import (
-    Lags,
-    check_record,
-    divergence_bound,
-    free_run,
-    one_step,
-    regressors,
-    scored_slice,
+from baselines.common import (
+    RegressorMapNARX,
+    check_int,
+    mse_r_scores,
+    score_rows,
+    split_records,
 )
-from gepwb import metrics
+from baselines.lagged import Lags, check_record, divergence_bound, regressors
 from gepwb.data import DataError
 from gepwb.errors import ModelError
 from gepwb.params import ParamsMixin
 
 #: Principal axes with singular value below this fraction of the largest are dropped.
 RANK_TOL = 1e-9
-
-
-def _check_int(name: str, value: Any, low: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
-        raise DataError(f"{name} must be an integer >= {low}, got {value!r}")
-    return int(value)
-
-
-def _check_simulation_input(u: np.ndarray, y_init: np.ndarray, max_lag: int) -> np.ndarray:
-    u = np.asarray(u, dtype=float).ravel()
-    if u.size <= max_lag:
-        raise DataError(f"input of {u.size} samples is too short to simulate (need > {max_lag})")
-    if not np.all(np.isfinite(u)):
-        bad = int(np.flatnonzero(~np.isfinite(u))[0])
-        raise DataError(f"input signal has non-finite values (first at sample {bad})")
-    y0 = np.asarray(y_init, dtype=float).ravel()[:max_lag]
-    if y0.size < max_lag or not np.all(np.isfinite(y0)):
-        raise DataError(f"free run needs {max_lag} finite initial outputs")
-    return u
 
 
 def principal_projection(phi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -86,11 +65,14 @@ def principal_projection(phi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return r, vt[keep].T / std[:, None]
 
 
-class SigmoidNARX(ParamsMixin):
+class SigmoidNARX(RegressorMapNARX, ParamsMixin):
     """Sigmoidnet NARX (Eq. 8.19) fitted by prediction-error minimisation.
 
     Defaults are the thesis's model: na = 5, nb = 4, nk = 1 (§8.2.4.3) and 10 sigmoid units.
+    ``predict`` and ``simulate`` come from :class:`baselines.common.RegressorMapNARX`.
     """
+
+    _fitted_attribute = "theta_"
 
     def __init__(
         self,
@@ -160,11 +142,12 @@ class SigmoidNARX(ParamsMixin):
     # ------------------------------------------------------------------ API
     def fit(self, u: np.ndarray, y: np.ndarray) -> SigmoidNARX:
         """Estimate Eq. 8.19 from one training record (1-D input ``u``, output ``y``)."""
-        lags = Lags(_check_int("na", self.na, 0), _check_int("nb", self.nb, 0),
-                    _check_int("nk", self.nk, 0))
-        n_units = _check_int("n_units", self.n_units, 0)
-        _check_int("n_restarts", self.n_restarts, 1)
-        _check_int("max_nfev", self.max_nfev, 1)
+        lags = Lags(check_int("na", self.na, 0, error=DataError),
+                    check_int("nb", self.nb, 0, error=DataError),
+                    check_int("nk", self.nk, 0, error=DataError))
+        n_units = check_int("n_units", self.n_units, 0, error=DataError)
+        check_int("n_restarts", self.n_restarts, 1, error=DataError)
+        check_int("max_nfev", self.max_nfev, 1, error=DataError)
         u, y = check_record(u, y, lags)
         phi, target = regressors(u, y, lags)
         r, proj = principal_projection(phi)
@@ -209,26 +192,9 @@ class SigmoidNARX(ParamsMixin):
         self.bound_ = divergence_bound(y)
         return self
 
-    def _check_fitted(self) -> None:
-        if not hasattr(self, "theta_"):
-            raise ModelError("SigmoidNARX is not fitted; call fit(u, y) first")
-
     def _f(self, phi: np.ndarray) -> np.ndarray:
         p = self.P_.shape[1]
         return self._eval((np.atleast_2d(phi) - self.r_) @ self.P_, self.theta_, p, p)
-
-    def predict(self, u: np.ndarray, y: np.ndarray) -> np.ndarray:
-        """One-step-ahead prediction from measured past outputs; first max_lag_ entries = y."""
-        self._check_fitted()
-        u, y = check_record(u, y, self.lags_)
-        return one_step(self._f, u, y, self.lags_)
-
-    def simulate(self, u: np.ndarray, y_init: np.ndarray) -> np.ndarray:
-        """Free-run simulation from ``y_init[:max_lag_]``; NaN from the sample it diverged on."""
-        self._check_fitted()
-        u = _check_simulation_input(u, y_init, self.max_lag_)
-        ys, _ = free_run(lambda row: self._f(row)[0], u, y_init, self.lags_, bound=self.bound_)
-        return ys
 
     def parameters_dict(self) -> dict[str, Any]:
         """Eq. 8.19's learned quantities (r, P, Q, L, b_k, a_k, c_k, d), JSON-able."""
@@ -255,38 +221,10 @@ class SigmoidNARX(ParamsMixin):
 
 
 # ---------------------------------------------------------------------- sweeps
-def dynamic_scores(model: Any, u: np.ndarray, y: np.ndarray) -> dict[str, Any]:
-    """One-step and free-run MSE/R of a fitted dynamic model on one record.
-
-    Scores use samples from ``max_lag_`` on. A diverged free run is flagged and its scores are
-    None (never a silent NaN).
-    """
-    u = np.asarray(u, dtype=float).ravel()
-    y = np.asarray(y, dtype=float).ravel()
-    sl = scored_slice(model.max_lag_)
-    pred = model.predict(u, y)
-    sim = model.simulate(u, y)
-    diverged = bool(np.any(~np.isfinite(sim[sl])))
-    out: dict[str, Any] = {
-        "one_step_MSE": metrics.mse(y[sl], pred[sl]),
-        "one_step_R": metrics.r(y[sl], pred[sl]),
-        "free_run_MSE": None if diverged else metrics.mse(y[sl], sim[sl]),
-        "free_run_R": None if diverged else metrics.r(y[sl], sim[sl]),
-        "free_run_diverged": diverged,
-    }
-    return out
-
-
-def score_rows(
-    model: Any,
-    records: Sequence[tuple[str, np.ndarray, np.ndarray]],
-) -> dict[str, Any]:
-    """``{split}_{one_step|free_run}_{MSE|R}`` for each (split, u, y) record."""
-    row: dict[str, Any] = {}
-    for split, u, y in records:
-        for key, value in dynamic_scores(model, u, y).items():
-            row[f"{split}_{key}"] = value
-    return row
+#: One-step / free-run MSE and R of a fitted model on one record, None where the free run
+#: diverged (:func:`baselines.common.mse_r_scores`; the name tests and callers import).
+#: ``score_rows`` (``{split}_{key}`` per record) is :func:`baselines.common.score_rows`.
+dynamic_scores = mse_r_scores
 
 
 def _order_pair(order: int | tuple[int, int]) -> tuple[int, int]:
@@ -315,9 +253,7 @@ def sweep_orders(
     orders, the unit count, the fit time and the one-step and free-run MSE/R on the training
     record and (when given) the validation record.
     """
-    records = [("train", u_train, y_train)]
-    if u_val is not None and y_val is not None:
-        records.append(("validation", u_val, y_val))
+    records = split_records(u_train, y_train, u_val, y_val)
     rows = []
     for order in orders:
         na, nb = _order_pair(order)

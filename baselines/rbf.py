@@ -45,8 +45,8 @@ from typing import Any
 import numpy as np
 from scipy.spatial.distance import cdist
 
-from baselines.lagged import Lags, check_record, divergence_bound, free_run, one_step, regressors
-from baselines.narx_sigmoid import _check_int, _check_simulation_input, score_rows
+from baselines.common import RegressorMapNARX, check_int, score_rows, split_records
+from baselines.lagged import Lags, check_record, divergence_bound, regressors
 from gepwb.data import DataError
 from gepwb.errors import ModelError
 from gepwb.params import ParamsMixin
@@ -126,8 +126,13 @@ def mean_spacing(centres: np.ndarray) -> float:
     return spacing if spacing > 0 else 1.0
 
 
-class RBFNARX(ParamsMixin):
-    """Gaussian RBF network NARX, centres by OLS; nu = ny = 4 and 10 units by default."""
+class RBFNARX(RegressorMapNARX, ParamsMixin):
+    """Gaussian RBF network NARX, centres by OLS; nu = ny = 4 and 10 units by default.
+
+    ``predict`` and ``simulate`` come from :class:`baselines.common.RegressorMapNARX`.
+    """
+
+    _fitted_attribute = "weights_"
 
     def __init__(
         self,
@@ -153,9 +158,10 @@ class RBFNARX(ParamsMixin):
 
     def fit(self, u: np.ndarray, y: np.ndarray) -> RBFNARX:
         """Standardise the regressors, choose centres and width, then the output weights."""
-        lags = Lags(_check_int("na", self.na, 0), _check_int("nb", self.nb, 0),
-                    _check_int("nk", self.nk, 0))
-        _check_int("max_centres", self.max_centres, 1)
+        lags = Lags(check_int("na", self.na, 0, error=DataError),
+                    check_int("nb", self.nb, 0, error=DataError),
+                    check_int("nk", self.nk, 0, error=DataError))
+        check_int("max_centres", self.max_centres, 1, error=DataError)
         factor = float(self.width_factor)
         if not np.isfinite(factor) or factor <= 0:
             raise DataError(f"width_factor must be a positive number, got {self.width_factor!r}")
@@ -207,26 +213,9 @@ class RBFNARX(ParamsMixin):
         self.fit_seconds_ = time.perf_counter() - t0
         return self
 
-    def _check_fitted(self) -> None:
-        if not hasattr(self, "weights_"):
-            raise ModelError("RBFNARX is not fitted; call fit(u, y) first")
-
     def _f(self, phi: np.ndarray) -> np.ndarray:
         xs = (np.atleast_2d(phi) - self.scaler_mean_) / self.scaler_scale_
         return self.bias_ + gaussian_design(xs, self.centres_, self.width_) @ self.weights_
-
-    def predict(self, u: np.ndarray, y: np.ndarray) -> np.ndarray:
-        """One-step-ahead prediction from measured past outputs; first max_lag_ entries = y."""
-        self._check_fitted()
-        u, y = check_record(u, y, self.lags_)
-        return one_step(self._f, u, y, self.lags_)
-
-    def simulate(self, u: np.ndarray, y_init: np.ndarray) -> np.ndarray:
-        """Free-run simulation from ``y_init[:max_lag_]``; NaN from the sample it diverged on."""
-        self._check_fitted()
-        u = _check_simulation_input(u, y_init, self.max_lag_)
-        ys, _ = free_run(lambda row: self._f(row)[0], u, y_init, self.lags_, bound=self.bound_)
-        return ys
 
     def parameters_dict(self) -> dict[str, Any]:
         """Centres (standardised and in regressor units), width, weights, bias and the scaler."""
@@ -268,9 +257,7 @@ def sweep_structures(
     hold ``na`` (= ny), ``nb`` (= nu), ``n_units`` (centres actually selected may be fewer,
     see ``n_centres``), the fit time and one-step / free-run MSE and R per record.
     """
-    records = [("train", u_train, y_train)]
-    if u_val is not None and y_val is not None:
-        records.append(("validation", u_val, y_val))
+    records = split_records(u_train, y_train, u_val, y_val)
     units = list(units)
     rows = []
     for order in orders:

@@ -12,7 +12,7 @@ def _ferreira(args: argparse.Namespace) -> int:
     from gepwb.workflows.bench import ferreira
 
     res = ferreira(runs=args.runs, jobs=args.jobs, seed=args.seed,
-                   simplify=not args.no_simplify)
+                   simplify=args.simplify)
     if args.json:
         write_json(args.json, res)
     print(f"ferreira: {res['successes']}/{res['runs']} successes, {res['seconds']:.3f} s "
@@ -67,7 +67,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     f.add_argument("--jobs", type=positive_int, default=1)
     f.add_argument("--seed", type=int, default=2001)
     f.add_argument("--json", default=None, help="write the result as JSON to this file")
-    f.add_argument("--no-simplify", action="store_true", help="skip SymPy simplification")
+    f.add_argument("--simplify", action="store_true",
+                   help="simplify each formula with SymPy (slow on some formulas)")
     f.set_defaults(func=_ferreira)
     t = inner.add_parser("throughput", help="one long run: P x G individual-generations")
     t.add_argument("--rows", type=positive_int, default=63)

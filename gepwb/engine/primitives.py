@@ -58,32 +58,32 @@ def _pow(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.power(np.abs(a), b)
 
 
-def _safe_number(x: sp.Expr) -> bool:
-    """True for a finite real number whose magnitude exceeds EPS (no protection needed)."""
-    return bool(x.is_number and x.is_finite and x.is_real and abs(float(x)) > EPS)
+def _real_number(x: sp.Expr) -> bool:
+    """True for a concrete, finite real number: the protection can then be decided now."""
+    return bool(x.is_number and x.is_finite and x.is_real)
 
 
 def _sp_div(a: sp.Expr, b: sp.Expr) -> sp.Expr:
-    if _safe_number(b):
-        return a / b
+    if _real_number(b):
+        return a / b if abs(float(b)) > EPS else sp.Integer(1)
     return sp.Piecewise((a / b, sp.Abs(b) > EPS), (sp.Integer(1), True))
 
 
 def _sp_inv(x: sp.Expr) -> sp.Expr:
-    if _safe_number(x):
-        return 1 / x
+    if _real_number(x):
+        return 1 / x if abs(float(x)) > EPS else sp.Integer(1)
     return sp.Piecewise((1 / x, sp.Abs(x) > EPS), (sp.Integer(1), True))
 
 
 def _sp_ln(x: sp.Expr) -> sp.Expr:
-    if _safe_number(x):
-        return sp.log(sp.Abs(x))
+    if _real_number(x):
+        return sp.log(sp.Abs(x)) if abs(float(x)) > EPS else sp.Integer(0)
     return sp.Piecewise((sp.log(sp.Abs(x)), sp.Abs(x) > EPS), (sp.Integer(0), True))
 
 
 def _sp_log10(x: sp.Expr) -> sp.Expr:
-    if _safe_number(x):
-        return sp.log(sp.Abs(x), 10)
+    if _real_number(x):
+        return sp.log(sp.Abs(x), 10) if abs(float(x)) > EPS else sp.Integer(0)
     return sp.Piecewise((sp.log(sp.Abs(x), 10), sp.Abs(x) > EPS), (sp.Integer(0), True))
 
 

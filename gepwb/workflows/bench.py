@@ -44,9 +44,10 @@ def ferreira_problem() -> tuple[GenomeSpec, GEPConfig, Data]:
 
 
 def ferreira(runs: int = 100, jobs: int = 1, seed: int = 2001,
-             simplify: bool = True) -> dict[str, Any]:
+             simplify: bool = False) -> dict[str, Any]:
     """Run the benchmark; the JSON-able result has runs, successes, seconds, evaluations and
-    formulas (each run's best as a SymPy string in ``a``)."""
+    formulas (each run's best as an exact SymPy string in ``a``; ``simplify`` passes it through
+    ``sympy.simplify`` first, which can take long on unlucky formulas)."""
     import sympy as sp
 
     from gepwb.export import to_sympy
