@@ -222,3 +222,18 @@ def test_compiled_keys_and_scores_match_numpy():
             for u, v in zip(score_population(spec, out, y),
                             score_population(spec, out, y, compiled=True), strict=True):
                 np.testing.assert_allclose(u, v, rtol=1e-10)
+
+
+def test_sympy_forms_decide_protection_for_concrete_numbers():
+    a = sp.Symbol("a")
+    for name, args, numeric in [("div", (a, sp.Float(0.0)), (2.0, 0.0)),
+                                ("inv", (sp.Float(0.0),), (0.0,)),
+                                ("ln", (sp.Float(0.0),), (0.0,)),
+                                ("log10", (sp.Integer(0),), (0.0,))]:
+        prim = PRIMITIVES[name]
+        got = prim.sympy(*args)
+        want = float(prim.numpy(*[np.array(v) for v in numeric]))
+        if got.free_symbols:  # div keeps no dependence on a once the divisor is 0
+            pytest.fail(f"{name}: {got}")
+        assert float(got) == want
+    assert PRIMITIVES["div"].sympy(a, sp.Float(4.0)) == a / 4
