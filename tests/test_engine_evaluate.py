@@ -236,4 +236,4 @@ def test_sympy_forms_decide_protection_for_concrete_numbers():
         if got.free_symbols:  # div keeps no dependence on a once the divisor is 0
             pytest.fail(f"{name}: {got}")
         assert float(got) == want
-    assert PRIMITIVES["div"].sympy(a, sp.Float(4.0)) == a / 4
+    assert PRIMITIVES["div"].sympy(a, sp.Float(4.0)) == a / sp.Float(4.0)
