@@ -16,8 +16,10 @@ beside the formula files so that ``gepwb export`` can render the formula again l
 from __future__ import annotations
 
 import argparse
+import contextlib
 import shlex
 import time
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -77,6 +79,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--runs", type=positive_int, default=1, help="independent runs; best kept")
     p.add_argument("--jobs", type=_jobs, default=1, help="parallel joblib workers")
+    p.add_argument("--backend", default=None,
+                   help="joblib backend for --jobs > 1: loky (default), threading, "
+                   "multiprocessing, or dask (needs gepwb[dask])")
+    p.add_argument("--scheduler", default=None,
+                   help="with --backend dask: address of a running Dask scheduler "
+                   "(default: a local cluster for this run)")
     p.add_argument("--checkpoint", default=None, help="checkpoint file (written, resumed)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     p.add_argument("--out", required=True, help="run folder to write")
@@ -129,6 +137,25 @@ def _history_table(history: list[dict[str, Any]]) -> tuple[list[str], list[list[
     return cols, rows
 
 
+@contextlib.contextmanager
+def _dask_client(args: argparse.Namespace) -> Iterator[None]:
+    """With ``--backend dask``, connect a ``distributed.Client`` for the run's duration."""
+    if args.backend != "dask":
+        yield
+        return
+    try:
+        from distributed import Client, LocalCluster
+    except ImportError:
+        raise GepwbError("--backend dask needs the dask extra: pip install 'gepwb[dask]'") from None
+    if args.scheduler:
+        with Client(args.scheduler):
+            yield
+    else:
+        with LocalCluster(n_workers=args.jobs, threads_per_worker=1, dashboard_address=None,
+                          processes=True) as cluster, Client(cluster):
+            yield
+
+
 def run(args: argparse.Namespace) -> int:
     from gepwb.engine.primitives import resolve_functions
 
@@ -162,19 +189,21 @@ def run(args: argparse.Namespace) -> int:
         linear_scaling=not args.no_linear_scaling,
         n_runs=args.runs,
         n_jobs=args.jobs,
+        backend=args.backend,
         random_state=args.seed,
         checkpoint=args.checkpoint,
         progress=not args.no_progress,
     )
     t0 = time.perf_counter()
     try:
-        model.fit(
-            X[train_idx],
-            y[train_idx],
-            feature_names=features,
-            X_test=X[test_idx] if test_idx.size else None,
-            y_test=y[test_idx] if test_idx.size else None,
-        )
+        with _dask_client(args):
+            model.fit(
+                X[train_idx],
+                y[train_idx],
+                feature_names=features,
+                X_test=X[test_idx] if test_idx.size else None,
+                y_test=y[test_idx] if test_idx.size else None,
+            )
     except ValueError as exc:
         raise GepwbError(f"evolution failed: {exc}") from None
     seconds = time.perf_counter() - t0
