@@ -34,7 +34,7 @@ from deap import base, creator, tools
 
 from gepwb import metrics
 from gepwb.engine import operators as ops
-from gepwb.engine.evaluate import population_outputs, resolve_backend
+from gepwb.engine.evaluate import individual_outputs, population_outputs, resolve_backend
 from gepwb.engine.fitness import KIND_CODES, FitnessSpec, score_population
 from gepwb.engine.genome import GenomeSpec
 from gepwb.engine.selection import make_selector
@@ -174,25 +174,21 @@ def _save_checkpoint(path: str, state: dict[str, Any]) -> None:
 
 def _tracked(spec: GenomeSpec, config: GEPConfig, data: Data, g: np.ndarray, c: np.ndarray,
              a: float, b: float, loss: float) -> dict[str, float]:
-    """RMSE and R of one individual on the training and test data.
-
-    With RMSE fitness and no test data (a benchmark) the train RMSE is the loss itself and the
-    rest is skipped, so tracking costs nothing there."""
+    """RMSE and R (Eq. 8.3) of one individual on the training data, and on the test data
+    when there is any (NaN columns otherwise, so every history has the same columns)."""
     out: dict[str, float] = {}
-    if data.XT_test is None and config.fitness.name == "rmse":
-        return {"train_rmse": loss}
     parts = [("train", data.XT, data.y), ("test", data.XT_test, data.y_test)]
     for name, XT, y in parts:
         if XT is None or y is None:
-            out[f"{name}_rmse"] = float("nan")
-            out[f"{name}_r"] = float("nan")
+            out[f"{name}_rmse"] = out[f"{name}_r"] = float("nan")
             continue
         with np.errstate(all="ignore"):
-            pred = a + b * population_outputs(spec, g[None], c[None], XT, config.linker,
-                                              config.backend)[0]
-        ok = bool(np.all(np.isfinite(pred)))
-        out[f"{name}_rmse"] = metrics.rmse(y, pred) if ok else float("inf")
-        out[f"{name}_r"] = metrics.r(y, pred) if ok else float("nan")
+            pred = a + b * individual_outputs(spec, g, c, XT, config.linker, config.backend)
+        if np.all(np.isfinite(pred)):
+            out[f"{name}_rmse"] = float(np.sqrt(np.mean((pred - y) ** 2)))
+            out[f"{name}_r"] = metrics.r(y, pred)
+        else:
+            out[f"{name}_rmse"], out[f"{name}_r"] = float("inf"), float("nan")
     return out
 
 
@@ -207,7 +203,7 @@ def run_gep(
     tb = build_toolbox(spec, config)
     Chromosome = _individual_class()
     P = config.population
-    fingerprint = _fingerprint(spec, config, data, seed)
+    fingerprint = _fingerprint(spec, config, data, seed) if config.checkpoint else ""
     stream_size = ops.UniformStream.bound(spec, P - 1)
 
     compiled = resolve_backend(config.backend) == "numba"
@@ -227,7 +223,7 @@ def run_gep(
 
     # DEAP statistics over the population's fitness array (one compile per generation)
     stats = tools.Statistics(key=np.asarray)
-    stats.register("avg_fitness", lambda v: float(v[0].mean()))
+    stats.register("avg_fitness", lambda v: float(v[0].sum()) / v[0].size)
     stats.register("best_fitness", lambda v: float(v[0].max()))
     logbook = tools.Logbook()
     hof = tools.HallOfFame(1, similar=np.array_equal)
@@ -253,7 +249,7 @@ def run_gep(
     else:
         rng = np.random.default_rng(seed)
         genes, consts = spec.random_population(rng, P)
-        stream = ops.UniformStream(rng, 16 * stream_size)
+        stream = ops.UniformStream(rng, 2 * stream_size)
         fit, loss, ia, ib = evaluate(genes, consts)
         gen, n_evals, history = 0, P, []
         nevals_gen = P
@@ -291,7 +287,7 @@ def run_gep(
         fit, loss, ia, ib = fit[chosen], loss[chosen], ia[chosen], ib[chosen]
         og, oc = genes[1:], consts[1:]  # views: the operators work in place
         changed = np.zeros(P - 1, dtype=bool)
-        stream.ensure(stream_size, 16 * stream_size)
+        stream.ensure(stream_size, 2 * stream_size)
         for name in VARIATION_ORDER:
             getattr(tb, name)(og, oc, stream, changed)
         idx = np.flatnonzero(changed) + 1

@@ -134,6 +134,20 @@ def population_outputs(
     return link(out, index, linker)
 
 
+def individual_outputs(
+    spec: GenomeSpec, genes: np.ndarray, consts: np.ndarray, XT: np.ndarray, linker: str,
+    backend: str = "auto",
+) -> np.ndarray:
+    """Output of one chromosome (genes (G, L), consts (G, C)): no de-duplication needed."""
+    c = consts.reshape(spec.n_genes, spec.n_constants)
+    if resolve_backend(backend) == "numba":
+        parts = _nb.eval_genes(spec, genes, c, XT)
+    else:
+        parts = eval_genes_numpy(spec, genes, c, XT)
+    with np.errstate(all="ignore"):
+        return parts.sum(axis=0) if linker == "add" else parts.prod(axis=0)
+
+
 # ----------------------------------------------------------------------------- numpy kernel
 
 

@@ -20,7 +20,7 @@ from gepwb.engine.genome import GenomeSpec
 from gepwb.engine.primitives import EPS
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _apply(op: int, a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
     n = out.shape[0]
     if op == 0:

@@ -17,6 +17,7 @@ consume the stream identically, so results never depend on numba's presence.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -73,42 +74,60 @@ def _two(u: np.ndarray, pos: np.ndarray, lo: int, hi: int) -> tuple[int, int]:
 
 
 # ----------------------------------------------------------------------------- mutation
+# Per-position mutation is a Bernoulli(rate) trial at every position. Instead of one uniform
+# number per position, the gap to the next hit is drawn from its geometric law
+# (floor(ln U / ln(1 - rate))): the same distribution, with one number per hit.
+
+
+@jit
+def _gap(u: np.ndarray, pos: np.ndarray, rate: float) -> int:
+    """Positions skipped before the next hit of a Bernoulli(rate) sequence."""
+    if rate >= 1.0:
+        return 0
+    x = 1.0 - _u(u, pos)  # in (0, 1]
+    g = math.log(x) / math.log1p(-rate)
+    return int(g) if g < 4.0e18 else 4_000_000_000_000_000_000
 
 
 @jit
 def _point_mutation(genes, changed, u, pos, rate, head, coding, n_func, n_sym):
     P, G = genes.shape[0], genes.shape[1]
-    for i in range(P):
-        for g in range(G):
-            for p in range(coding):
-                if _u(u, pos) < rate:
-                    if p < head:
-                        genes[i, g, p] = _int(u, pos, n_sym)
-                    else:
-                        genes[i, g, p] = n_func + _int(u, pos, n_sym - n_func)
-                    changed[i] = True
+    total = P * G * coding
+    k = _gap(u, pos, rate)
+    while k < total:
+        i, rest = k // (G * coding), k % (G * coding)
+        g, p = rest // coding, rest % coding
+        if p < head:
+            genes[i, g, p] = _int(u, pos, n_sym)
+        else:
+            genes[i, g, p] = n_func + _int(u, pos, n_sym - n_func)
+        changed[i] = True
+        k += 1 + _gap(u, pos, rate)
 
 
 @jit
 def _dc_mutation(genes, changed, u, pos, rate, coding, dc, n_const):
     P, G = genes.shape[0], genes.shape[1]
-    for i in range(P):
-        for g in range(G):
-            for p in range(dc):
-                if _u(u, pos) < rate:
-                    genes[i, g, coding + p] = _int(u, pos, n_const)
-                    changed[i] = True
+    total = P * G * dc
+    k = _gap(u, pos, rate)
+    while k < total:
+        i, rest = k // (G * dc), k % (G * dc)
+        g, p = rest // dc, rest % dc
+        genes[i, g, coding + p] = _int(u, pos, n_const)
+        changed[i] = True
+        k += 1 + _gap(u, pos, rate)
 
 
 @jit
 def _constant_mutation(consts, changed, u, pos, rate, lo, hi):
     P, G, C = consts.shape
-    for i in range(P):
-        for g in range(G):
-            for k in range(C):
-                if _u(u, pos) < rate:
-                    consts[i, g, k] = lo + (hi - lo) * _u(u, pos)
-                    changed[i] = True
+    total = P * G * C
+    k = _gap(u, pos, rate)
+    while k < total:
+        i, rest = k // (G * C), k % (G * C)
+        consts[i, rest // C, rest % C] = lo + (hi - lo) * _u(u, pos)
+        changed[i] = True
+        k += 1 + _gap(u, pos, rate)
 
 
 # ----------------------------------------------------------------------------- inversion

@@ -21,12 +21,12 @@ Selector = Callable[[np.ndarray, int, np.random.Generator], np.ndarray]
 
 def roulette(fitness: np.ndarray, k: int, rng: np.random.Generator) -> np.ndarray:
     """``k`` indices drawn with probability proportional to fitness (uniform if all zero)."""
-    total = float(fitness.sum())
+    cum = np.cumsum(fitness)
+    total = cum[-1]
     if not total > 0:
         return rng.integers(0, fitness.size, k)
-    cum = np.cumsum(fitness)
-    picks = np.searchsorted(cum, rng.random(k) * cum[-1], side="right")
-    return np.minimum(picks, fitness.size - 1)
+    picks = cum.searchsorted(rng.random(k) * total, side="right")
+    return np.minimum(picks, fitness.size - 1, out=picks)
 
 
 def tournament(
