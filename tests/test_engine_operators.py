@@ -188,3 +188,20 @@ def test_compiled_and_plain_python_operators_agree():
                 setattr(mod, n, f)
         assert saved
         assert np.array_equal(ga, gb) and np.array_equal(ca, cb), op.__name__
+
+
+def test_mutation_hits_every_position_with_the_same_probability():
+    # the geometric-gap sampler must be equivalent to a Bernoulli trial per position
+    spec = _spec(head=8, n_genes=2, n_constants=4)
+    rng = np.random.default_rng(12)
+    genes, consts = spec.random_population(rng, 3000)
+    g0, c0 = genes.copy(), consts.copy()
+    apply(ops.point_mutation, False, spec, genes, consts, rng, 0.1)
+    apply(ops.constant_mutation, False, spec, genes, consts, rng, 0.2)
+    alphabet_head, alphabet_tail = spec.n_symbols, spec.n_symbols - spec.n_functions
+    frac = np.mean(genes[:, :, : spec.coding_length] != g0[:, :, : spec.coding_length], axis=0)
+    want = np.r_[np.full(spec.head, 0.1 * (1 - 1 / alphabet_head)),
+                 np.full(spec.tail, 0.1 * (1 - 1 / alphabet_tail))]
+    assert np.all(np.abs(frac - want) < 0.02)  # 3000 trials: 4 standard deviations ~ 0.02
+    cfrac = np.mean(consts != c0, axis=0)
+    assert np.all(np.abs(cfrac - 0.2) < 0.03)
