@@ -260,12 +260,6 @@ def run_gep(
         best = int(np.argmax(fit))
         key = genes[best].tobytes() + consts[best].tobytes()
         if key != last_key:
-            ind = Chromosome(genes[best].ravel())
-            ind.consts = consts[best].copy()
-            ind.scale = (float(ia[best]), float(ib[best]))
-            ind.loss = float(loss[best])
-            ind.fitness.values = (float(fit[best]),)
-            hof.update([ind])
             tracked = _tracked(spec, config, data, genes[best], consts[best], ia[best], ib[best],
                                float(loss[best]))
             last_key = key
@@ -304,6 +298,15 @@ def run_gep(
                 "n_evals": n_evals, "nevals_gen": nevals_gen, "history": history, "hof": list(hof),
             })
 
+    # elitism keeps the best ever in slot 0 (it wins ties), so the hall of fame needs only the
+    # last generation's best
+    best = int(np.argmax(fit))
+    ind = Chromosome(genes[best].ravel())
+    ind.consts = consts[best].copy()
+    ind.scale = (float(ia[best]), float(ib[best]))
+    ind.loss = float(loss[best])
+    ind.fitness.values = (float(fit[best]),)
+    hof.update([ind])
     champion = hof[0]
     return RunResult(
         genes=np.asarray(champion).reshape(spec.n_genes, spec.gene_length).astype(np.int64),
