@@ -90,7 +90,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     m.add_argument("--features", required=True, type=lambda s: s.split(","))
     m.add_argument("--seeds", type=positive_int, default=5)
     m.add_argument("--generations", type=positive_int, default=1000)
-    m.add_argument("--population", type=positive_int, default=100)
+    # defaults: 50 x 1000 x 2 runs = 100,000 evaluations, pyoperon's budget in shared/tools
+    m.add_argument("--population", type=positive_int, default=50)
     m.add_argument("--head", type=positive_int, default=8)
     m.add_argument("--genes", type=positive_int, default=4)
     m.add_argument("--functions", default="+,-,*,/,sqrt,sq,exp,ln")
