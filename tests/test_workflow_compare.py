@@ -21,3 +21,18 @@ def test_compare_steady_scores_both_models_on_the_same_split():
     text = format_table(rows, ["model", "target", "test_R"])
     assert text.splitlines()[0].split() == ["model", "target", "test_R"]
     assert len(text.splitlines()) == 3
+
+
+def test_report_folder_holds_tables_figures_and_the_thesis_numbers(tmp_path):
+    import json
+
+    from gepwb.workflows.report import write_report
+
+    out = write_report(tmp_path / "rep", steady_csv=str(DATA), generations=20, n_runs=1)
+    names = {p.name for p in out.iterdir()}
+    assert {"report.md", "report.json", "steady_parity.png", "manifest.json"} <= names
+    text = (out / "report.md").read_text()
+    assert "0.99505" in text and "0.9869" in text  # Tables 8.2 and 8.5 beside ours
+    rows = json.loads((out / "report.json").read_text())["steady"]
+    assert {r["model"] for r in rows} == {"GEP", "ANN"} and len(rows) == 4
+    assert (out / "steady_parity.png").read_bytes()[:4] == b"\x89PNG"

@@ -23,6 +23,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "gepwb.cli.rig",
     "gepwb.cli.baseline",
     "gepwb.cli.compare",
+    "gepwb.cli.report",
 )
 
 

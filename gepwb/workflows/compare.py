@@ -35,8 +35,9 @@ STEADY_FEATURES = ("spark_advance_deg", "throttle_pct", "speed_rpm")
 def compare_steady(csv: str, targets: Sequence[str] = ("torque_nm", "bsfc_g_per_kwh"),
                    features: Sequence[str] = STEADY_FEATURES, test_size: int = 18,
                    seed: int = 0, generations: int = 2000, n_runs: int = 4,
-                   n_jobs: int = 1) -> list[dict[str, Any]]:
-    """One row per (model, target): train/test R, MSE, MAPE, fit seconds, published figures."""
+                   n_jobs: int = 1, keep_predictions: bool = False) -> list[dict[str, Any]]:
+    """One row per (model, target): train/test R, MSE, MAPE, fit seconds, published figures
+    (and, with ``keep_predictions``, the test-set predictions as ``test_pred``)."""
     from baselines.ann import SteadyANN
     from gepwb import GEPRegressor
 
@@ -63,6 +64,8 @@ def compare_steady(csv: str, targets: Sequence[str] = ("torque_nm", "bsfc_g_per_
             for split, idx in (("train", tr), ("test", te)):
                 s = metrics.scores(y[idx], pred[idx])
                 row.update({f"{split}_{k}": s[k] for k in ("R", "MSE", "MAPE")})
+            if keep_predictions:
+                row["test_pred"] = pred[te].tolist()
             pub = PUBLISHED_STEADY.get((name, target), {})
             row.update({f"thesis_test_{k}": v for k, v in pub.items()})
             rows.append(row)
