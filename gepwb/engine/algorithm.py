@@ -112,6 +112,7 @@ class RunResult:
     history: list[dict[str, float]]
     n_evaluations: int
     generations: int
+    logbook: Any = None  # the same rows as ``history``, as a deap.tools.Logbook
 
 
 #: Ferreira's order of application (2001, §3.3; 2006 for the Dc operators)
@@ -245,7 +246,6 @@ def run_gep(
         nevals_gen = state["nevals_gen"]
         for row in history:
             logbook.record(**row)
-        hof.update(state["hof"])
     else:
         rng = np.random.default_rng(seed)
         genes, consts = spec.random_population(rng, P)
@@ -295,7 +295,7 @@ def run_gep(
                 "fingerprint": fingerprint, "rng": rng.bit_generator.state,
                 "stream_u": stream.u.copy(), "stream_pos": stream.pos.copy(), "genes": genes,
                 "consts": consts, "fit": fit, "loss": loss, "a": ia, "b": ib, "gen": gen,
-                "n_evals": n_evals, "nevals_gen": nevals_gen, "history": history, "hof": list(hof),
+                "n_evals": n_evals, "nevals_gen": nevals_gen, "history": history,
             })
 
     # elitism keeps the best ever in slot 0 (it wins ties), so the hall of fame needs only the
@@ -318,4 +318,5 @@ def run_gep(
         history=history,
         n_evaluations=int(n_evals),
         generations=int(gen),
+        logbook=logbook,
     )

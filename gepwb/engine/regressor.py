@@ -231,6 +231,7 @@ class GEPRegressor(ParamsMixin):
         self.best_fitness_ = best.fitness
         self.best_run_ = k
         self.history_ = best.history
+        self.logbook_ = best.logbook
         self.runs_ = [{"run": i, "loss": r.loss, "fitness": r.fitness,
                        "generations": r.generations, "n_evaluations": r.n_evaluations}
                       for i, r in enumerate(results)]
