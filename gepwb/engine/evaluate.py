@@ -19,10 +19,11 @@ import numpy as np
 
 from gepwb.engine.genome import GenomeSpec
 
-try:  # optional accelerator
+from gepwb.engine.jit import HAVE_NUMBA as _JIT
+
+_nb = None
+if _JIT:  # optional accelerator (absent, or switched off by GEPWB_DISABLE_NUMBA=1)
     from gepwb.engine import kernel_numba as _nb
-except ImportError:  # pragma: no cover - exercised when numba is missing
-    _nb = None
 
 HAVE_NUMBA = _nb is not None
 
