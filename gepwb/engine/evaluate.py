@@ -18,7 +18,6 @@ from __future__ import annotations
 import numpy as np
 
 from gepwb.engine.genome import GenomeSpec
-
 from gepwb.engine.jit import HAVE_NUMBA as _JIT
 
 _nb = None
