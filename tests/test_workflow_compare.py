@@ -36,3 +36,21 @@ def test_report_folder_holds_tables_figures_and_the_thesis_numbers(tmp_path):
     rows = json.loads((out / "report.json").read_text())["steady"]
     assert {r["model"] for r in rows} == {"GEP", "ANN"} and len(rows) == 4
     assert (out / "steady_parity.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_published_gep_formulas_alias_on_the_speed_grid():
+    import numpy as np
+
+    from gepwb.workflows.compare import thesis_eq_8_1, thesis_eq_8_2
+
+    # on the thesis's own input ranges (Table 8.3) the printed formulas land in the ranges of
+    # Table 8.1 ...
+    sa, tp = np.meshgrid([0.0, 5.0, 10.0], [50.0, 75.0, 100.0])
+    n = np.arange(1500.0, 3501.0, 250.0)
+    t = thesis_eq_8_1(sa[..., None], tp[..., None], n)
+    b = thesis_eq_8_2(sa[..., None], tp[..., None], n)
+    assert 35 < t.min() and t.max() < 100 and 200 < b.min() and b.max() < 500
+    # ... but 8.48 sin(2.99 n) has a 2.1 rpm period: one rpm apart, torque jumps by > 10 Nm
+    jump = thesis_eq_8_1(10.0, 75.0, 2001.0) - thesis_eq_8_1(10.0, 75.0, 2000.0)
+    assert abs(jump) > 10.0
+    assert abs(2 * np.pi / 2.99 - 2.1) < 0.01

@@ -143,3 +143,25 @@ def format_table(rows: list[dict[str, Any]], columns: Sequence[str]) -> str:
     widths = [max(len(row[i]) for row in table) for i in range(len(columns))]
     return "\n".join("  ".join(c.rjust(w) for c, w in zip(row, widths, strict=True))
                      for row in table)
+
+
+def thesis_eq_8_1(sa: np.ndarray, tp: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """The thesis's published GEP torque formula, Eq. 8.1, as printed (SA deg, TP %, n rpm).
+
+    Its term 8.48 sin(2.99 n) has a period of 2.1 rpm: on the 250 rpm grid of the tests it
+    takes pseudo-random values (aliasing), so the formula fits the grid but is no model of
+    speed in between (it jumps by ~17 Nm from 2000 to 2001 rpm)."""
+    sa, tp, n = (np.asarray(v, dtype=float) for v in (sa, tp, n))
+    return (4.93 * (1 + np.sin(2 * sa**2 * tp - 40.85))
+            + (8.48 * np.sin(2.99 * n) + (2 * sa + 8.48) / np.sin(8.48))
+            + tp * np.sin(np.sin(tp + sa / n + 1.057)))
+
+
+def thesis_eq_8_2(sa: np.ndarray, tp: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """The thesis's published GEP BSFC formula, Eq. 8.2, as printed (log read as ln); its
+    cos(3.62 n) and cos(n SA) terms alias on the speed grid in the same way."""
+    sa, tp, n = (np.asarray(v, dtype=float) for v in (sa, tp, n))
+    with np.errstate(invalid="ignore"):
+        return ((np.cos(tp + 2 * sa / n) * (9.9516 + np.cos(-17.8228)))
+                * (np.cos(np.cos(tp) - (np.log(np.log(tp)) - 3.62 * n)) + 4.7926)
+                * (np.cos(sa + 0.6181 * np.cos(n * sa + 7.6941)) + 7.6941))
