@@ -136,9 +136,11 @@ class _Model:
         w = x - k
         return h[k] * (1.0 - w) + h[k + 1] * w
 
-    def rhs(self, t: float, y: list[float], alpha: float, fill_cmd: float) -> list[float]:
+    def signals(self, t: float, y: list[float], alpha: float) -> tuple[float, ...]:
+        """The algebraic signals of state ``y``: throttle and cylinder air flows, metered and
+        cylinder fuel flows, net engine torque, shaft torque and absorbed torque."""
         e, d = self.e, self.d
-        pm, mff, we, tw, wb, fill, cell = y
+        pm, mff, we, tw, wb, fill, _ = y
         m_at = mvem.throttle_flow(alpha, pm, e)
         m_ap = mvem.cylinder_air_flow(we, pm, e)
         m_fi = mvem.fuel_metered(m_ap, e)
@@ -148,7 +150,12 @@ class _Model:
             m_phi = mvem.fuel_to_cylinders(mff, m_fi, e)
         t_eng = mvem.indicated_torque(m_phi, we, self.sa, e) - mvem.friction_torque(we, pm, e)
         t_sh = d.shaft_stiffness_nm_rad * tw + self.c_shaft * (we - wb)
-        t_abs = absorbed_torque(wb, fill, d)
+        return m_at, m_ap, m_fi, m_phi, t_eng, t_sh, absorbed_torque(wb, fill, d)
+
+    def rhs(self, t: float, y: list[float], alpha: float, fill_cmd: float) -> list[float]:
+        e, d = self.e, self.d
+        _, mff, we, _, wb, fill, cell = y
+        m_at, m_ap, m_fi, _, t_eng, t_sh, t_abs = self.signals(t, y, alpha)
         return [
             mvem.R_AIR * e.t_manifold_k / e.manifold_volume_m3 * (m_at - m_ap),
             mvem.film_flow_rate(mff, m_fi, e),
@@ -222,17 +229,7 @@ def run_rig(throttle_cmd_pct, *, sample_time_s: float, spark_advance_deg: float,
 
 def _sample(model: _Model, t: float, y: list[float], alpha: float, cfg: RigConfig) -> tuple:
     """The algebraic signals at one sample instant."""
-    e, d = cfg.engine, cfg.dyno
-    pm, mff, we, tw, wb, fill, cell = y
-    m_at = mvem.throttle_flow(alpha, pm, e)
-    m_ap = mvem.cylinder_air_flow(we, pm, e)
-    m_fi = mvem.fuel_metered(m_ap, e)
-    if model.use_delay:
-        m_phi = model.delayed_fuel(t - mvem.ips_delay(we, e))
-    else:
-        m_phi = mvem.fuel_to_cylinders(mff, m_fi, e)
-    t_eng = mvem.indicated_torque(m_phi, we, model.sa, e) - mvem.friction_torque(we, pm, e)
-    t_sh = d.shaft_stiffness_nm_rad * tw + model.c_shaft * (we - wb)
+    pm, _, we, _, wb, fill, cell = y
+    m_at, m_ap, m_fi, m_phi, t_eng, t_sh, t_abs = model.signals(t, y, alpha)
     return (t, alpha / cfg.servo.max_deg * 100.0, pm, m_at, m_ap,
-            m_fi, m_phi, we / RPM_TO_RAD_S, wb / RPM_TO_RAD_S, t_eng, t_sh,
-            absorbed_torque(wb, fill, d), cell, fill)
+            m_fi, m_phi, we / RPM_TO_RAD_S, wb / RPM_TO_RAD_S, t_eng, t_sh, t_abs, cell, fill)
