@@ -9,3 +9,23 @@ class GepwbError(Exception):
 
 class ModelError(GepwbError):
     """A model that cannot be used as asked: unstable, diverging, unidentifiable."""
+
+
+class NotFittedError(ModelError, AttributeError):
+    """An estimator used before ``fit`` (scikit-learn's ``NotFittedError``, under our base class).
+
+    It subclasses :class:`ModelError` (so the CLI reports it in one line, and older ``except
+    ModelError`` code still catches it) and ``AttributeError`` (as scikit-learn's does).
+    """
+
+
+def check_is_fitted(estimator: object, attributes: tuple[str, ...] | str) -> None:
+    """Raise :class:`NotFittedError` unless ``estimator`` has every learned attribute named.
+
+    Learned attributes end in ``_`` (scikit-learn's convention); ``attributes`` names the ones
+    that ``fit`` sets, e.g. ``("best_",)``.
+    """
+    names = (attributes,) if isinstance(attributes, str) else tuple(attributes)
+    if not all(getattr(estimator, name, None) is not None for name in names):
+        raise NotFittedError(
+            f"this {type(estimator).__name__} is not fitted yet; call fit first")
