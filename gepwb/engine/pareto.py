@@ -1,0 +1,251 @@
+"""Accuracy against size: complexity, a non-dominated archive, NSGA-II and the final choice.
+
+- **Complexity** of a chromosome is the number of nodes of its expressed expression: the nodes
+  of every gene's expression tree (its ORF, Ferreira 2001 §3) plus the ``G - 1`` linking
+  nodes. The output map of linear scaling (``a + b * f``, Keijzer 2003) is applied to every
+  candidate alike and is not counted.
+- **Archive**: the models that are non-dominated in (complexity, loss), both minimised, updated
+  once per generation with the population (:func:`update_archive`). A loss that is NaN or inf is
+  never non-dominated. One model is kept per distinct (complexity, loss) point: the first seen.
+- **NSGA-II** (Deb et al. 2002) selection over (loss, complexity): :func:`select_nsga2` hands
+  lightweight individuals to DEAP's ``tools.selNSGA2``, so its semantics are DEAP's.
+- **Final choice** (:func:`choose_model`): on validation data carved from the training set
+  (never the test set), the simplest archived model whose validation loss is within a stated
+  tolerance of the best validation loss.
+- ``pareto.csv`` (:func:`write_pareto_csv`): ``complexity,train_loss,validation_loss,formula,
+  chosen``, floats in their shortest round-trip ``repr``, ``chosen`` = 1 on one row.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gepwb.data import atomic_write_text, format_float
+from gepwb.engine.karva import Formula, Tree
+
+PARETO_COLUMNS = ("complexity", "train_loss", "validation_loss", "formula", "chosen")
+
+#: default relative tolerance of :func:`choose_model` (validation loss within 2 % of the best)
+DEFAULT_TOLERANCE = 0.02
+
+
+# ----------------------------------------------------------------------------- complexity
+
+
+def tree_size(tree: Tree) -> int:
+    """Number of nodes of one expression tree (``("f", name, children)``, ``("x", i)``, ...)."""
+    if tree[0] != "f":
+        return 1
+    return 1 + sum(tree_size(child) for child in tree[2])
+
+
+def formula_complexity(formula: Formula) -> int:
+    """Nodes of the expressed expression: gene trees plus the ``G - 1`` linking nodes."""
+    return sum(tree_size(g) for g in formula.genes) + len(formula.genes) - 1
+
+
+def population_complexity(orf_lengths: np.ndarray) -> np.ndarray:
+    """Complexity of every chromosome from its genes' ORF lengths, shape (P, G) -> (P,).
+
+    A gene's ORF length is its number of tree nodes (:func:`gepwb.engine.evaluate.
+    expressed_lengths` computes it for a whole population at once).
+    """
+    lengths = np.asarray(orf_lengths, dtype=np.int64)
+    if lengths.ndim != 2:
+        raise ValueError(f"ORF lengths must be (population, genes), got shape {lengths.shape}")
+    return lengths.sum(axis=1) + lengths.shape[1] - 1
+
+
+# ----------------------------------------------------------------------------- dominance
+
+
+def non_dominated_mask(complexity: np.ndarray, loss: np.ndarray) -> np.ndarray:
+    """True for the points that no other point dominates, both objectives minimised.
+
+    ``q`` dominates ``p`` when it is no worse in both objectives and better in one. Points with
+    a NaN or infinite loss (or complexity) are never non-dominated and dominate nothing. Equal
+    points do not dominate each other, so duplicates of a non-dominated point are all True
+    (as in DEAP's ``sortNondominated``).
+    """
+    c = np.asarray(complexity, dtype=float).ravel()
+    f = np.asarray(loss, dtype=float).ravel()
+    if c.shape != f.shape:
+        raise ValueError(f"complexity and loss differ in length: {c.size} vs {f.size}")
+    ok = np.isfinite(c) & np.isfinite(f)
+    mask = np.zeros(c.size, dtype=bool)
+    idx = np.flatnonzero(ok)
+    if idx.size == 0:
+        return mask
+    order = idx[np.lexsort((f[idx], c[idx]))]  # by complexity, then loss
+    cs, fs = c[order], f[order]
+    new_group = np.concatenate(([True], cs[1:] != cs[:-1]))
+    group = np.cumsum(new_group) - 1
+    group_min = fs[new_group]  # sorted by loss inside a group: the first is the minimum
+    # best loss over all strictly simpler groups
+    prior = np.concatenate(([np.inf], np.minimum.accumulate(group_min)[:-1]))
+    keep = (fs == group_min[group]) & (fs < prior[group])
+    mask[order[keep]] = True
+    return mask
+
+
+@dataclass(frozen=True)
+class Archive:
+    """Non-dominated models in (complexity, loss), sorted by complexity (loss then falls)."""
+
+    complexity: np.ndarray
+    loss: np.ndarray
+    items: tuple[Any, ...]
+
+    def __len__(self) -> int:
+        return len(self.items)
+
+
+def empty_archive() -> Archive:
+    return Archive(np.zeros(0, dtype=np.int64), np.zeros(0), ())
+
+
+def update_archive(
+    archive: Archive, complexity: np.ndarray, loss: np.ndarray, items: Sequence[Any]
+) -> Archive:
+    """The archive of ``archive`` plus a generation's candidates (a new archive; pure).
+
+    ``items`` are whatever identifies a model (e.g. a copy of its genes and constants). Of
+    several candidates at the same (complexity, loss), the one already archived, or else the
+    first in ``items``, is kept.
+    """
+    c_new = np.asarray(complexity, dtype=np.int64).ravel()
+    f_new = np.asarray(loss, dtype=float).ravel()
+    if not (c_new.size == f_new.size == len(items)):
+        raise ValueError("complexity, loss and items must have the same length")
+    c = np.concatenate([archive.complexity, c_new])
+    f = np.concatenate([archive.loss, f_new])
+    pool = tuple(archive.items) + tuple(items)
+    mask = non_dominated_mask(c, f)
+    # one per distinct point, the earliest; then sort by complexity
+    seen: set[tuple[int, float]] = set()
+    keep: list[int] = []
+    for i in np.flatnonzero(mask):
+        key = (int(c[i]), float(f[i]))
+        if key not in seen:
+            seen.add(key)
+            keep.append(int(i))
+    keep.sort(key=lambda i: (c[i], f[i]))
+    return Archive(c[keep], f[keep], tuple(pool[i] for i in keep))
+
+
+# ----------------------------------------------------------------------------- NSGA-II
+
+
+def _deap_individuals(loss: np.ndarray, complexity: np.ndarray) -> list[Any]:
+    from deap import base
+
+    class _Fit(base.Fitness):
+        weights = (-1.0, -1.0)
+
+    class _Ind:
+        __slots__ = ("fitness", "index")
+
+        def __init__(self, i: int, values: tuple[float, float]) -> None:
+            self.index = i
+            self.fitness = _Fit(values)
+
+    pairs = zip(loss, complexity, strict=True)
+    return [_Ind(i, (float(a), float(b))) for i, (a, b) in enumerate(pairs)]
+
+
+def select_nsga2(loss: np.ndarray, complexity: np.ndarray, k: int) -> np.ndarray:
+    """Indices of the ``k`` individuals that NSGA-II keeps, minimising (loss, complexity).
+
+    Delegates to DEAP's ``tools.selNSGA2`` (fronts by non-dominated sorting, then crowding
+    distance in the last front). An individual with a NaN or infinite loss gets the largest float
+    in both objectives, so every finite individual dominates it.
+    """
+    from deap import tools
+
+    f = np.asarray(loss, dtype=float).ravel()
+    c = np.asarray(complexity, dtype=float).ravel()
+    if f.shape != c.shape:
+        raise ValueError("loss and complexity differ in length")
+    if not 0 <= k <= f.size:
+        raise ValueError(f"cannot select {k} of {f.size} individuals")
+    bad = ~(np.isfinite(f) & np.isfinite(c))
+    f = np.where(bad, np.finfo(float).max, f)
+    c = np.where(bad, np.finfo(float).max, c)
+    chosen = tools.selNSGA2(_deap_individuals(f, c), k)
+    return np.array([ind.index for ind in chosen], dtype=np.int64)
+
+
+# ----------------------------------------------------------------------------- final choice
+
+
+def choose_model(
+    complexity: np.ndarray,
+    validation_loss: np.ndarray,
+    tolerance: float = DEFAULT_TOLERANCE,
+    absolute: float = 0.0,
+) -> int:
+    """Index of the simplest model whose validation loss is within tolerance of the best.
+
+    A model qualifies when ``val <= best * (1 + tolerance) + absolute`` (``best`` the smallest
+    finite validation loss); of those, the least complex wins, ties going to the lower loss, then
+    to the earlier index. Raises ``ValueError`` when no validation loss is finite.
+    """
+    c = np.asarray(complexity, dtype=float).ravel()
+    v = np.asarray(validation_loss, dtype=float).ravel()
+    if c.shape != v.shape:
+        raise ValueError("complexity and validation loss differ in length")
+    if tolerance < 0 or absolute < 0:
+        raise ValueError("tolerances must be non-negative")
+    finite = np.isfinite(v)
+    if not finite.any():
+        raise ValueError("no model has a finite validation loss")
+    best = v[finite].min()
+    ok = np.flatnonzero(finite & (v <= best * (1.0 + tolerance) + absolute))
+    order = np.lexsort((ok, v[ok], c[ok]))
+    return int(ok[order[0]])
+
+
+def write_pareto_csv(
+    path: str | os.PathLike[str],
+    complexity: Sequence[int],
+    train_loss: Sequence[float],
+    validation_loss: Sequence[float],
+    formulas: Sequence[str],
+    chosen: int,
+) -> Path:
+    """Atomically write ``pareto.csv``; ``chosen`` is the row index of the final model.
+
+    Formulas are quoted as CSV needs (SymPy strings hold commas); floats are written in their
+    shortest round-trip form, so ``float(cell)`` gives back the same number (NaN as ``nan``).
+    """
+    n = len(formulas)
+    if not (len(complexity) == len(train_loss) == len(validation_loss) == n):
+        raise ValueError("pareto columns must have the same length")
+    if not 0 <= chosen < n:
+        raise ValueError(f"chosen row {chosen} is outside the {n} rows")
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(PARETO_COLUMNS)
+    for i in range(n):
+        writer.writerow([int(complexity[i]), format_float(train_loss[i]),
+                         format_float(validation_loss[i]), formulas[i], int(i == chosen)])
+    return atomic_write_text(path, buf.getvalue())
+
+
+def read_pareto_csv(path: str | os.PathLike[str]) -> list[dict[str, Any]]:
+    """Rows of a ``pareto.csv`` as dicts with typed values."""
+    with open(path, newline="") as fh:
+        reader = csv.DictReader(fh)
+        if tuple(reader.fieldnames or ()) != PARETO_COLUMNS:
+            raise ValueError(f"{path}: not a pareto.csv header: {reader.fieldnames}")
+        return [{"complexity": int(r["complexity"]), "train_loss": float(r["train_loss"]),
+                 "validation_loss": float(r["validation_loss"]), "formula": r["formula"],
+                 "chosen": int(r["chosen"])} for r in reader]

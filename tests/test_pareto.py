@@ -1,0 +1,146 @@
+"""Pareto archive, NSGA-II selection, final choice and pareto.csv, checked against DEAP."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from deap import base, tools
+
+from gepwb.engine.evaluate import expressed_lengths
+from gepwb.engine.genome import GenomeSpec
+from gepwb.engine.karva import decode
+from gepwb.engine.pareto import (
+    choose_model,
+    empty_archive,
+    formula_complexity,
+    non_dominated_mask,
+    population_complexity,
+    read_pareto_csv,
+    select_nsga2,
+    update_archive,
+    write_pareto_csv,
+)
+
+
+class _Fit(base.Fitness):
+    weights = (-1.0, -1.0)
+
+
+class _Ind(list):
+    def __init__(self, values):
+        super().__init__(values)
+        self.fitness = _Fit(values)
+
+
+def _deap_first_front(c, f) -> set[int]:
+    pop = [_Ind((float(a), float(b))) for a, b in zip(c, f, strict=True)]
+    for i, ind in enumerate(pop):
+        ind.i = i
+    front = tools.sortNondominated(pop, len(pop), first_front_only=True)[0]
+    return {ind.i for ind in front}
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_non_dominated_matches_deap_sort(seed):
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(1, 60))
+    # integer complexities and rounded losses: many ties, as in real populations
+    c = rng.integers(1, 12, size=n)
+    f = np.round(rng.exponential(size=n), int(rng.integers(0, 3)))
+    mask = non_dominated_mask(c, f)
+    assert set(np.flatnonzero(mask)) == _deap_first_front(c, f)
+
+
+def test_non_finite_loss_is_never_non_dominated():
+    c = np.array([1, 2, 3, 4, 5])
+    f = np.array([np.nan, np.inf, 0.5, -np.inf, 0.1])
+    assert non_dominated_mask(c, f).tolist() == [False, False, True, False, True]
+    assert not non_dominated_mask([1, 2], [np.nan, np.inf]).any()
+
+
+def test_archive_stays_the_non_dominated_set_of_everything_seen():
+    rng = np.random.default_rng(3)
+    arch = empty_archive()
+    all_c, all_f = [], []
+    for gen in range(15):
+        c = rng.integers(1, 20, size=30)
+        f = rng.exponential(size=30) + 1.0 / c
+        f[rng.random(30) < 0.1] = np.nan
+        items = [(gen, i) for i in range(30)]
+        arch = update_archive(arch, c, f, items)
+        all_c.extend(c)
+        all_f.extend(f)
+        mask = non_dominated_mask(np.array(all_c), np.array(all_f))
+        expected = {(int(a), float(b)) for a, b in zip(np.array(all_c)[mask],
+                                                          np.array(all_f)[mask], strict=True)}
+        got = zip(arch.complexity, arch.loss, strict=True)
+        assert {(int(a), float(b)) for a, b in got} == expected
+        assert np.all(np.diff(arch.complexity) > 0)  # one per complexity, sorted
+        assert np.all(np.diff(arch.loss) < 0)
+        assert all(it[0] <= gen for it in arch.items)
+
+
+def test_archive_keeps_the_first_of_equal_points():
+    arch = update_archive(empty_archive(), [3, 3], [0.5, 0.5], ["a", "b"])
+    arch = update_archive(arch, [3], [0.5], ["c"])
+    assert arch.items == ("a",)
+
+
+@pytest.mark.parametrize("seed", range(10))
+def test_select_nsga2_matches_deap(seed):
+    rng = np.random.default_rng(100 + seed)
+    n = 40
+    loss = rng.exponential(size=n)
+    comp = rng.integers(1, 15, size=n).astype(float)
+    k = int(rng.integers(1, n))
+    pop = [_Ind((float(a), float(b))) for a, b in zip(loss, comp, strict=True)]
+    for i, ind in enumerate(pop):
+        ind.i = i
+    expected = [ind.i for ind in tools.selNSGA2(pop, k)]
+    assert select_nsga2(loss, comp, k).tolist() == expected
+
+
+def test_select_nsga2_puts_non_finite_last():
+    loss = np.array([np.nan, 1.0, 2.0, np.inf])
+    comp = np.array([1.0, 5.0, 3.0, 1.0])
+    assert set(select_nsga2(loss, comp, 2).tolist()) == {1, 2}
+
+
+def test_choose_model_is_the_simplest_within_tolerance():
+    comp = np.array([1, 3, 5, 9, 12])
+    val = np.array([2.0, 1.05, 1.015, 1.0, np.nan])
+    assert choose_model(comp, val, tolerance=0.02) == 2
+    assert choose_model(comp, val, tolerance=0.1) == 1
+    assert choose_model(comp, val, tolerance=0.0) == 3
+    assert choose_model(comp, val, tolerance=0.0, absolute=1.0) == 0
+    with pytest.raises(ValueError):
+        choose_model([1, 2], [np.nan, np.inf])
+
+
+def test_complexity_counts_expressed_nodes():
+    spec = GenomeSpec.build(head=3, n_genes=2, feature_names=["a", "b"], functions="+,*,sqrt")
+    # symbols: 0 add, 1 mul, 2 sqrt, 3 a, 4 b; gene 1: add(a, mul(b, a)) -> 5 nodes; gene 2: b
+    g1 = [0, 3, 1, 4, 3, 3, 3]
+    g2 = [4, 0, 1, 3, 3, 3, 3]
+    genes = np.array([g1, g2])
+    f = decode(spec, genes, np.zeros((2, 0)), "add")
+    assert formula_complexity(f) == 5 + 1 + 1
+    orf = expressed_lengths(spec, genes[None, :, : spec.coding_length])
+    assert population_complexity(orf).tolist() == [7]
+
+
+def test_pareto_csv_round_trips(tmp_path):
+    train = [0.1 + 1e-17, 1 / 3, np.pi]
+    val = [0.2, float("nan"), 2.0 / 7.0]
+    formulas = ["Piecewise((x/y, Abs(y) > 1.0e-10), (1, True))", "x + 1", "x*y"]
+    path = write_pareto_csv(tmp_path / "pareto.csv", [3, 5, 9], train, val, formulas, 1)
+    text = path.read_text()
+    assert text.splitlines()[0] == "complexity,train_loss,validation_loss,formula,chosen"
+    rows = read_pareto_csv(path)
+    assert [r["formula"] for r in rows] == formulas
+    assert [r["train_loss"] for r in rows] == [float(t) for t in train]
+    assert rows[0]["validation_loss"] == 0.2 and np.isnan(rows[1]["validation_loss"])
+    assert [r["chosen"] for r in rows] == [0, 1, 0]
+    with pytest.raises(ValueError):
+        write_pareto_csv(tmp_path / "bad.csv", [1], [1.0], [1.0], ["x"], 3)
+    assert not (tmp_path / "bad.csv").exists()
