@@ -1,0 +1,440 @@
+"""Envelope validity: is a formula finite and sane over the whole box of its inputs?
+
+Keijzer (2003, "Improving symbolic regression with interval arithmetic and linear scaling")
+showed that interval arithmetic rules out formulas that are undefined between the data points.
+Here a formula is evaluated over a box of input intervals (the training inputs' bounding box or a
+user's bounds) with one interval function per primitive, in the formula's *plain* semantics: a
+divisor interval that contains 0, a logarithm of an interval that reaches 0, an ``|a|^b`` with
+``a`` reaching 0 and ``b`` negative, or an overflowing ``exp`` make the output unbounded. (The
+evaluator's protections, ``a / b`` = 1 where ``|b| <= 1e-10`` and the like, hide such poles from
+the data but do not make the formula a model of the engine between the grid points.) Where a
+protection can trigger inside an interval, its constant value (1 or 0) is joined to the result,
+so the bounds hold for the evaluator's protected semantics too.
+
+Verdict (:func:`check_envelope`), with the band ``[min(y) - range(y), max(y) + range(y)]`` of
+the training target:
+
+- ``"certified"``: the output interval is finite and inside the band; every value the formula
+  takes in the box lies in the reported bounds (bounds are widened by one ulp per operation,
+  enough for correctly rounded arithmetic and libm functions within one ulp);
+- otherwise a dense sample (a scrambled Sobol' sequence of ``2**15`` points plus the box's
+  corners and centre, :mod:`scipy.stats.qmc`) of the evaluator's own output decides:
+  ``"sampled"`` when every sample is finite and inside the band, else ``"failed"``.
+
+A primitive without an interval function (a user's) makes the interval unknown, so sampling
+decides. Interval functions are taken from the primitive records (``Primitive.interval``) where
+they have one, else from this module's table :data:`INTERVALS`.
+
+The same interval evaluation runs on a whole population of Karva chromosomes at once
+(:func:`population_intervals`), so evolution can give no fitness to an individual whose output
+over the box is unbounded or outside the band.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gepwb.data import write_json
+from gepwb.engine.genome import GenomeSpec
+from gepwb.engine.karva import Formula, Tree
+from gepwb.engine.primitives import EPS, PRIMITIVES
+
+Interval = tuple[np.ndarray, np.ndarray]
+IntervalFn = Callable[..., Interval]
+
+ENVELOPE_FORMAT = "gepwb.envelope"
+N_SAMPLES_LOG2 = 15  # 32,768 Sobol' points, plus the corners and the centre
+
+
+def _out(lo: np.ndarray, hi: np.ndarray) -> Interval:
+    """Widen by one ulp outward; NaN anywhere -> the whole line."""
+    lo, hi = np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
+    bad = np.isnan(lo) | np.isnan(hi)
+    lo = np.where(bad, -np.inf, np.nextafter(lo, -np.inf))
+    hi = np.where(bad, np.inf, np.nextafter(hi, np.inf))
+    return lo, hi
+
+
+def _add(a: Interval, b: Interval) -> Interval:
+    return _out(a[0] + b[0], a[1] + b[1])
+
+
+def _sub(a: Interval, b: Interval) -> Interval:
+    return _out(a[0] - b[1], a[1] - b[0])
+
+
+def _mul(a: Interval, b: Interval) -> Interval:
+    p = np.stack([a[0] * b[0], a[0] * b[1], a[1] * b[0], a[1] * b[1]])
+    return _out(p.min(axis=0), p.max(axis=0))
+
+
+def _recip(b: Interval) -> Interval:
+    """1 / b, unbounded where b contains 0."""
+    lo, hi = b
+    away = (lo > 0) | (hi < 0)
+    safe_lo, safe_hi = np.where(away, lo, 1.0), np.where(away, hi, 1.0)
+    return _out(np.where(away, 1.0 / safe_hi, -np.inf), np.where(away, 1.0 / safe_lo, np.inf))
+
+
+def _with_value(out: Interval, where: np.ndarray, value: float) -> Interval:
+    """``out`` joined with ``value`` where ``where``: a protection's constant result."""
+    return np.where(where, np.minimum(out[0], value), out[0]), np.where(
+        where, np.maximum(out[1], value), out[1])
+
+
+def _can_trigger(a: Interval) -> np.ndarray:
+    """True where the protection ``|a| <= 1e-10`` can hold somewhere in the interval."""
+    return _abs(a)[0] <= EPS
+
+
+def _div(a: Interval, b: Interval) -> Interval:
+    return _with_value(_mul(a, _recip(b)), _can_trigger(b), 1.0)
+
+
+def _inv(a: Interval) -> Interval:
+    return _with_value(_recip(a), _can_trigger(a), 1.0)
+
+
+def _abs(a: Interval) -> Interval:
+    lo, hi = a
+    m = np.where((lo <= 0) & (hi >= 0), 0.0, np.minimum(np.abs(lo), np.abs(hi)))
+    return m, np.maximum(np.abs(lo), np.abs(hi))
+
+
+def _log_of_abs(a: Interval, log: Callable[[np.ndarray], np.ndarray]) -> Interval:
+    m, big = _abs(a)
+    return _out(np.where(m > 0, log(np.where(m > 0, m, 1.0)), -np.inf), log(big))
+
+
+def _ln(a: Interval) -> Interval:
+    return _with_value(_log_of_abs(a, np.log), _can_trigger(a), 0.0)
+
+
+def _log10(a: Interval) -> Interval:
+    return _with_value(_log_of_abs(a, np.log10), _can_trigger(a), 0.0)
+
+
+def _exp(a: Interval) -> Interval:
+    return _out(np.exp(a[0]), np.exp(a[1]))
+
+
+def _pow(a: Interval, b: Interval) -> Interval:
+    """|a|^b = exp(b ln|a|) (numpy's 0^0 = 1 is left to the sampling check)."""
+    return _exp(_mul(b, _log_of_abs(a, np.log)))
+
+
+def _sq(a: Interval) -> Interval:
+    m, big = _abs(a)
+    return _out(m * m, big * big)
+
+
+def _sqrt(a: Interval) -> Interval:
+    m, big = _abs(a)
+    return _out(np.sqrt(m), np.sqrt(big))
+
+
+def _cube(a: Interval) -> Interval:
+    return _out(a[0] ** 3, a[1] ** 3)
+
+
+def _periodic(a: Interval, fn: Callable, peak: float) -> Interval:
+    """Bounds of sin or cos: ends, plus +1 / -1 where a peak / trough lies inside.
+
+    An argument reaching +-inf gives the whole line (sin(inf) is NaN)."""
+    lo, hi = a
+    finite = np.isfinite(lo) & np.isfinite(hi)
+    lo_s, hi_s = np.where(finite, lo, 0.0), np.where(finite, hi, 0.0)
+    two_pi = 2.0 * math.pi
+
+    def contains(x0: float) -> np.ndarray:
+        k = np.ceil((lo_s - x0) / two_pi)
+        return x0 + k * two_pi <= hi_s
+
+    wide = ~finite | (hi_s - lo_s >= two_pi)
+    ends = np.stack([fn(lo_s), fn(hi_s)])
+    top = np.where(wide | contains(peak), 1.0, ends.max(axis=0))
+    bottom = np.where(wide | contains(peak + math.pi), -1.0, ends.min(axis=0))
+    lo_out, hi_out = _out(np.maximum(bottom, -1.0), np.minimum(top, 1.0))
+    return np.where(finite, lo_out, -np.inf), np.where(finite, hi_out, np.inf)
+
+
+def _monotone(fn: Callable[[np.ndarray], np.ndarray]) -> IntervalFn:
+    return lambda a: _out(fn(a[0]), fn(a[1]))
+
+
+#: fallback interval functions (plain semantics) for primitives whose record has none
+INTERVALS: dict[str, IntervalFn] = {
+    "add": _add, "sub": _sub, "mul": _mul, "div": _div, "pow": _pow, "exp": _exp,
+    "ln": _ln, "log10": _log10,
+    "sqrt": _sqrt,
+    "sq": _sq, "cube": _cube, "inv": _inv,
+    "sin": lambda a: _periodic(a, np.sin, math.pi / 2),
+    "cos": lambda a: _periodic(a, np.cos, 0.0),
+    "tanh": _monotone(np.tanh),
+}
+
+#: primitives whose protection can trigger, and the argument that triggers it
+_PROTECTED_ARG = {"div": 1, "inv": 0, "ln": 0, "log10": 0}
+
+
+def interval_function(name: str) -> IntervalFn | None:
+    """The interval function of a primitive: its record's, else the table's, else None."""
+    prim = PRIMITIVES.get(name)
+    fn = getattr(prim, "interval", None) if prim is not None else None
+    return fn if fn is not None else INTERVALS.get(name)
+
+
+# ----------------------------------------------------------------------------- one formula
+
+
+@dataclass
+class _Walk:
+    unknown: set[str] = field(default_factory=set)
+    protections_inactive: bool = True
+
+
+def _tree_interval(t: Tree, box: Interval, walk: _Walk) -> Interval:
+    if t[0] == "x":
+        return np.array(box[0][t[1]]), np.array(box[1][t[1]])
+    if t[0] == "c":
+        return np.array(t[1]), np.array(t[1])
+    args = [_tree_interval(c, box, walk) for c in t[2]]
+    k = _PROTECTED_ARG.get(t[1])
+    if k is not None and bool(_can_trigger(args[k])):
+        walk.protections_inactive = False
+    fn = interval_function(t[1])
+    if fn is None:
+        walk.unknown.add(t[1])
+        return np.array(-np.inf), np.array(np.inf)
+    with np.errstate(all="ignore"):
+        return fn(*args)
+
+
+def formula_interval(formula: Formula, lo: Sequence[float], hi: Sequence[float]) -> dict:
+    """Output interval of ``formula`` over the box ``[lo, hi]`` (one pair per feature).
+
+    Returns ``{"bounds": (L, U), "unknown": [...], "protections_inactive": bool}``; the last
+    is True when every protected argument stays above 1e-10 in magnitude over the whole box, so
+    no protection branch can trigger there.
+    """
+    box = (np.asarray(lo, dtype=float), np.asarray(hi, dtype=float))
+    walk = _Walk()
+    genes = [_tree_interval(g, box, walk) for g in formula.genes]
+    linked = genes[0]
+    op = _add if formula.linker == "add" else _mul
+    with np.errstate(all="ignore"):
+        for g in genes[1:]:
+            linked = op(linked, g)
+        c = (np.array(formula.intercept),) * 2
+        s = (np.array(formula.slope),) * 2
+        out = _add(c, _mul(s, linked))
+    return {"bounds": (float(out[0]), float(out[1])), "unknown": sorted(walk.unknown),
+            "protections_inactive": walk.protections_inactive}
+
+
+# ----------------------------------------------------------------------------- a population
+
+
+def population_intervals(
+    spec: GenomeSpec, genes: np.ndarray, consts: np.ndarray, lo: Sequence[float],
+    hi: Sequence[float], linker: str, intercept: np.ndarray | float = 0.0,
+    slope: np.ndarray | float = 1.0,
+) -> Interval:
+    """Output intervals of chromosomes ``genes`` (P, G, L) over a box: arrays ``(P,)``, ``(P,)``.
+
+    Karva layout as in :func:`gepwb.engine.evaluate.eval_genes_numpy`: positions are filled from
+    the head's end back to the root, every individual and gene at once.
+    """
+    P = genes.shape[0]
+    flat = genes.reshape(-1, spec.gene_length)
+    cflat = consts.reshape(flat.shape[0], spec.n_constants)
+    n = flat.shape[0]
+    coding = flat[:, : spec.coding_length]
+    arity = spec.arity_table()[coding]
+    first_child = 1 + np.cumsum(arity, axis=1) - arity
+    vlo = np.zeros((n, spec.coding_length))
+    vhi = np.zeros((n, spec.coding_length))
+    F = spec.n_functions
+    blo, bhi = np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
+    gi, pi = np.nonzero((coding >= F) & (coding < F + spec.n_features))
+    vlo[gi, pi] = blo[coding[gi, pi] - F]
+    vhi[gi, pi] = bhi[coding[gi, pi] - F]
+    if spec.uses_constants:
+        is_q = coding == spec.const_symbol
+        rank = np.minimum(np.cumsum(is_q, axis=1) - 1, spec.dc - 1)
+        dc = flat[:, spec.coding_length :]
+        gi, pi = np.nonzero(is_q)
+        vlo[gi, pi] = vhi[gi, pi] = cflat[gi, dc[gi, rank[gi, pi]]]
+    with np.errstate(all="ignore"):
+        for p in range(spec.head - 1, -1, -1):
+            sym, c = coding[:, p], first_child[:, p]
+            for s, prim in enumerate(spec.functions):
+                idx = np.flatnonzero(sym == s)
+                if idx.size == 0:
+                    continue
+                fn = interval_function(prim.name)
+                if fn is None:
+                    vlo[idx, p], vhi[idx, p] = -np.inf, np.inf
+                    continue
+                args = [(vlo[idx, c[idx] + k], vhi[idx, c[idx] + k]) for k in range(prim.arity)]
+                vlo[idx, p], vhi[idx, p] = fn(*args)
+        glo = vlo[:, 0].reshape(P, spec.n_genes)
+        ghi = vhi[:, 0].reshape(P, spec.n_genes)
+        op = _add if linker == "add" else _mul
+        out = (glo[:, 0], ghi[:, 0])
+        for g in range(1, spec.n_genes):
+            out = op(out, (glo[:, g], ghi[:, g]))
+        a = np.broadcast_to(np.asarray(intercept, dtype=float), (P,))
+        b = np.broadcast_to(np.asarray(slope, dtype=float), (P,))
+        return _add((a, a), _mul((b, b), out))
+
+
+def target_band(y: np.ndarray) -> tuple[float, float]:
+    """``[min(y) - range(y), max(y) + range(y)]``: outside it a formula "blows up"."""
+    y = np.asarray(y, dtype=float)
+    r = float(np.ptp(y))
+    return float(y.min()) - r, float(y.max()) + r
+
+
+def inside_band(lo: np.ndarray, hi: np.ndarray, band: tuple[float, float]) -> np.ndarray:
+    """True where the interval ``[lo, hi]`` is finite and inside ``band``."""
+    lo, hi = np.asarray(lo), np.asarray(hi)
+    return np.isfinite(lo) & np.isfinite(hi) & (lo >= band[0]) & (hi <= band[1])
+
+
+# ----------------------------------------------------------------------------- verdict
+
+
+def box_from_data(X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The bounding box of the rows of ``X`` (rows, features)."""
+    X = np.atleast_2d(np.asarray(X, dtype=float))
+    return X.min(axis=0), X.max(axis=0)
+
+
+def box_samples(lo: np.ndarray, hi: np.ndarray, seed: int = 0,
+                log2_n: int = N_SAMPLES_LOG2) -> np.ndarray:
+    """Scrambled Sobol' points in the box, plus its corners (up to 10 features) and centre."""
+    from scipy.stats import qmc
+
+    lo, hi = np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
+    d = lo.size
+    pts = qmc.Sobol(d, scramble=True, seed=seed).random_base2(log2_n)
+    extra = [0.5 * np.ones((1, d))]
+    if d <= 10:
+        extra.append(((np.arange(2**d)[:, None] >> np.arange(d)) & 1).astype(float))
+    unit = np.vstack([pts, *extra])
+    return lo + unit * (hi - lo)
+
+
+@dataclass(frozen=True)
+class EnvelopeResult:
+    """What :func:`check_envelope` found (``ok`` = certified or sampled)."""
+
+    verdict: str
+    method: str
+    feature_names: tuple[str, ...]
+    lower: tuple[float, ...]
+    upper: tuple[float, ...]
+    band: tuple[float, float]
+    output_bounds: tuple[float, float]
+    interval_bounds: tuple[float, float]
+    protections_inactive: bool
+    unknown_primitives: tuple[str, ...]
+    n_samples: int
+    worst_point: tuple[float, ...] | None
+
+    @property
+    def ok(self) -> bool:
+        return self.verdict in ("certified", "sampled")
+
+
+def check_envelope(
+    formula: Formula, lo: Sequence[float], hi: Sequence[float], band: tuple[float, float],
+    seed: int = 0, log2_n: int = N_SAMPLES_LOG2,
+) -> EnvelopeResult:
+    """Interval certificate, or else the dense-sample check, of ``formula`` over a box."""
+    lo_a, hi_a = np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
+    if lo_a.shape != (len(formula.feature_names),) or hi_a.shape != lo_a.shape:
+        raise ValueError(f"the box needs one (low, high) per feature: {formula.feature_names}")
+    if not np.all(np.isfinite(lo_a) & np.isfinite(hi_a)) or np.any(lo_a > hi_a):
+        raise ValueError("the box must have finite bounds with low <= high")
+    iv = formula_interval(formula, lo_a, hi_a)
+    common = dict(feature_names=tuple(formula.feature_names), lower=tuple(map(float, lo_a)),
+                  upper=tuple(map(float, hi_a)), band=(float(band[0]), float(band[1])),
+                  interval_bounds=iv["bounds"], unknown_primitives=tuple(iv["unknown"]))
+    if bool(inside_band(iv["bounds"][0], iv["bounds"][1], band)):
+        return EnvelopeResult("certified", "interval", output_bounds=iv["bounds"],
+                              protections_inactive=iv["protections_inactive"], n_samples=0,
+                              worst_point=None, **common)
+    pts = box_samples(lo_a, hi_a, seed, log2_n)
+    vals = formula.evaluate(pts)
+    bad = ~np.isfinite(vals) | (vals < band[0]) | (vals > band[1])
+    finite = vals[np.isfinite(vals)]
+    bounds = (float(finite.min()), float(finite.max())) if finite.size else (math.nan,) * 2
+    if bad.any():
+        mid = 0.5 * (band[0] + band[1])
+        dist = np.where(np.isfinite(vals), np.abs(vals - mid), np.inf)
+        worst = tuple(map(float, pts[int(np.argmax(dist))]))
+        return EnvelopeResult("failed", "sampling", output_bounds=bounds,
+                              protections_inactive=False, n_samples=len(pts),
+                              worst_point=worst, **common)
+    return EnvelopeResult("sampled", "sampling", output_bounds=bounds,
+                          protections_inactive=False, n_samples=len(pts), worst_point=None,
+                          **common)
+
+
+def envelope_record(result: EnvelopeResult) -> dict[str, Any]:
+    """The JSON-able content of ``envelope.json``."""
+    box = {n: [lo, hi] for n, lo, hi in zip(result.feature_names, result.lower, result.upper,
+                                            strict=True)}
+    return {"format": ENVELOPE_FORMAT, "version": 1, "box": box,
+            "target_band": list(result.band), "verdict": result.verdict,
+            "method": result.method, "certified": result.verdict == "certified",
+            "output_bounds": list(result.output_bounds),
+            "interval_bounds": list(result.interval_bounds),
+            "protections_inactive": result.protections_inactive,
+            "unknown_primitives": list(result.unknown_primitives),
+            "n_samples": result.n_samples,
+            "worst_point": None if result.worst_point is None else dict(
+                zip(result.feature_names, result.worst_point, strict=True))}
+
+
+def write_envelope_json(path: str | os.PathLike[str], result: EnvelopeResult) -> Path:
+    """Atomically write ``envelope.json`` (non-finite bounds become null)."""
+    return write_json(path, envelope_record(result))
+
+
+def parse_bounds(text: str, feature_names: Sequence[str]) -> tuple[np.ndarray, np.ndarray]:
+    """``"speed_rpm=1500:3500,throttle_pct=50:100"`` -> (lo, hi) for every feature.
+
+    Every feature must be named exactly once; raises ``ValueError`` with a one-line reason.
+    """
+    names = list(feature_names)
+    lo, hi = np.full(len(names), np.nan), np.full(len(names), np.nan)
+    for part in (p.strip() for p in text.split(",") if p.strip()):
+        name, sep, rng = part.partition("=")
+        a, sep2, b = rng.partition(":")
+        if not sep or not sep2 or name not in names:
+            raise ValueError(f"bad bound {part!r}: expected NAME=LOW:HIGH with NAME in "
+                             f"{', '.join(names)}")
+        try:
+            low, high = float(a), float(b)
+        except ValueError:
+            raise ValueError(f"bad bound {part!r}: LOW and HIGH must be numbers") from None
+        k = names.index(name)
+        if not np.isnan(lo[k]):
+            raise ValueError(f"bound for {name!r} given twice")
+        if not (math.isfinite(low) and math.isfinite(high) and low <= high):
+            raise ValueError(f"bad bound {part!r}: need finite LOW <= HIGH")
+        lo[k], hi[k] = low, high
+    missing = [n for n, v in zip(names, lo, strict=True) if np.isnan(v)]
+    if missing:
+        raise ValueError(f"no bound for {', '.join(missing)}")
+    return lo, hi

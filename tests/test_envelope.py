@@ -1,0 +1,157 @@
+"""Envelope validity: interval certificates, the sampling fallback and envelope.json."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from gepwb.engine import envelope as env
+from gepwb.engine.envelope import (
+    box_samples,
+    check_envelope,
+    formula_interval,
+    parse_bounds,
+    population_intervals,
+    target_band,
+    write_envelope_json,
+)
+from gepwb.engine.genome import GenomeSpec
+from gepwb.engine.karva import Formula, decode
+
+X = ("x", 0)
+
+
+def f(name, *args):
+    return ("f", name, tuple(args))
+
+
+def c(v):
+    return ("c", float(v))
+
+
+def one(tree, names=("x",), intercept=0.0, slope=1.0):
+    return Formula((tree,), "add", tuple(names), intercept, slope)
+
+
+def test_pole_inside_the_box_fails():
+    formula = one(f("div", X, f("sub", X, c(1))))  # x / (x - 1), pole at x = 1
+    assert formula_interval(formula, [0.0], [2.0])["bounds"] == (-np.inf, np.inf)
+    xs = np.linspace(0, 2, 5)  # a grid that hits x = 1, where the protection gives 1
+    res = check_envelope(formula, [0.0], [2.0], target_band(formula.evaluate(xs[:, None])))
+    assert res.verdict == "failed" and res.method == "sampling" and not res.ok
+    assert abs(res.worst_point[0] - 1.0) < 0.01
+
+
+def test_square_plus_one_is_certified():
+    formula = one(f("add", f("sq", X), c(1)))
+    res = check_envelope(formula, [-1.0], [2.0], (0.0, 10.0))
+    assert res.verdict == "certified" and res.method == "interval" and res.ok
+    lo, hi = res.output_bounds
+    assert lo <= 1.0 and hi >= 5.0
+    assert lo > 1.0 - 1e-12 and hi < 5.0 + 1e-12  # tight: x^2 has no dependency problem
+    # the same as x*x would be a sound but wider superset: [-2, 4] + 1
+    wide = formula_interval(one(f("add", f("mul", X, X), c(1))), [-1.0], [2.0])["bounds"]
+    assert wide[0] <= -1.0 + 1e-12 and wide[1] >= 5.0
+
+
+def test_protection_inactive_when_divisor_is_away_from_zero():
+    formula = one(f("div", X, f("add", X, c(2))))
+    res = check_envelope(formula, [0.0], [1.0], (-1.0, 2.0))
+    assert res.verdict == "certified" and res.protections_inactive
+    lo, hi = res.output_bounds
+    assert lo <= 0.0 and hi >= 1 / 3
+    near = check_envelope(one(f("ln", X)), [0.0], [1.0], (-100.0, 100.0))
+    assert near.method == "sampling" and not near.protections_inactive
+
+
+def test_log_reaching_zero_is_unbounded_and_sampling_decides():
+    formula = one(f("ln", f("add", X, c(1))))  # ln|x + 1| over [-1, 1]: -inf at x = -1
+    assert formula_interval(formula, [-1.0], [1.0])["bounds"][0] == -np.inf
+    res = check_envelope(formula, [-1.0], [1.0], (-1.0, 1.0))
+    assert res.method == "sampling" and res.verdict == "failed"
+
+
+def test_exp_overflow_is_not_certified():
+    formula = one(f("exp", f("exp", X)))
+    assert formula_interval(formula, [0.0], [10.0])["bounds"][1] == np.inf
+
+
+def test_unknown_primitive_leaves_it_to_sampling(monkeypatch):
+    monkeypatch.delitem(env.INTERVALS, "tanh")
+    formula = one(f("tanh", X))
+    iv = formula_interval(formula, [-1.0], [1.0])
+    assert iv["unknown"] == ["tanh"] and iv["bounds"] == (-np.inf, np.inf)
+    res = check_envelope(formula, [-1.0], [1.0], (-2.0, 2.0))
+    assert res.verdict == "sampled" and res.ok
+    assert res.n_samples >= 20_000
+    assert -np.tanh(1) - 1e-12 <= res.output_bounds[0] < -0.99 * np.tanh(1)
+
+
+@pytest.mark.parametrize("functions", ["+,-,*,/,sqrt,exp,ln,sq",
+                                       "+,-,*,/,pow,log10,cube,1/x,sin,cos,tanh"])
+def test_population_intervals_are_sound_and_match_the_tree_walk(functions):
+    rng = np.random.default_rng(7)
+    spec = GenomeSpec.build(head=5, n_genes=2, feature_names=["a", "b"], functions=functions,
+                            n_constants=3, constant_range=(-3.0, 3.0))
+    genes, consts = spec.random_population(rng, 150)
+    lo, hi = np.array([-2.0, 0.5]), np.array([1.5, 4.0])
+    ilo, ihi = population_intervals(spec, genes, consts, lo, hi, "add", 0.3, 1.7)
+    pts = box_samples(lo, hi, seed=1, log2_n=11)
+    n_finite = 0
+    for i in range(genes.shape[0]):
+        formula = decode(spec, genes[i], consts[i], "add", 0.3, 1.7)
+        tree_lo, tree_hi = formula_interval(formula, lo, hi)["bounds"]
+        assert (tree_lo, tree_hi) == (float(ilo[i]), float(ihi[i]))
+        vals = formula.evaluate(pts)
+        if np.isfinite(ilo[i]) and np.isfinite(ihi[i]):
+            n_finite += 1
+            assert np.all(np.isfinite(vals))
+            assert np.all(vals >= ilo[i]) and np.all(vals <= ihi[i]), formula
+        else:
+            fin = vals[np.isfinite(vals)]
+            assert np.all(fin >= ilo[i]) and np.all(fin <= ihi[i])
+    assert n_finite > 30
+
+
+@pytest.mark.parametrize("name", ["sin", "cos"])
+def test_periodic_bounds_are_sound_and_tight(name):
+    rng = np.random.default_rng(11)
+    for _ in range(200):
+        a = rng.uniform(-10, 10)
+        b = a + rng.exponential(2.0)
+        lo, hi = formula_interval(one(f(name, X)), [a], [b])["bounds"]
+        xs = np.linspace(a, b, 20001)
+        v = getattr(np, name)(xs)
+        assert lo <= v.min() and hi >= v.max()
+        assert lo > v.min() - 1e-6 and hi < v.max() + 1e-6
+
+
+def test_envelope_json(tmp_path):
+    formula = one(f("div", X, f("sub", X, c(1))), names=("speed_rpm",))
+    res = check_envelope(formula, [0.0], [2.0], (-5.0, 5.0))
+    rec = json.loads(write_envelope_json(tmp_path / "envelope.json", res).read_text())
+    assert rec["box"] == {"speed_rpm": [0.0, 2.0]}
+    assert rec["verdict"] == "failed" and rec["certified"] is False
+    assert rec["interval_bounds"] == [None, None]
+    assert set(rec["worst_point"]) == {"speed_rpm"}
+    ok = check_envelope(one(f("sq", X), names=("speed_rpm",)), [1.0], [2.0], (0.0, 9.0))
+    rec = json.loads(write_envelope_json(tmp_path / "ok.json", ok).read_text())
+    assert rec["certified"] is True and rec["method"] == "interval"
+    assert rec["output_bounds"][0] <= 1.0 <= 4.0 <= rec["output_bounds"][1]
+
+
+def test_parse_bounds():
+    lo, hi = parse_bounds("b=0:1, a=-2.5:3", ["a", "b"])
+    assert lo.tolist() == [-2.5, 0.0] and hi.tolist() == [3.0, 1.0]
+    for bad in ["a=0:1", "a=1:0,b=0:1", "a=0:1,a=0:1,b=0:1", "c=0:1", "a=x:1,b=0:1", "a0:1"]:
+        with pytest.raises(ValueError):
+            parse_bounds(bad, ["a", "b"])
+
+
+def test_box_validation():
+    with pytest.raises(ValueError):
+        check_envelope(one(X), [1.0], [0.0], (0.0, 1.0))
+    with pytest.raises(ValueError):
+        check_envelope(one(X), [0.0, 1.0], [1.0, 2.0], (0.0, 1.0))
