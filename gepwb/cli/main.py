@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 from collections.abc import Sequence
 
@@ -24,6 +25,8 @@ COMMAND_MODULES: tuple[str, ...] = (
     "gepwb.cli.baseline",
     "gepwb.cli.compare",
     "gepwb.cli.report",
+    "gepwb.cli.predict",
+    "gepwb.cli.datasets",
 )
 
 
@@ -39,23 +42,68 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in COMMAND_MODULES:
         importlib.import_module(name).register(sub)
+    from gepwb.cli.common import install_output_options
+
+    install_output_options(parser)
     return parser
 
 
+def _error(message: str) -> None:
+    """Print ``gepwb: error: MESSAGE`` on one line of stderr."""
+    text = " ".join(str(message).split()) or "unknown error"
+    print(f"gepwb: error: {text[:2000]}", file=sys.stderr)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    if not getattr(args, "func", None):
-        parser.print_help()
-        return 2
+    """Run one command. Every failure is one line on stderr: exit 2 for problems the user can
+    fix (bad input, a refused output), 1 for internal errors, 130 when interrupted. Set
+    ``GEPWB_DEBUG=1`` (or pass ``--traceback`` first) to get the traceback instead."""
+    args_list = list(sys.argv[1:] if argv is None else argv)
+    debug = bool(os.environ.get("GEPWB_DEBUG"))
+    if args_list[:1] == ["--traceback"]:
+        args_list, debug = args_list[1:], True
     try:
-        return int(args.func(args) or 0)
+        parser = build_parser()
+        args = parser.parse_args(args_list)
+        if not getattr(args, "func", None):
+            parser.print_help()
+            return 2
+        from gepwb.cli.common import output_reservation
+        from gepwb.data import csv_separator
+
+        with csv_separator(getattr(args, "sep", None)), output_reservation(args):
+            return int(args.func(args) or 0)
     except GepwbError as exc:
-        print(f"gepwb: error: {exc}", file=sys.stderr)
+        if debug:
+            raise
+        _error(str(exc))
         return 2
     except KeyboardInterrupt:
         print("gepwb: interrupted", file=sys.stderr)
         return 130
+    except OSError as exc:
+        if debug:
+            raise
+        from gepwb.runfolder import describe_oserror
+
+        _error(describe_oserror(exc))
+        return 2
+    except RecursionError:
+        if debug:
+            raise
+        _error("the formula is nested too deeply to process (RecursionError)")
+        return 1
+    except MemoryError:
+        if debug:
+            raise
+        _error("out of memory")
+        return 1
+    except Exception as exc:  # no traceback reaches the user
+        if debug:
+            raise
+        _error(f"internal error ({type(exc).__name__}: {exc}); set GEPWB_DEBUG=1 for the "
+               "traceback")
+        return 1
 
 
 if __name__ == "__main__":  # pragma: no cover

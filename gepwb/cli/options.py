@@ -1,0 +1,151 @@
+"""Option groups shared by several commands, each defined once.
+
+- :func:`add_engine_args`: every GEP engine flag (``evolve`` and ``evolve-narx`` both call it,
+  with their own defaults), and :func:`engine_kwargs` maps the parsed flags onto the
+  ``GEPRegressor`` parameters of the same meaning;
+- :func:`add_output_args`: ``--json`` (the summary as one JSON object on stdout), ``--quiet``,
+  ``--verbose``;
+- :class:`Formatter`: every command's ``--help`` shows each option's default.
+"""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+from gepwb.cli.common import positive_int
+
+FITNESS_CHOICES = ("rmse", "mse", "mae", "r2", "selection-range")
+SELECTION_CHOICES = ("tournament", "roulette")
+EVALUATOR_CHOICES = ("auto", "numba", "numpy")
+BACKEND_CHOICES = ("loky", "threading", "multiprocessing", "dask")
+FUNCTION_HELP = ("function set, names or aliases: add,sub,mul,div,pow,exp,ln,log10,sqrt,sq,cube,"
+                 "inv,sin,cos,tanh (or +,-,*,/,^,log,x2,x3,1/x)")
+
+
+class Formatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Shows ``(default: X)`` after each option's help; keeps the description's line breaks."""
+
+    def _fill_text(self, text: str, width: int, indent: str) -> str:
+        return "\n".join(indent + line for line in text.splitlines())
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        if "default" in text or any(action.default is v for v in (None, False, True)) \
+                or action.default == argparse.SUPPRESS:
+            return text
+        return super()._get_help_string(action)
+
+
+def jobs_count(text: str) -> int:
+    """``--jobs``: a positive worker count, or negative in joblib's sense (-1: all cores)."""
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if v == 0:
+        raise argparse.ArgumentTypeError("--jobs must be a positive count or negative (joblib)")
+    return v
+
+
+def add_engine_args(p: argparse.ArgumentParser, *, generations: int = 200, runs: int = 1,
+                    functions: str = "add,sub,mul,div") -> None:
+    """The GEP engine's flags (thesis Table 8.4 settings), one group for every GEP command."""
+    g = p.add_argument_group("GEP engine (thesis Table 8.4)")
+    g.add_argument("--seed", type=int, default=0,
+                   help="seed of the evolution (and of the split unless --split-seed is given)")
+    g.add_argument("--generations", type=positive_int, default=generations,
+                   help="generations per run")
+    g.add_argument("--population", type=positive_int, default=50,
+                   help="chromosomes in the population")
+    g.add_argument("--head", type=positive_int, default=8,
+                   help="head length h of each gene (tail t = h (n_max - 1) + 1)")
+    g.add_argument("--genes", type=positive_int, default=3, help="genes per chromosome")
+    g.add_argument("--linker", choices=("add", "mul"), default="add",
+                   help="linking function joining the genes")
+    g.add_argument("--functions", default=functions, help=FUNCTION_HELP)
+    g.add_argument("--constants", action=argparse.BooleanOptionalAction, default=True,
+                   help="random numerical constants in a Dc domain")
+    g.add_argument("--n-constants", type=positive_int, default=10,
+                   help="random numerical constants per gene")
+    g.add_argument("--fitness", choices=FITNESS_CHOICES, default="rmse",
+                   help="loss minimised on the training rows")
+    g.add_argument("--selection", choices=SELECTION_CHOICES, default="tournament",
+                   help="parent selection")
+    g.add_argument("--no-linear-scaling", action="store_true",
+                   help="fit the raw formula, without the least-squares intercept + slope * "
+                   "formula map")
+    g.add_argument("--runs", type=positive_int, default=runs,
+                   help="independent runs (seeds spawned from --seed); the best is kept")
+    g.add_argument("--jobs", type=jobs_count, default=1,
+                   help="workers for the independent runs: parallelises across --runs only "
+                   "(one run uses one core); -1 uses every core")
+    g.add_argument("--backend", choices=BACKEND_CHOICES, default=None,
+                   help="joblib backend for --jobs other than 1 (default: loky); dask needs "
+                   "gepwb[dask]")
+    g.add_argument("--scheduler", default=None,
+                   help="with --backend dask: address of a running Dask scheduler "
+                   "(default: a local cluster for this run)")
+    g.add_argument("--evaluator", choices=EVALUATOR_CHOICES, default="auto",
+                   help="formula evaluator: compiled numba, plain numpy, or auto (numba when "
+                   "installed)")
+    g.add_argument("--checkpoint", default=None,
+                   help="checkpoint file, written during the run and resumed from when present "
+                   "(default: none)")
+
+
+def add_output_args(p: argparse.ArgumentParser, *, progress: bool = True) -> None:
+    """``--json``, ``--quiet``, ``--verbose`` (and ``--no-progress`` for commands with a bar)."""
+    g = p.add_argument_group("output")
+    g.add_argument("--json", action="store_true",
+                   help="print the summary as one JSON object on stdout (nothing else there)")
+    level = g.add_mutually_exclusive_group()
+    level.add_argument("--quiet", "-q", action="store_true",
+                       help="no progress bar, stage lines or notes on stderr")
+    level.add_argument("--verbose", "-v", action="store_true",
+                       help="more detail: stage timings, every run's loss, library warnings in "
+                       "full")
+    if progress:
+        g.add_argument("--no-progress", action="store_true",
+                       help="no progress bar on stderr (stage lines and notes stay)")
+
+
+def engine_kwargs(args: argparse.Namespace, functions: tuple[str, ...] | str) -> dict[str, Any]:
+    """The ``GEPRegressor`` parameters that the engine flags set."""
+    return {
+        "population": args.population,
+        "generations": args.generations,
+        "head": args.head,
+        "genes": args.genes,
+        "linker": args.linker,
+        "functions": functions,
+        "n_constants": args.n_constants if args.constants else 0,
+        "selection": args.selection,
+        "fitness": args.fitness,
+        "linear_scaling": not args.no_linear_scaling,
+        "n_runs": args.runs,
+        "n_jobs": args.jobs,
+        "backend": args.backend,
+        "eval_backend": args.evaluator,
+        "random_state": args.seed,
+        "checkpoint": args.checkpoint,
+    }
+
+
+def engine_flags(args: argparse.Namespace) -> list[str]:
+    """The engine flags as a command line (for ``manifest.json``), every value explicit."""
+    parts: list[str] = []
+    for flag in ("seed", "generations", "population", "head", "genes", "linker", "functions"):
+        parts += [f"--{flag}", str(getattr(args, flag))]
+    parts += ["--constants" if args.constants else "--no-constants"]
+    parts += ["--n-constants", str(args.n_constants), "--fitness", args.fitness]
+    parts += ["--selection", args.selection, "--runs", str(args.runs), "--jobs", str(args.jobs)]
+    if args.no_linear_scaling:
+        parts.append("--no-linear-scaling")
+    if args.backend:
+        parts += ["--backend", args.backend]
+    if args.evaluator != "auto":
+        parts += ["--evaluator", args.evaluator]
+    if args.checkpoint:
+        parts += ["--checkpoint", args.checkpoint]
+    return parts

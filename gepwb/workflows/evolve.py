@@ -1,0 +1,214 @@
+"""Floor 3: ``gepwb evolve`` as a function: read, split, evolve, export, write the run folder.
+
+:func:`evolve_steady` checks everything the user can get wrong before the evolution starts
+(columns, names the exports cannot carry, a constant target, too few rows, unknown functions),
+fits a :class:`gepwb.engine.regressor.GEPRegressor` with the given engine parameters, renders
+the formula once in every export form and writes the steady-state run folder all-or-nothing
+(:func:`gepwb.workflows.steady_run.write_steady_run`). It prints nothing: the caller passes a
+``stage`` context factory and a ``progress`` callable, and gets an :class:`EvolveResult`.
+
+The split uses ``split_seed`` (the CLI's ``--split-seed``, by default ``--seed``) and the
+evolution uses the engine's ``random_state``, so the split can stay fixed while the evolution
+varies.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import time
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gepwb.bundled import resolve_data
+from gepwb.data import DataError, read_csv, split_indices
+from gepwb.errors import GepwbError
+
+Stage = Callable[[str], contextlib.AbstractContextManager]
+
+
+@contextlib.contextmanager
+def _quiet_stage(text: str) -> Iterator[None]:
+    yield
+
+
+@dataclass
+class EvolveResult:
+    """What one ``evolve`` produced: the fitted model, the split, scores and the folder."""
+
+    model: Any
+    X: np.ndarray
+    y: np.ndarray
+    train_idx: np.ndarray
+    test_idx: np.ndarray
+    metrics: dict[str, dict[str, float]]
+    seconds: float
+    folder: Path
+    data_file: Path
+    runs: list[dict[str, Any]] = field(default_factory=list)
+
+
+def check_columns(target: str, features: Sequence[str]) -> None:
+    """Distinct features, not the target, and names every export can carry."""
+    features = list(features)
+    if len(set(features)) != len(features):
+        dup = sorted({f for f in features if features.count(f) > 1})
+        raise GepwbError(f"feature column(s) given twice: {', '.join(dup)}")
+    if target in features:
+        raise GepwbError(f"target column '{target}' is also listed as a feature; drop it from "
+                         "--features")
+    from gepwb.export.c_export import check_c_names
+    from gepwb.export.python_export import check_python_names
+
+    check_python_names(features)
+    check_c_names(features)
+
+
+def check_target(target: str, y: np.ndarray, where: str) -> None:
+    if y.size and np.ptp(y) == 0.0:
+        raise DataError(f"target column '{target}' is constant ({float(y[0])!r}) {where}")
+
+
+def resolve_functions(text: str | Sequence[str]) -> tuple[str, ...]:
+    """Primitive names of a ``--functions`` list; an unknown name is a one-line error."""
+    from gepwb.engine.primitives import resolve_functions as resolve
+
+    try:
+        return tuple(p.name for p in resolve(text))
+    except (ValueError, KeyError) as exc:
+        raise GepwbError(str(exc).strip("'\"")) from None
+
+
+@contextlib.contextmanager
+def dask_client(backend: str | None, scheduler: str | None, n_jobs: int) -> Iterator[None]:
+    """With ``backend == "dask"``, connect a ``distributed.Client`` for the run's duration."""
+    if backend != "dask":
+        yield
+        return
+    try:
+        from distributed import Client, LocalCluster
+    except ImportError:
+        raise GepwbError("--backend dask needs the dask extra: pip install 'gepwb[dask]'") from None
+    if scheduler:
+        with Client(scheduler):
+            yield
+    else:
+        workers = n_jobs if n_jobs > 0 else (os.cpu_count() or 1)
+        with LocalCluster(n_workers=workers, threads_per_worker=1, dashboard_address=None,
+                          processes=True) as cluster, Client(cluster):
+            yield
+
+
+def _history_table(history: list[dict[str, Any]]) -> tuple[list[str], list[list[Any]]] | None:
+    if not history:
+        return None
+    cols = list(history[0])
+    rows = [["" if h.get(c) is None else h.get(c) for c in cols] for h in history]
+    return cols, rows
+
+
+def _jsonable(v: Any) -> Any:
+    if isinstance(v, (str, int, float, bool)) or v is None:
+        return v
+    if isinstance(v, (list, tuple)):
+        return [_jsonable(x) for x in v]
+    return repr(v)
+
+
+def evolve_steady(
+    *,
+    data: str | os.PathLike[str],
+    target: str,
+    features: Sequence[str],
+    out: str | os.PathLike[str],
+    engine: Mapping[str, Any],
+    test_size: int | None = None,
+    test_frac: float | None = None,
+    split_seed: int = 0,
+    scheduler: str | None = None,
+    command: str = "gepwb evolve",
+    parameters: Mapping[str, Any] | None = None,
+    progress: Callable[..., None] | None = None,
+    stage: Stage = _quiet_stage,
+) -> EvolveResult:
+    """Evolve ``target`` from ``features`` of the CSV (or bundled dataset) ``data``; write
+    the run folder ``out``. ``engine`` holds the ``GEPRegressor`` parameters."""
+    engine = dict(engine)
+    engine["functions"] = resolve_functions(engine.get("functions", "add,sub,mul,div"))
+    features = list(features)
+    check_columns(target, features)
+    path = resolve_data(data)
+    ds = read_csv(path, require=[target, *features])
+    X, y = ds.matrix(features), ds.column(target)
+    check_target(target, y, f"in {path}")
+    train_idx, test_idx = split_indices(ds.n_rows, test_size=test_size, test_frac=test_frac,
+                                        seed=split_seed)
+    check_target(target, y[train_idx], "on the training rows")
+
+    from gepwb.engine.regressor import GEPRegressor
+
+    model = GEPRegressor(**engine, progress=progress or False)
+    t0 = time.perf_counter()
+    try:
+        with dask_client(engine.get("backend"), scheduler, int(engine.get("n_jobs", 1))):
+            model.fit(X[train_idx], y[train_idx], feature_names=features,
+                      X_test=X[test_idx] if test_idx.size else None,
+                      y_test=y[test_idx] if test_idx.size else None)
+    except ValueError as exc:
+        raise GepwbError(f"evolution failed: {exc}") from None
+    seconds = time.perf_counter() - t0
+    y_pred = np.asarray(model.predict(X), dtype=float)
+    folder = write_evolve_folder(out, model, command=command, parameters=parameters or {},
+                                 data_file=path, target=target, features=features, y=y,
+                                 y_pred=y_pred, train_idx=train_idx, test_idx=test_idx,
+                                 seconds=seconds, stage=stage)
+    from gepwb.workflows.steady_run import split_scores
+
+    return EvolveResult(model=model, X=X, y=y, train_idx=train_idx, test_idx=test_idx,
+                        metrics=split_scores(y, y_pred, train_idx, test_idx), seconds=seconds,
+                        folder=folder, data_file=path,
+                        runs=list(getattr(model, "runs_", []) or []))
+
+
+def write_evolve_folder(out: str | os.PathLike[str], model: Any, *, command: str,
+                        parameters: Mapping[str, Any], data_file: str | os.PathLike[str],
+                        target: str, features: Sequence[str], y: np.ndarray,
+                        y_pred: np.ndarray, train_idx: np.ndarray, test_idx: np.ndarray,
+                        seconds: float, stage: Stage = _quiet_stage) -> Path:
+    """The run folder of a fitted ``GEPRegressor``: every export of its formula, its history,
+    ``evolution.json`` (time, evaluations, runs) and the steady-state files."""
+    from gepwb.export import formula_to_json, to_c, to_latex, to_python, to_sympy_string
+    from gepwb.workflows.steady_run import write_steady_run
+
+    best = model.best_
+    with stage("exporting the formula (SymPy, LaTeX, Python, C)"):
+        formula_txt = to_sympy_string(best)
+        formula_tex = to_latex(best, target=target)
+        formula_py = to_python(best)
+        formula_c = to_c(best)
+    params = dict(parameters)
+    params["regressor"] = {k: _jsonable(v) for k, v in model.get_params().items()
+                           if k != "progress"}
+    history = list(getattr(model, "history_", []) or [])
+    with stage(f"writing the run folder {out}"):
+        return write_steady_run(
+            out, command=command, parameters=params, data_file=data_file, target=target,
+            features=features, y=y, y_pred=y_pred, train_idx=train_idx, test_idx=test_idx,
+            formula_tex=formula_tex, formula_py=formula_py, formula_txt=formula_txt,
+            formula_c=formula_c, history=_history_table(history),
+            extra_json={"evolution.json": {
+                "seconds": seconds,
+                "n_evaluations": int(getattr(model, "n_evaluations_", 0)),
+                "generations_run": len(history),
+                "best_run": int(getattr(model, "best_run_", 0)),
+                "runs": [{k: _jsonable(v) for k, v in r.items()}
+                         for r in getattr(model, "runs_", []) or []],
+                "formula": formula_txt,
+            }},
+            extra_text={"formula.json": formula_to_json(best)},
+            title=f"GEP: {target}",
+        )
