@@ -1,59 +1,106 @@
 """``gepwb evolve-narx``: evolve a NARX-form formula y(t) = f(y(t-1..na), u(t-nk..)).
 
-    gepwb evolve-narx --data TRAIN.csv [--validate VAL.csv] --input throttle_pct
+    gepwb evolve-narx --data prbs_2000 --validate square_wave --input throttle_pct \\
         --output torque_nm --na 2 --nb 2 --nk 1 --generations 1000 --seed 0 --out DIR
 
-Scored one-step-ahead and in free-run simulation on both records, in the dynamic run folder of
-the baselines (metrics.json, predictions.csv, parameters.json with the formula, plots).
+Every engine flag is the one of ``gepwb evolve`` (:func:`gepwb.cli.options.add_engine_args`).
+Scored one-step-ahead and in free-run simulation on both records, in the dynamic run folder
+of the baselines; the work is :func:`gepwb.workflows.evolve_narx.evolve_narx`.
 """
 
 from __future__ import annotations
 
 import argparse
+import shlex
 
-from gepwb.cli.common import positive_int
-
-
-def _run(args: argparse.Namespace) -> int:
-    from gepwb.cli.baseline_dynamic import _read
-    from gepwb.engine.narx import GEPNARX
-    from gepwb.workflows.dynamic_run import run_dynamic
-
-    model = GEPNARX(na=args.na, nb=args.nb, nk=args.nk, generations=args.generations,
-                    population=args.population, head=args.head, genes=args.genes,
-                    functions=args.functions, n_runs=args.runs, n_jobs=args.jobs,
-                    random_state=args.seed)
-    train = _read(args.data, args.input, args.output)
-    validation = _read(args.validate, args.input, args.output) if args.validate else None
-    files = {"train": args.data, **({"validation": args.validate} if args.validate else {})}
-    result = run_dynamic(model, train, validation, args.out, command="gepwb evolve-narx",
-                         parameters={"input": args.input, "output": args.output,
-                                     **model.get_params()},
-                         data_files=files, output_name=args.output)
-    for split, block in result["metrics"].items():
-        one, free = block["one_step"], block["free_run"]
-        free_r = "diverged" if free.get("diverged") else f"R {free['R']:.5f} MSE {free['MSE']:.4g}"
-        print(f"{split}: one-step R {one['R']:.5f} MSE {one['MSE']:.4g}; free run {free_r}")
-    print(f"formula: {result['parameters']['formula']}")
-    return 0
+from gepwb.cli.console import Console, numba_cache_missing
+from gepwb.cli.options import (
+    Formatter,
+    add_engine_args,
+    add_output_args,
+    engine_flags,
+    engine_kwargs,
+)
+from gepwb.cli.summary import emit, formula_line, num, pick, readable_formula, score_text
+from gepwb.cli.summary import seconds_text as secs
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("evolve-narx", help="evolve a NARX-form GEP formula for u -> y")
-    p.add_argument("--data", required=True, help="training record (CSV)")
-    p.add_argument("--validate", default=None, help="independent validation record (CSV)")
-    p.add_argument("--input", required=True)
-    p.add_argument("--output", required=True)
-    p.add_argument("--na", type=int, default=2)
-    p.add_argument("--nb", type=int, default=2)
-    p.add_argument("--nk", type=int, default=1)
-    p.add_argument("--generations", type=positive_int, default=1000)
-    p.add_argument("--population", type=positive_int, default=50)
-    p.add_argument("--head", type=positive_int, default=8)
-    p.add_argument("--genes", type=positive_int, default=3)
-    p.add_argument("--functions", default="+,-,*,/,sq,tanh")
-    p.add_argument("--runs", type=positive_int, default=2)
-    p.add_argument("--jobs", type=positive_int, default=1)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", required=True)
-    p.set_defaults(func=_run)
+    p = sub.add_parser(
+        "evolve-narx", help="evolve a NARX-form GEP formula for u -> y",
+        formatter_class=Formatter,
+        description="GEP in NARX form (thesis Eq. 8.17): y(t) = f(y(t-1..na), "
+        "u(t-nk..t-nk-nb+1)),\nfitted one-step-ahead, scored one-step and in free run.",
+    )
+    g = p.add_argument_group("data and orders")
+    g.add_argument("--data", required=True,
+                   help="training record: a CSV or a bundled dataset name (e.g. prbs_2000)")
+    g.add_argument("--validate", default=None,
+                   help="independent validation record, CSV or bundled name (e.g. square_wave)")
+    g.add_argument("--input", required=True, help="input column u, e.g. throttle_pct")
+    g.add_argument("--output", required=True, help="output column y, e.g. torque_nm")
+    g.add_argument("--na", type=int, default=2, help="past outputs y(t-1..t-na)")
+    g.add_argument("--nb", type=int, default=2, help="input terms u(t-nk..t-nk-nb+1)")
+    g.add_argument("--nk", type=int, default=1, help="input delay in samples")
+    add_engine_args(p, generations=1000, runs=2, functions="+,-,*,/,sq,tanh")
+    add_output_args(p)
+    p.add_argument("--out", required=True, help="run folder to write")
+    p.set_defaults(func=run)
+
+
+def command_line(args: argparse.Namespace) -> str:
+    parts = ["gepwb", "evolve-narx", "--data", str(args.data)]
+    if args.validate:
+        parts += ["--validate", str(args.validate)]
+    parts += ["--input", args.input, "--output", args.output, "--na", str(args.na),
+              "--nb", str(args.nb), "--nk", str(args.nk), *engine_flags(args), "--out", args.out]
+    return shlex.join(parts)
+
+
+def run(args: argparse.Namespace) -> int:
+    from gepwb.workflows.evolve_narx import evolve_narx
+
+    console = Console.from_args(args)
+    if args.evaluator != "numpy" and numba_cache_missing():
+        console.note("compiling the evaluator with numba (first run only; cached afterwards)")
+    bar = console.run_bar(args.runs, args.generations)
+    try:
+        with console.warnings():
+            result = evolve_narx(
+                data=args.data, validate=args.validate, input_col=args.input,
+                output_col=args.output, out=args.out,
+                orders={"na": args.na, "nb": args.nb, "nk": args.nk},
+                engine=engine_kwargs(args, args.functions), scheduler=args.scheduler,
+                command=command_line(args), progress=bar.legacy,
+            )
+    finally:
+        console.close_bar()
+    with console.stage("simplifying the formula for the summary"):
+        text, size, digits = readable_formula(result.model.formula_)
+    model = result.model
+    losses = [r.get("loss") for r in getattr(model, "runs_", [])]
+    best = int(min(range(len(losses)), key=lambda i: (losses[i] is None, losses[i] or 0.0))
+               if losses else 0)
+    evaluations = int(getattr(model, "n_evaluations_", 0))
+    payload = {
+        "command": "evolve-narx", "input": args.input, "output": args.output,
+        "orders": {"na": args.na, "nb": args.nb, "nk": args.nk},
+        "formula": text, "formula_digits": digits, "size": size,
+        **{split: {mode: pick(block[mode]) for mode in ("one_step", "free_run")}
+           for split, block in result.metrics.items()},
+        "seconds": result.seconds, "evaluations": evaluations, "best_run": best,
+        "runs": len(losses) or args.runs, "run_losses": losses, "seed": args.seed,
+        "folder": str(result.folder),
+    }
+    lines = [("formula", f"{args.output}(t) = {formula_line(text, str(result.folder))}"),
+             ("size", f"{size} nodes (constants to {digits} significant digits)")]
+    for split, block in result.metrics.items():
+        lines.append((f"{split} one-step", score_text(block["one_step"])))
+        lines.append((f"{split} free run", score_text(block["free_run"])))
+    lines += [("runs", f"best of {len(losses)}: run {best} (loss {num(losses[best])})"
+               if len(losses) > 1 else f"1 run (loss {num(losses[0] if losses else None)})"),
+              ("time", f"{secs(result.seconds)}, {evaluations:,} evaluations"),
+              ("folder", str(result.folder))]
+    emit(f"gepwb evolve-narx: {args.output} from {args.input} (na {args.na}, nb {args.nb}, "
+         f"nk {args.nk})", lines, payload, args.json)
+    return 0

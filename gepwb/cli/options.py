@@ -31,7 +31,7 @@ class Formatter(argparse.ArgumentDefaultsHelpFormatter):
 
     def _get_help_string(self, action: argparse.Action) -> str:
         text = action.help or ""
-        if "default" in text or any(action.default is v for v in (None, False, True)) \
+        if "default" in text or any(action.default is v for v in (None, False)) \
                 or action.default == argparse.SUPPRESS:
             return text
         return super()._get_help_string(action)
