@@ -1,0 +1,199 @@
+"""Levenberg-Marquardt on the numerical constants of GEP chromosomes (Lamarckian).
+
+GEP-RNC (Ferreira 2006) evolves constants only through mutation of the Dc arrays; peers such
+as Operon optimise them by Levenberg-Marquardt instead. Here the parameters of one chromosome
+are the entries of its constant arrays that its *expressed* genes actually read (the ``?``
+leaves of the ORFs, through the Dc domain; two leaves pointing at one entry share it). They are
+fitted by ``scipy.optimize.least_squares(method="lm")`` (MINPACK) to the residuals
+``a + b f(x; c) - y``, where with linear scaling on (Keijzer 2003) ``a, b`` are refitted by
+least squares for every trial ``c`` (variable projection), and ``a = 0, b = 1`` otherwise.
+The optimised values are written back into the chromosome's constant arrays (Lamarckian
+learning: offspring inherit them).
+
+Residuals come from the engine's own evaluator (:func:`gepwb.engine.evaluate.
+population_outputs`, compiled when numba is present). The Jacobian is by forward differences,
+but all of its columns are evaluated in one population call: the perturbed chromosomes differ
+in one constant each, so the evaluator's de-duplication re-evaluates only the genes that read
+it. Every chromosome evaluated (residual or Jacobian column) counts as one evaluation.
+
+LM needs at least as many residuals as parameters; a chromosome with more parameters than rows
+(plus 2 with scaling) is left unchanged and reported as skipped.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from gepwb.engine.evaluate import expressed_lengths, population_outputs
+from gepwb.engine.fitness import linear_scale
+from gepwb.engine.genome import GenomeSpec
+
+
+@dataclass(frozen=True)
+class ConstantOptConfig:
+    """Budget of constant optimisation.
+
+    ``n_best``: how many of the best chromosomes of a generation are optimised; ``every``: every
+    how many generations; ``max_iterations``: LM iterations per chromosome (each costs about
+    ``1 + n_parameters`` evaluations); ``linear_scaling``: refit ``a + b f`` per trial.
+    """
+
+    n_best: int = 5
+    every: int = 1
+    max_iterations: int = 10
+    linear_scaling: bool = True
+
+    def __post_init__(self) -> None:
+        if self.n_best < 0 or self.every < 1 or self.max_iterations < 1:
+            raise ValueError("constant optimisation needs n_best >= 0, every >= 1 and "
+                             "max_iterations >= 1")
+
+
+@dataclass(frozen=True)
+class OptResult:
+    """What one LM run did: the new constants, losses before and after, evaluations spent."""
+
+    consts: np.ndarray
+    rmse_before: float
+    rmse_after: float
+    intercept: float
+    slope: float
+    n_parameters: int
+    n_evaluations: int
+    skipped: str = ""
+
+
+def used_constants(spec: GenomeSpec, genes: np.ndarray) -> list[tuple[int, int]]:
+    """The (gene, constant index) pairs a chromosome's expressed ``?`` leaves read, in order.
+
+    ``genes`` is one chromosome (G, L). Each pair appears once even when several leaves read it.
+    """
+    if not spec.uses_constants:
+        return []
+    coding = genes[:, : spec.coding_length]
+    length = expressed_lengths(spec, coding)
+    pairs: list[tuple[int, int]] = []
+    seen: set[tuple[int, int]] = set()
+    for g in range(spec.n_genes):
+        n_q = int(np.sum(coding[g, : length[g]] == spec.const_symbol))
+        for r in range(n_q):
+            key = (g, int(genes[g, spec.coding_length + r]))
+            if key not in seen:
+                seen.add(key)
+                pairs.append(key)
+    return pairs
+
+
+class _Problem:
+    """Residuals of one chromosome as a function of its used constants, counting evaluations."""
+
+    def __init__(self, spec: GenomeSpec, genes: np.ndarray, consts: np.ndarray,
+                 XT: np.ndarray, y: np.ndarray, linker: str, scaling: bool, backend: str,
+                 pairs: list[tuple[int, int]]) -> None:
+        self.spec, self.genes, self.consts = spec, genes, consts
+        self.XT, self.y, self.linker, self.scaling, self.backend = XT, y, linker, scaling, backend
+        self.g = np.array([p[0] for p in pairs], dtype=np.int64)
+        self.k = np.array([p[1] for p in pairs], dtype=np.int64)
+        self.n_evaluations = 0
+
+    def with_params(self, theta: np.ndarray) -> np.ndarray:
+        """Constant arrays (m, G, C) for parameter vectors ``theta`` (m, n)."""
+        c = np.repeat(self.consts[None], theta.shape[0], axis=0)
+        c[:, self.g, self.k] = theta
+        return c
+
+    def residuals_many(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Residuals (m, rows) and scaling (a, b) for parameter vectors (m, n)."""
+        m = theta.shape[0]
+        genes = np.broadcast_to(self.genes, (m, *self.genes.shape))
+        out = population_outputs(self.spec, np.ascontiguousarray(genes), self.with_params(theta),
+                                 self.XT, self.linker, self.backend)
+        self.n_evaluations += m
+        if self.scaling:
+            a, b = linear_scale(out, self.y)
+        else:
+            a, b = np.zeros(m), np.ones(m)
+        with np.errstate(all="ignore"):
+            r = a[:, None] + b[:, None] * out - self.y
+        return np.where(np.isfinite(r), r, 1e150), a, b  # LM must see finite numbers
+
+    def fun(self, theta: np.ndarray) -> np.ndarray:
+        return self.residuals_many(theta[None])[0][0]
+
+    def jac(self, theta: np.ndarray) -> np.ndarray:
+        n = theta.size
+        h = 1.4901161193847656e-08 * np.maximum(1.0, np.abs(theta))  # sqrt(machine eps)
+        trial = np.repeat(theta[None], n + 1, axis=0)
+        trial[1 + np.arange(n), np.arange(n)] += h
+        r, _, _ = self.residuals_many(trial)
+        return ((r[1:] - r[0]) / h[:, None]).T
+
+
+def _rmse(r: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(r * r)))
+
+
+def optimise_constants(
+    spec: GenomeSpec, genes: np.ndarray, consts: np.ndarray, XT: np.ndarray, y: np.ndarray,
+    linker: str = "add", max_iterations: int = 10, linear_scaling: bool = True,
+    backend: str = "auto",
+) -> OptResult:
+    """LM on one chromosome's used constants (genes (G, L), consts (G, C), XT (features, rows)).
+
+    Returns the new constant arrays (a copy; unchanged if LM did not improve the RMSE or the
+    problem was skipped), the RMSE before and after, the scaling and the evaluations spent.
+    """
+    from scipy.optimize import least_squares
+
+    consts = np.array(consts, dtype=float, copy=True).reshape(spec.n_genes, spec.n_constants)
+    y = np.asarray(y, dtype=float)
+    pairs = used_constants(spec, genes)
+    prob = _Problem(spec, genes, consts, XT, y, linker, linear_scaling, backend, pairs)
+    n = len(pairs)
+    theta0 = consts[prob.g, prob.k] if n else np.zeros(0)
+    r0, a0, b0 = prob.residuals_many(theta0[None])
+    before = _rmse(r0[0])
+    base = dict(rmse_before=before, n_parameters=n)
+    need = n + (2 if linear_scaling else 0)
+    if n == 0 or y.size < need:
+        why = "no constants expressed" if n == 0 else f"{y.size} rows for {need} parameters"
+        return OptResult(consts, rmse_after=before, intercept=float(a0[0]), slope=float(b0[0]),
+                         n_evaluations=prob.n_evaluations, skipped=why, **base)
+    # MINPACK's maxfev counts residual calls; the Jacobian is ours, so 1 call per iteration
+    sol = least_squares(prob.fun, theta0, jac=prob.jac, method="lm",
+                        max_nfev=max_iterations + 1, xtol=1e-15, ftol=1e-15, gtol=1e-15)
+    r1, a1, b1 = prob.residuals_many(sol.x[None])
+    after = _rmse(r1[0])
+    if not (np.all(np.isfinite(sol.x)) and after < before):
+        return OptResult(consts, rmse_after=before, intercept=float(a0[0]), slope=float(b0[0]),
+                         n_evaluations=prob.n_evaluations, **base)
+    return OptResult(prob.with_params(sol.x[None])[0], rmse_after=after,
+                     intercept=float(a1[0]), slope=float(b1[0]),
+                     n_evaluations=prob.n_evaluations, **base)
+
+
+def optimise_population(
+    spec: GenomeSpec, genes: np.ndarray, consts: np.ndarray, loss: np.ndarray,
+    XT: np.ndarray, y: np.ndarray, linker: str, config: ConstantOptConfig,
+    generation: int = 0, backend: str = "auto",
+) -> tuple[np.ndarray, np.ndarray, int]:
+    """Optimise the ``config.n_best`` best chromosomes of a population (P, G, L), in place.
+
+    Returns (indices optimised, their new RMSE, evaluations spent). Ties in ``loss`` go to the
+    lower index, so the choice does not depend on anything but the population.
+    """
+    if config.n_best == 0 or generation % config.every:
+        return np.zeros(0, dtype=np.int64), np.zeros(0), 0
+    order = np.lexsort((np.arange(loss.size), np.where(np.isfinite(loss), loss, np.inf)))
+    chosen = order[: config.n_best]
+    new_rmse = np.empty(chosen.size)
+    spent = 0
+    for j, i in enumerate(chosen):
+        res = optimise_constants(spec, genes[i], consts[i], XT, y, linker,
+                                 config.max_iterations, config.linear_scaling, backend)
+        consts[i] = res.consts
+        new_rmse[j] = res.rmse_after
+        spent += res.n_evaluations
+    return chosen, new_rmse, spent
