@@ -1,0 +1,145 @@
+"""The console script's summary: its lines, its ``--json`` object, a clean stderr, --split-seed.
+
+Each test runs the installed ``gepwb`` console script in a subprocess from an empty folder on
+the bundled ``steady_state_81`` (addressed by name), with small settings. The summary's
+numbers are checked against the run folder the same command wrote (metrics.json,
+predictions.csv), and the printed formula is evaluated on the data to show it is the model.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import sympy as sp
+
+FEATURES = ("spark_advance_deg", "throttle_pct", "speed_rpm")
+SMALL = ["--generations", "30", "--population", "20", "--head", "4", "--genes", "2"]
+
+
+def gepwb_command() -> list[str]:
+    script = Path(sys.executable).with_name("gepwb")
+    return [str(script)] if script.is_file() else [sys.executable, "-m", "gepwb.cli.main"]
+
+
+def run_gepwb(cwd: Path, *args: str, timeout: float = 300) -> subprocess.CompletedProcess:
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONWARNINGS"}
+    return subprocess.run([*gepwb_command(), *args], cwd=cwd, capture_output=True, text=True,
+                          timeout=timeout, env=env)
+
+
+def evolve(cwd: Path, out: str, *extra: str) -> subprocess.CompletedProcess:
+    return run_gepwb(cwd, "evolve", "--data", "steady_state_81", "--target", "torque_nm",
+                     "--features", ",".join(FEATURES), "--test-size", "18", *SMALL,
+                     "--out", out, *extra)
+
+
+def steady_columns() -> dict[str, np.ndarray]:
+    from gepwb.bundled import resolve_data
+
+    with resolve_data("steady_state_81").open() as fh:
+        rows = list(csv.DictReader(fh))
+    return {k: np.array([float(r[k]) for r in rows]) for k in (*FEATURES, "torque_nm")}
+
+
+def split_rows(folder: Path) -> dict[str, list[int]]:
+    with (folder / "predictions.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    return {s: [int(r["row"]) for r in rows if r["split"] == s] for s in ("train", "test")}
+
+
+def assert_clean_stderr(err: str) -> None:
+    for needle in ("Warning", "warnings.warn", "Traceback"):
+        assert needle not in err, err
+
+
+@pytest.fixture(scope="module")
+def text_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, subprocess.CompletedProcess]:
+    cwd = tmp_path_factory.mktemp("summary")
+    res = evolve(cwd, "r", "--runs", "2")
+    assert res.returncode == 0, res.stderr
+    return cwd, res
+
+
+def test_summary_lines_match_the_run_folder(text_run) -> None:
+    cwd, res = text_run
+    lines = res.stdout.strip().splitlines()
+    assert lines[0].startswith("gepwb evolve: torque_nm from spark_advance_deg")
+    fields = {ln.split()[0]: ln.split(None, 1)[1] for ln in lines[1:]}
+    assert list(fields) == ["formula", "size", "train", "test", "runs", "time", "folder"]
+    metrics = json.loads((cwd / "r" / "metrics.json").read_text())
+    for split, n in (("train", 63), ("test", 18)):
+        assert f"R {metrics[split]['R']:.5g}" in fields[split]
+        assert f"RMSE {metrics[split]['RMSE']:.5g}" in fields[split]
+        assert f"({n} rows)" in fields[split]
+    assert fields["folder"] == "r"
+    assert fields["runs"].startswith("best of 2: run ")
+    evolution = json.loads((cwd / "r" / "evolution.json").read_text())
+    assert f"{evolution['n_evaluations']:,} evaluations" in fields["time"]
+    assert_clean_stderr(res.stderr)
+
+
+def test_printed_formula_reproduces_the_predictions(text_run) -> None:
+    cwd, res = text_run
+    line = next(ln for ln in res.stdout.splitlines() if ln.strip().startswith("formula"))
+    lhs, rhs = line.split(None, 1)[1].split(" = ", 1)
+    assert lhs == "torque_nm"
+    expr = sp.sympify(rhs, locals={f: sp.Symbol(f) for f in FEATURES})
+    cols = steady_columns()
+    fn = sp.lambdify([sp.Symbol(f) for f in FEATURES], expr, "numpy")
+    with np.errstate(all="ignore"):
+        got = np.broadcast_to(np.asarray(fn(*(cols[f] for f in FEATURES)), float), (81,))
+    with (cwd / "r" / "predictions.csv").open() as fh:
+        pred = np.array([float(r["y_pred"]) for r in csv.DictReader(fh)])
+    # constants rounded "faithfully": within 1e-5 of the predictions' range
+    assert np.max(np.abs(got - pred)) <= 1e-5 * np.ptp(pred) + 1e-12
+
+
+def test_json_is_one_object_with_formula_test_r_and_folder(tmp_path: Path) -> None:
+    res = evolve(tmp_path, "j", "--json")
+    assert res.returncode == 0, res.stderr
+    obj = json.loads(res.stdout)  # the whole of stdout is one JSON object
+    metrics = json.loads((tmp_path / "j" / "metrics.json").read_text())
+    assert obj["test"]["R"] == pytest.approx(metrics["test"]["R"], rel=1e-12)
+    assert obj["train"]["RMSE"] == pytest.approx(metrics["train"]["RMSE"], rel=1e-12)
+    assert obj["folder"] == "j" and (tmp_path / obj["folder"] / "formula.json").is_file()
+    assert isinstance(obj["formula"], str) and obj["size"] >= 1
+    assert obj["evaluations"] > 0 and obj["seconds"] > 0 and obj["best_run"] == 0
+    assert_clean_stderr(res.stderr)
+
+
+def test_quiet_leaves_stderr_empty(tmp_path: Path) -> None:
+    res = evolve(tmp_path, "q", "--quiet")
+    assert res.returncode == 0 and res.stderr == ""
+    assert "formula" in res.stdout
+
+
+def test_split_seed_fixes_the_split_while_seed_varies_the_evolution(tmp_path: Path) -> None:
+    a = evolve(tmp_path, "a", "--seed", "3", "--json", "-q")
+    b = evolve(tmp_path, "b", "--seed", "4", "--split-seed", "3", "--json", "-q")
+    c = evolve(tmp_path, "c", "--seed", "4", "--json", "-q")
+    assert a.returncode == b.returncode == c.returncode == 0
+    assert split_rows(tmp_path / "a") == split_rows(tmp_path / "b")  # same split
+    assert split_rows(tmp_path / "b") != split_rows(tmp_path / "c")  # split follows --seed
+    ja, jb = json.loads(a.stdout), json.loads(b.stdout)
+    assert (jb["seed"], jb["split_seed"]) == (4, 3)
+    assert ja["formula"] != jb["formula"]  # another evolution on the same rows
+
+
+def test_help_shows_defaults_and_what_jobs_parallelises() -> None:
+    res = run_gepwb(Path.cwd(), "evolve", "--help")
+    text = " ".join(res.stdout.split())
+    assert "--generations GENERATIONS generations per run (default: 200)" in text
+    assert "--population POPULATION chromosomes in the population (default: 50)" in text
+    assert "parallelises across --runs only" in text
+    narx = " ".join(run_gepwb(Path.cwd(), "evolve-narx", "--help").stdout.split())
+    for flag in ("--fitness", "--linker", "--constants", "--checkpoint", "--no-progress",
+                 "--backend", "--evaluator"):
+        assert flag in narx and flag in text
+    assert "(default: 1000)" in narx  # its own generations default
