@@ -11,7 +11,7 @@ from __future__ import annotations
 
 __version__ = "0.1.0"
 
-__all__ = ["GEPRegressor", "__version__"]
+__all__ = ["GEPRegressor", "__version__", "load_run"]
 
 
 def __getattr__(name: str):  # lazy: keep ``import gepwb`` cheap for the CLI
@@ -19,4 +19,8 @@ def __getattr__(name: str):  # lazy: keep ``import gepwb`` cheap for the CLI
         from gepwb.engine.regressor import GEPRegressor
 
         return GEPRegressor
+    if name == "load_run":
+        from gepwb.load import load_run
+
+        return load_run
     raise AttributeError(f"module 'gepwb' has no attribute {name!r}")

@@ -8,13 +8,17 @@ every command validates input the same way and every write is atomic.
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import csv
 import hashlib
+import io
 import json
 import math
 import os
+import re
 import tempfile
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -88,44 +92,178 @@ def meta_path(csv_path: str | os.PathLike[str]) -> Path:
     return p.with_name(p.stem + ".meta.json")
 
 
-def read_csv(path: str | os.PathLike[str], *, require: Sequence[str] = ()) -> Dataset:
-    """Read a numeric CSV (and its sidecar metadata when present).
+#: largest magnitude a required column may hold: the fitness squares residuals, and squares of
+#: values beyond ~1e154 overflow; 1e100 leaves room for products of features
+MAX_MAGNITUDE = 1e100
+SEPARATORS = (",", ";", "\t", "|")
+_SEP: contextvars.ContextVar[str | None] = contextvars.ContextVar("gepwb_csv_sep", default=None)
+_DECIMAL_COMMA = re.compile(r"^\s*[-+]?[0-9]*,[0-9]+(?:[eE][-+]?[0-9]+)?\s*$")
 
-    ``require`` names columns that must exist, be numeric and finite. Columns that are not
-    required may hold text; they become NaN. Errors are :class:`DataError` with one line.
+
+@contextlib.contextmanager
+def csv_separator(sep: str | None) -> Iterator[None]:
+    """Within the block, :func:`read_csv` uses ``sep`` unless given one (``--sep``)."""
+    if sep is not None and len(_unescape_sep(sep)) != 1:
+        raise DataError(f"--sep must be one character, got {sep!r}")
+    token = _SEP.set(None if sep is None else _unescape_sep(sep))
+    try:
+        yield
+    finally:
+        _SEP.reset(token)
+
+
+def _unescape_sep(sep: str) -> str:
+    return {"\\t": "\t", "tab": "\t", "TAB": "\t"}.get(sep, sep)
+
+
+def read_text(path: str | os.PathLike[str], what: str = "data file") -> str:
+    """A text file as ``str``: UTF-8 (a BOM is dropped) or UTF-16 with its BOM.
+
+    Undecodable bytes, binary content or an unreadable file raise :class:`DataError` (one line).
     """
     p = Path(path)
+    if p.is_dir():
+        raise DataError(f"{what} {p} is a folder, not a file")
     if not p.is_file():
-        raise DataError(f"data file not found: {p}")
-    with p.open(newline="") as fh:
-        reader = csv.reader(fh)
+        raise DataError(f"{what} not found: {p}")
+    try:
+        raw = p.read_bytes()
+    except OSError as exc:
+        raise DataError(f"cannot read {what} {p}: {exc.strerror or exc}") from None
+    if raw.startswith((b"\xff\xfe", b"\xfe\xff")):
         try:
-            header = [h.strip() for h in next(reader)]
-        except StopIteration:
-            raise DataError(f"data file is empty: {p}") from None
-        rows = [r for r in reader if r and any(c.strip() for c in r)]
+            return raw.decode("utf-16")
+        except UnicodeDecodeError:
+            raise DataError(f"{what} {p} is not valid UTF-16 text") from None
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise DataError(
+            f"{what} {p} is not UTF-8 text (byte 0x{raw[exc.start]:02x} at offset {exc.start}); "
+            "save it as UTF-8"
+        ) from None
+    if "\x00" in text:
+        raise DataError(f"{what} {p} is not a text file (it holds NUL bytes)")
+    return text
+
+
+def detect_separator(header_line: str) -> str:
+    """The separator of a CSV header line: the candidate that splits it into most fields."""
+    best, best_n = ",", 1
+    for sep in SEPARATORS:
+        n = len(next(csv.reader([header_line], delimiter=sep)))
+        if n > best_n:
+            best, best_n = sep, n
+    return best
+
+
+def _number(cell: str, decimal_comma: bool) -> float:
+    try:
+        return float(cell)
+    except ValueError:
+        if decimal_comma and _DECIMAL_COMMA.match(cell):
+            return float(cell.replace(",", "."))
+        raise
+
+
+def read_meta(csv_path: str | os.PathLike[str]) -> dict[str, Any]:
+    """The sidecar ``NAME.meta.json`` of a CSV ({} when absent); a corrupt one is a DataError."""
+    mp = meta_path(csv_path)
+    if not mp.is_file():
+        return {}
+    text = read_text(mp, "metadata file")
+    try:
+        meta = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise DataError(
+            f"metadata file {mp} is not valid JSON (line {exc.lineno}, column {exc.colno}); "
+            "fix or remove it"
+        ) from None
+    if not isinstance(meta, dict):
+        raise DataError(f"metadata file {mp} must hold a JSON object")
+    return meta
+
+
+def check_magnitude(name: str, col: np.ndarray, where: str = "") -> None:
+    """Refuse a column whose values the fitness cannot square (|x| > 1e100 or all < 1e-100)."""
+    finite = col[np.isfinite(col)]
+    if not finite.size:
+        return
+    big = float(np.max(np.abs(finite)))
+    if big > MAX_MAGNITUDE:
+        scale = 10.0 ** math.floor(math.log10(big))
+        raise DataError(
+            f"column '{name}'{where} holds values up to {big:.3g} in magnitude, beyond "
+            f"{MAX_MAGNITUDE:g}; rescale it (e.g. divide by {scale:g})"
+        )
+    if 0.0 < big < 1.0 / MAX_MAGNITUDE:
+        raise DataError(
+            f"column '{name}'{where} holds values no larger than {big:.3g} in magnitude; rescale "
+            f"it (e.g. multiply by {10.0 ** -math.floor(math.log10(big)):g})"
+        )
+
+
+def read_table(
+    path: str | os.PathLike[str], *, sep: str | None = None
+) -> tuple[list[str], list[list[str]], str]:
+    """The header, the rows (as text cells) and the separator of a CSV (see :func:`read_csv`)."""
+    p = Path(path)
+    text = read_text(p)
+    first = next((ln for ln in text.splitlines() if ln.strip()), None)
+    if first is None:
+        raise DataError(f"data file is empty: {p}")
+    sep = _unescape_sep(sep) if sep is not None else _SEP.get() or detect_separator(first)
+    try:
+        reader = csv.reader(io.StringIO(text, newline=""), delimiter=sep, skipinitialspace=True)
+        records = [r for r in reader if r and any(c.strip() for c in r)]
+    except csv.Error as exc:
+        raise DataError(f"{p} is not a readable CSV: {exc}") from None
+    header = [h.strip() for h in records[0]]
+    rows = records[1:]
+    if header and header[-1] == "" and all(len(r) == len(header) and not r[-1].strip()
+                                           for r in rows):
+        header, rows = header[:-1], [r[:-1] for r in rows]  # a trailing separator on each line
+    for j, name in enumerate(header):
+        if not name:
+            raise DataError(f"{p}: column {j + 1} of the header has no name")
+    for i, row in enumerate(rows):
+        if len(row) != len(header):
+            raise DataError(f"{p}: row {i} has {len(row)} fields, header has {len(header)}")
+    return header, rows, sep
+
+
+def read_csv(
+    path: str | os.PathLike[str], *, require: Sequence[str] = (), sep: str | None = None
+) -> Dataset:
+    """Read a numeric CSV (and its sidecar metadata when present).
+
+    ``require`` names columns that must exist, be numeric, finite and of a magnitude the
+    fitness can square. Columns that are not required may hold text; they become NaN. The
+    separator is ``sep``, else the one of :func:`csv_separator`, else detected from the header
+    (``,``, ``;``, tab or ``|``); with ``;`` or tab, decimal commas (``1,5``) are read too. A UTF-8
+    BOM, quoted headers and spaces around names are fine. Errors are :class:`DataError`, one line.
+    """
+    p = Path(path)
+    header, rows, sep = read_table(p, sep=sep)
     for name in require:
         if name not in header:
             raise DataError(f"column '{name}' not found in {p}; columns are {', '.join(header)}")
     values = np.full((len(rows), len(header)), np.nan)
     required = set(require)
+    decimal_comma = sep != ","
     for i, row in enumerate(rows):
-        if len(row) != len(header):
-            raise DataError(f"{p}: row {i} has {len(row)} fields, header has {len(header)}")
         for j, cell in enumerate(row):
             try:
-                values[i, j] = float(cell)
+                values[i, j] = _number(cell, decimal_comma)
             except ValueError:
                 if header[j] in required:
                     raise DataError(
                         f"column '{header[j]}' is not numeric in {p} (row {i}: {cell!r})"
                     ) from None
-    meta: dict[str, Any] = {}
-    mp = meta_path(p)
-    if mp.is_file():
-        meta = json.loads(mp.read_text())
-    ds = Dataset(header, values, meta, str(p))
+    ds = Dataset(header, values, read_meta(p), str(p))
     ds.require_finite(require)
+    for name in require:
+        check_magnitude(name, ds.column(name), f" in {p}")
     return ds
 
 
@@ -140,27 +278,31 @@ def file_sha256(path: str | os.PathLike[str]) -> str:
 # ----------------------------------------------------------------------------- atomic writes
 
 
-def atomic_write_text(path: str | os.PathLike[str], text: str) -> Path:
-    """Write ``text`` to a temporary file beside ``path`` and rename it into place."""
+def current_umask() -> int:
+    """The process's umask, read without changing it (Linux ``/proc``), else by a quick swap."""
+    try:
+        with open("/proc/self/status", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+def apply_umask(path: str | os.PathLike[str], *, directory: bool = False) -> None:
+    """Give a file (0666) or folder (0777) made by ``tempfile`` the mode the umask asks for."""
+    os.chmod(path, (0o777 if directory else 0o666) & ~current_umask())
+
+
+def _atomic_write(path: str | os.PathLike[str], data: bytes) -> Path:
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
     try:
-        with os.fdopen(fd, "w", newline="") as fh:
-            fh.write(text)
-        os.replace(tmp, p)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return p
-
-
-def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> Path:
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
-    try:
+        os.fchmod(fd, 0o666 & ~current_umask())
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
         os.replace(tmp, p)
@@ -169,6 +311,18 @@ def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> Path:
             os.unlink(tmp)
         raise
     return p
+
+
+def atomic_write_text(path: str | os.PathLike[str], text: str) -> Path:
+    """Write ``text`` (UTF-8) to a temporary file beside ``path`` and rename it into place.
+
+    The file gets the mode the umask gives a new file (not ``tempfile``'s 0600)."""
+    return _atomic_write(path, text.encode("utf-8"))
+
+
+def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> Path:
+    """Bytes version of :func:`atomic_write_text`."""
+    return _atomic_write(path, bytes(data))
 
 
 def _json_default(obj: Any) -> Any:
@@ -202,6 +356,13 @@ def format_float(x: float) -> str:
     return repr(float(x))
 
 
+def _csv_cell(text: str) -> str:
+    """A CSV cell, quoted when it holds a comma, a quote or a line break."""
+    if any(ch in text for ch in ',"\r\n') or text != text.strip():
+        return '"' + text.replace('"', '""') + '"'
+    return text
+
+
 def write_csv(
     path: str | os.PathLike[str],
     columns: Sequence[str],
@@ -209,14 +370,14 @@ def write_csv(
     meta: Mapping[str, Any] | None = None,
 ) -> Path:
     """Atomically write a CSV (floats in round-trip repr) and, if given, its sidecar meta."""
-    lines = [",".join(columns)]
+    lines = [",".join(_csv_cell(str(c)) for c in columns)]
     for row in data:
         cells = []
         for v in row:
             if isinstance(v, (float, np.floating)):
                 cells.append(format_float(v))
             else:
-                cells.append(str(v))
+                cells.append(_csv_cell(str(v)))
         lines.append(",".join(cells))
     out = atomic_write_text(path, "\n".join(lines) + "\n")
     if meta is not None:
@@ -265,39 +426,14 @@ def split_indices(
 
 
 def lag_name(column: str, lag: int) -> str:
-    """Name of a lagged copy of a column, e.g. ``torque_nm_lag1`` for torque_nm(t-1).
+    """``<column>_lag<k>``: the one naming convention, :func:`gepwb.dynamic.lag_name`."""
+    from gepwb.dynamic import lag_name as _lag_name
 
-    The name stays a Python identifier so that every exporter can use it as an argument."""
-    return f"{column}_lag{lag}" if lag else column
+    return _lag_name(column, lag)
 
 
 def lagged(ds: Dataset, lags: dict[str, Sequence[int]], target: str | None = None) -> Dataset:
-    """A NARX regressor table: for each column, its copies delayed by the given lags.
+    """A NARX regressor table of ``ds``: :func:`gepwb.dynamic.lagged` (which documents it)."""
+    from gepwb.dynamic import lagged as _lagged
 
-    ``lagged(ds, {"torque_nm": [1, 2], "throttle_pct": [1, 2, 3]}, target="torque_nm")`` has the
-    columns ``torque_nm_lag1, torque_nm_lag2, throttle_pct_lag1, ..., torque_nm`` and starts at
-    the first row where every lag is available (``row`` in the metadata maps back). These
-    columns are ordinary terminals for the GEP engine: y(t-1), u(t-2), ... (thesis Eq. 8.17).
-    """
-    if not lags:
-        raise DataError("no lags given")
-    max_lag = max((max(v) for v in lags.values() if len(v)), default=0)
-    if any(int(k) < 0 for v in lags.values() for k in v):
-        raise DataError("lags must be non-negative")
-    if ds.n_rows <= max_lag + 1:
-        raise DataError(f"{ds.n_rows} rows are too few for a maximum lag of {max_lag}")
-    rows = np.arange(max_lag, ds.n_rows)
-    names: list[str] = []
-    cols: list[np.ndarray] = []
-    for column, ks in lags.items():
-        base = ds.column(column)
-        for k in ks:
-            names.append(lag_name(column, int(k)))
-            cols.append(base[rows - int(k)])
-    if target is not None:
-        names.append(target)
-        cols.append(ds.column(target)[rows])
-    meta = dict(ds.meta)
-    meta["lagged_from"] = {"source": ds.source, "lags": {k: list(v) for k, v in lags.items()},
-                           "first_row": int(max_lag)}
-    return Dataset(names, np.column_stack(cols), meta, ds.source)
+    return _lagged(ds, lags, target)

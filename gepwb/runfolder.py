@@ -1,43 +1,432 @@
-"""Floor 1: the run folder of design.md, written all-or-nothing.
+"""Floor 1: output folders that never destroy what the user owns.
 
-A command builds its outputs in a hidden staging folder beside the target and renames it into
-place only when everything is written, so a failed or killed run leaves no half folder.
+Three kinds of output, each checked BEFORE any computation by :func:`reserve` (the command line
+reserves every command's output in ``gepwb.cli.main`` before the command runs):
+
+- ``run``: a run folder (``evolve``, ``baseline``, ``report``, ...). It is built in a hidden
+  staging folder beside the target and renamed into place only when everything is written, so
+  a failed or killed run leaves no half folder. An existing target is replaced only when it is
+  an earlier gepwb run folder (its ``manifest.json`` says so and it holds nothing the manifest
+  does not list) and ``overwrite`` is set.
+- ``files``: named files written into a folder that may exist (``rig``, ``simulate``): the folder
+  is created if needed, the files are staged in a hidden folder inside it and moved in only when
+  all are written; none of them may replace an existing file without ``overwrite``.
+- ``file``: one file (``predict --out``); an existing one needs ``overwrite``.
+
+Always refused: the current folder or one above it, a target that is an input file or a folder
+holding one (``run``), anything that is not a plain file or folder (``/dev/null``), symbolic links
+as run-folder targets. Every file and folder follows the umask.
 """
 
 from __future__ import annotations
 
 import contextlib
 import datetime as _dt
+import errno
+import json
 import os
 import platform
+import re
 import shutil
 import sys
 import tempfile
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterable, Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from gepwb.data import file_sha256, write_json
+from gepwb.data import apply_umask, file_sha256, write_json
+from gepwb.errors import GepwbError
+
+MANIFEST = "manifest.json"
+RUN_FORMAT = "gepwb.run"
+FILES_FORMAT = "gepwb.files"
+KINDS = ("run", "files", "file")
+#: file names a run folder written before manifests listed their files may hold
+LEGACY_NAMES = re.compile(
+    r"^(manifest\.json|metrics\.json|predictions\.csv|formula\.(tex|py|txt|c|json)|history\.csv"
+    r"|evolution\.json|parameters\.json|weights\.json|fit\.json|sweep\.csv|report\.(md|json)"
+    r"|checkpoint.*|pareto\.csv|[\w.-]+\.png|[\w.-]+\.csv|[\w.-]+\.meta\.json)$"
+)
+
+
+class OutputError(GepwbError):
+    """An output target that cannot be used; nothing has been written or changed."""
+
+
+# ----------------------------------------------------------------------------- identification
+
+
+def read_manifest(folder: str | os.PathLike[str]) -> dict[str, Any] | None:
+    """The folder's manifest as a dict, or None when it has none or it is not JSON."""
+    path = Path(folder) / MANIFEST
+    try:
+        obj = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    return obj if isinstance(obj, dict) else None
+
+
+def is_run_folder(folder: str | os.PathLike[str]) -> bool:
+    """True when ``folder`` is a gepwb run folder, identified by its ``manifest.json``."""
+    p = Path(folder)
+    if p.is_symlink() or not p.is_dir():
+        return False
+    m = read_manifest(p)
+    if m is None:
+        return False
+    if "format" in m:
+        return m["format"] == RUN_FORMAT
+    return isinstance(m.get("command"), str) and isinstance(m.get("versions"), dict)
+
+
+def foreign_entries(folder: str | os.PathLike[str]) -> list[str]:
+    """Entries of a run folder that its manifest does not account for (sorted)."""
+    p = Path(folder)
+    m = read_manifest(p) or {}
+    listed = m.get("files")
+    names = sorted(e.name for e in p.iterdir())
+    if isinstance(listed, list):
+        known = {str(n) for n in listed} | {MANIFEST}
+        return [n for n in names if n not in known]
+    return [n for n in names if not LEGACY_NAMES.match(n)]
+
+
+# ----------------------------------------------------------------------------- checks
+
+
+def _real(path: str | os.PathLike[str]) -> Path:
+    return Path(os.path.realpath(os.path.abspath(path)))
+
+
+def _inside(child: Path, parent: Path) -> bool:
+    return child == parent or parent in child.parents
+
+
+def _oserror(exc: OSError, what: str, path: Path) -> OutputError:
+    reason = exc.strerror or type(exc).__name__
+    return OutputError(f"cannot {what} {path}: {reason}")
+
+
+def _check_ancestors(path: Path) -> None:
+    """Refuse a path whose nearest existing ancestor is not a writable folder."""
+    for parent in path.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise OutputError(f"cannot write {path}: {parent} is not a folder")
+            return
+
+
+def check_target(
+    target: str | os.PathLike[str],
+    *,
+    kind: str = "run",
+    overwrite: bool = False,
+    inputs: Iterable[str | os.PathLike[str]] = (),
+    files: Sequence[str] = (),
+) -> Path:
+    """Check an output target without touching anything; return its absolute path.
+
+    Raises :class:`OutputError` (one line) for every case the module docstring refuses.
+    """
+    if kind not in KINDS:
+        raise ValueError(f"unknown output kind {kind!r}")
+    text = os.fspath(target)
+    if not text.strip():
+        raise OutputError("the output path is empty")
+    path = Path(os.path.abspath(text))
+    real = _real(path)
+    cwd = _real(os.getcwd())
+    if _inside(cwd, real):
+        where = "the current folder" if real == cwd else "a folder above the current one"
+        raise OutputError(f"refusing to write over {text}: it is {where}; give a new folder name")
+    if real == Path(real.anchor):
+        raise OutputError(f"refusing to write over {text}: it is the root folder")
+    input_paths = [_real(p) for p in inputs if p and os.path.isfile(p)]
+    for inp in input_paths:
+        if inp == real:
+            raise OutputError(f"refusing to write over {text}: it is an input file")
+        if kind == "run" and _inside(inp, real):
+            raise OutputError(f"refusing to write over {text}: it holds the input file {inp}")
+    _check_ancestors(path)
+    exists = os.path.lexists(path)
+    if kind == "run":
+        if path.is_symlink():
+            raise OutputError(f"refusing to replace {text}: it is a symbolic link")
+        if exists and not path.is_dir():
+            raise OutputError(f"refusing to replace {text}: it exists and is not a gepwb run "
+                              "folder (not a folder)")
+        if exists:
+            if not is_run_folder(path):
+                raise OutputError(f"refusing to replace {text}: it exists and is not a gepwb run "
+                                  f"folder (no gepwb {MANIFEST}); choose a new folder")
+            if not overwrite:
+                raise OutputError(f"{text} holds an earlier gepwb run; pass --overwrite to "
+                                  "replace it")
+            extra = foreign_entries(path)
+            if extra:
+                raise OutputError(f"refusing to replace {text}: it holds files gepwb did not "
+                                  f"write ({', '.join(extra[:3])}); move them or choose a new "
+                                  "folder")
+    elif kind == "files":
+        if exists and not path.is_dir():
+            raise OutputError(f"cannot write into {text}: it exists and is not a folder")
+        for name in files:
+            _check_named_file(path / name, overwrite, input_paths)
+    else:
+        if exists and path.is_dir():
+            raise OutputError(f"refusing to write {text}: it is a folder")
+        _check_named_file(path, overwrite, input_paths)
+    return path
+
+
+def _check_named_file(path: Path, overwrite: bool, inputs: Sequence[Path]) -> None:
+    if not os.path.lexists(path):
+        return
+    if path.is_symlink() or not path.is_file():
+        raise OutputError(f"refusing to replace {path}: it is not a plain file")
+    if _real(path) in inputs:
+        raise OutputError(f"refusing to replace {path}: it is an input file")
+    if not overwrite:
+        raise OutputError(f"{path} exists; pass --overwrite to replace it")
+
+
+# ----------------------------------------------------------------------------- reservations
+
+
+@dataclass
+class Reservation:
+    """An output checked and prepared before the computation (see :func:`reserve`)."""
+
+    target: Path
+    kind: str
+    overwrite: bool
+    inputs: tuple[Path, ...] = ()
+    stage: Path | None = None
+    created: list[Path] = field(default_factory=list)
+    committed: bool = False
+
+
+_RESERVED: dict[Path, Reservation] = {}
+
+
+def _make_dirs(path: Path, created: list[Path]) -> None:
+    """``mkdir -p`` that records the folders it created (to remove them on failure)."""
+    missing = []
+    p = path
+    while not p.exists():
+        missing.append(p)
+        p = p.parent
+    for d in reversed(missing):
+        try:
+            d.mkdir()
+        except FileExistsError:
+            continue
+        except OSError as exc:
+            raise _oserror(exc, "create", d) from None
+        created.append(d)
+
+
+def _make_stage(parent: Path, name: str) -> Path:
+    try:
+        stage = Path(tempfile.mkdtemp(prefix=f".{name}.", suffix=".staging", dir=parent))
+    except OSError as exc:
+        raise _oserror(exc, "write in", parent) from None
+    apply_umask(stage, directory=True)
+    return stage
+
+
+def _probe_writable(folder: Path) -> None:
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=".gepwb-probe.", dir=folder)
+    except OSError as exc:
+        raise _oserror(exc, "write in", folder) from None
+    os.close(fd)
+    os.unlink(tmp)
+
+
+def reserve(
+    target: str | os.PathLike[str],
+    *,
+    kind: str = "run",
+    overwrite: bool = False,
+    inputs: Iterable[str | os.PathLike[str]] = (),
+    files: Sequence[str] = (),
+) -> Reservation:
+    """Check ``target`` and prepare it (parent folders, staging folder) before any computation.
+
+    Permission and path problems surface here, as :class:`OutputError`. The reservation is
+    picked up by :func:`staged_dir` for the same path; :func:`release` undoes what was prepared
+    if the command never committed.
+    """
+    inputs = tuple(inputs)
+    path = check_target(target, kind=kind, overwrite=overwrite, inputs=inputs, files=files)
+    res = Reservation(path, kind, overwrite, tuple(_real(p) for p in inputs if p))
+    try:
+        if kind == "run":
+            _make_dirs(path.parent, res.created)
+            res.stage = _make_stage(path.parent, path.name)
+        elif kind == "files":
+            _make_dirs(path, res.created)
+            res.stage = _make_stage(path, "gepwb")
+        else:
+            _make_dirs(path.parent, res.created)
+            _probe_writable(path.parent)
+    except BaseException:
+        release(res)
+        raise
+    _RESERVED[path] = res
+    return res
+
+
+def release(res: Reservation) -> None:
+    """Remove what :func:`reserve` prepared and the command did not commit."""
+    _RESERVED.pop(res.target, None)
+    if res.stage is not None and res.stage.exists():
+        shutil.rmtree(res.stage, ignore_errors=True)
+    res.stage = None
+    if not res.committed or res.kind == "file" and not res.target.exists():
+        for d in reversed(res.created):
+            with contextlib.suppress(OSError):
+                d.rmdir()  # only if still empty
 
 
 @contextlib.contextmanager
-def staged_dir(target: str | os.PathLike[str]) -> Iterator[Path]:
-    """Yield a fresh staging folder; on success it replaces ``target``, on error it vanishes."""
-    target = Path(target)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    stage = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".staging", dir=target.parent))
+def reserved(target: str | os.PathLike[str] | None, **kw: Any) -> Iterator[Reservation | None]:
+    """``with reserved(path, kind=..., overwrite=..., inputs=...)``: reserve, then release."""
+    if target is None:
+        yield None
+        return
+    res = reserve(target, **kw)
+    try:
+        yield res
+        if res.kind == "file":
+            res.committed = True
+    finally:
+        release(res)
+
+
+# ----------------------------------------------------------------------------- staging
+
+
+def _list_files(stage: Path) -> list[str]:
+    return sorted(str(p.relative_to(stage)) for p in stage.rglob("*") if p.is_file())
+
+
+def _stamp_manifest(stage: Path, fmt: str) -> None:
+    """Add ``format`` and ``files`` (every file written) to the staged manifest."""
+    m = read_manifest(stage) or {}
+    m.setdefault("format", fmt)
+    if fmt == FILES_FORMAT:
+        m["format"] = FILES_FORMAT
+    m["files"] = [n for n in _list_files(stage) if n != MANIFEST]
+    write_json(stage / MANIFEST, m)
+
+
+def _commit_run(stage: Path, target: Path, overwrite: bool) -> None:
+    _stamp_manifest(stage, RUN_FORMAT)
+    old = None
+    if os.path.lexists(target):
+        # re-check: something may have appeared at the target during the computation
+        if not is_run_folder(target) or not overwrite or foreign_entries(target):
+            check_target(target, kind="run", overwrite=overwrite)
+            raise OutputError(f"refusing to replace {target}: it changed during the run")
+        old = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".old", dir=target.parent))
+        os.replace(target, old / target.name)
+    try:
+        os.replace(stage, target)
+    except BaseException:
+        if old is not None:
+            os.replace(old / target.name, target)
+            old.rmdir()
+        raise
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)
+
+
+def _commit_files(stage: Path, target: Path, overwrite: bool, inputs: Sequence[Path]) -> None:
+    if (stage / MANIFEST).exists():
+        _stamp_manifest(stage, FILES_FORMAT)
+    names = _list_files(stage)
+    for name in names:  # every check before the first move: all or nothing
+        _check_named_file(target / name, overwrite, inputs)
+    for name in names:
+        dest = target / name
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        os.replace(stage / name, dest)
+    shutil.rmtree(stage, ignore_errors=True)
+
+
+def _salvage(stage: Path, target: Path, overwrite: bool, keep: Sequence[str],
+             expected: Sequence[str], exc: BaseException) -> GepwbError | None:
+    """After a failure while writing: commit what was written if it holds ``keep``."""
+    if not keep or not all((stage / k).is_file() for k in keep):
+        return None
+    written = set(_list_files(stage))
+    missing = [n for n in expected if n not in written] or ["the rest"]
+    try:
+        _commit_run(stage, target, overwrite)
+        where = target
+    except Exception:
+        where = stage
+    reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+    return GepwbError(f"writing failed ({type(exc).__name__}: {reason}); kept the fit in "
+                      f"{where} without {', '.join(missing)}")
+
+
+@contextlib.contextmanager
+def staged_dir(
+    target: str | os.PathLike[str],
+    *,
+    keep: Sequence[str] = (),
+    expected: Sequence[str] = (),
+) -> Iterator[Path]:
+    """Yield a staging folder; on success its files land at ``target``, on error they vanish.
+
+    With a :func:`reserve` reservation for ``target`` (the command line makes one), its kind,
+    ``overwrite`` and staging folder are used. Without one (the Python API), ``target`` must be
+    new or an earlier gepwb run folder, which is replaced. ``keep``: files that, when all are
+    written before a failure, are committed anyway (the fit is not lost); the error then says
+    which of ``expected`` were not written.
+    """
+    path = Path(os.path.abspath(target))
+    res = _RESERVED.get(path)
+    created: list[Path] = []
+    if res is not None and res.stage is not None and res.stage.exists():
+        stage, kind, overwrite, inputs = res.stage, res.kind, res.overwrite, res.inputs
+    else:
+        check_target(path, kind="run", overwrite=True)
+        _make_dirs(path.parent, created)
+        stage, kind, overwrite, inputs = _make_stage(path.parent, path.name), "run", True, ()
     try:
         yield stage
+    except BaseException as exc:
+        rescue = None
+        if kind == "run" and isinstance(exc, Exception):
+            rescue = _salvage(stage, path, overwrite, keep, expected, exc)
+        if rescue is None:
+            shutil.rmtree(stage, ignore_errors=True)
+            for d in reversed(created):
+                with contextlib.suppress(OSError):
+                    d.rmdir()
+            raise
+        if res is not None:
+            res.committed = True
+        raise rescue from None
+    try:
+        if kind == "files":
+            _commit_files(stage, path, overwrite, inputs)
+        else:
+            _commit_run(stage, path, overwrite)
     except BaseException:
         shutil.rmtree(stage, ignore_errors=True)
         raise
-    old = None
-    if target.exists():
-        old = target.with_name(f".{target.name}.old.{os.getpid()}")
-        os.replace(target, old)
-    os.replace(stage, target)
-    if old is not None:
-        shutil.rmtree(old, ignore_errors=True)
+    if res is not None:
+        res.committed = True
+        res.stage = None
+
+
+# ----------------------------------------------------------------------------- manifest
 
 
 def versions() -> dict[str, str]:
@@ -61,6 +450,7 @@ def write_manifest(
 ) -> Path:
     """``manifest.json``: command, parameters, seed, versions and the data file's SHA-256."""
     manifest: dict[str, Any] = {
+        "format": RUN_FORMAT,
         "command": command,
         "created_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
         "parameters": dict(parameters),
@@ -72,3 +462,10 @@ def write_manifest(
     if extra:
         manifest.update(extra)
     return write_json(Path(folder) / "manifest.json", manifest)
+
+
+def describe_oserror(exc: OSError) -> str:
+    """One line for an OSError: ``No space left on device: PATH``."""
+    reason = exc.strerror or errno.errorcode.get(exc.errno or 0, "") or str(exc)
+    name = f": {exc.filename}" if exc.filename else ""
+    return f"{reason}{name}".replace("\n", " ")

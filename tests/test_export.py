@@ -350,7 +350,17 @@ def test_python_export_source_stays_small_for_nested_cubes() -> None:
 
 
 @pytest.mark.parametrize("bad", ["lambda", "np", "2x", "a-b", "_t1"])
-def test_python_export_rejects_unusable_names(bad: str) -> None:
+def test_python_export_maps_unusable_names_to_code_names(bad: str) -> None:
+    from gepwb.export.names import code_names
+
+    src = to_python(Formula((F_("mul", X_(0), C_(2.0)),), "add", (bad,)))
+    (arg,) = code_names([bad])
+    assert arg != bad and arg.isidentifier()
+    np.testing.assert_array_equal(load_python_model(src)(**{arg: np.array([1.5])}), [3.0])
+
+
+@pytest.mark.parametrize("bad", ["", "a'b", "x\\ny", "__import__('os')"])
+def test_python_export_rejects_bad_names(bad: str) -> None:
     with pytest.raises(GepwbError):
         to_python(Formula((X_(0),), "add", (bad,)))
 
@@ -455,6 +465,15 @@ def test_c_export_protection_values(c_library) -> None:
 
 
 @pytest.mark.parametrize("bad", ["int", "exp", "gepwb_pdiv", "a.b", "_g2"])
-def test_c_export_rejects_unusable_names(bad: str) -> None:
+def test_c_export_maps_unusable_names_to_code_names(bad: str) -> None:
+    from gepwb.export.names import code_names
+
+    src = to_c(Formula((X_(0),), "add", (bad,)))
+    (arg,) = code_names([bad])
+    assert arg != bad and f"double model(double {arg})" in src
+
+
+@pytest.mark.parametrize("bad", ["", "a\"b", "x{y}"])
+def test_c_export_rejects_bad_names(bad: str) -> None:
     with pytest.raises(GepwbError):
         to_c(Formula((X_(0),), "add", (bad,)))

@@ -18,6 +18,7 @@ from collections.abc import Sequence
 from gepwb.engine.karva import Formula
 from gepwb.engine.primitives import EPS
 from gepwb.errors import GepwbError
+from gepwb.export.names import check_feature_names, code_names
 from gepwb.export.python_export import link_source, render_tree, scaled_source
 from gepwb.export.sympy_export import primitives_used
 
@@ -57,22 +58,22 @@ def c_literal(x: float) -> str:
 
 
 def check_c_names(names: Sequence[str], function_name: str = "model") -> None:
-    """Raise :class:`GepwbError` unless every name can be a C parameter of the model."""
-    if not _C_IDENT.match(function_name) or function_name in C_KEYWORDS | C_CALLED:
+    """Raise :class:`GepwbError` unless the model can be exported to C.
+
+    The function name must be a C identifier that the code does not use itself; the feature
+    names must be acceptable column names: in the code they are replaced by
+    :func:`gepwb.export.names.code_names`.
+    """
+    if (not _C_IDENT.match(function_name) or function_name in C_KEYWORDS | C_CALLED
+            or _TEMP.match(function_name)):
         raise GepwbError(f"model name {function_name!r} is not a usable C identifier")
-    for name in names:
-        if not _C_IDENT.match(name) or name in C_KEYWORDS:
-            raise GepwbError(f"feature name {name!r} is not a C identifier")
-        if name in C_CALLED or _TEMP.match(name):
-            raise GepwbError(f"feature name {name!r} clashes with a name of the exported C code")
-    if len(set(names)) != len(names):
-        raise GepwbError("feature names are not unique")
+    check_feature_names(names)
 
 
 def to_c(formula: Formula, name: str = "model") -> str:
     """C99 source defining ``double name(double <feature>, ...)`` for the formula."""
-    features = list(formula.feature_names)
-    check_c_names(features, name)
+    check_c_names(formula.feature_names, name)
+    features = code_names(list(formula.feature_names))
     body: list[str] = []
     counter = [0]
 
@@ -102,6 +103,8 @@ def to_c(formula: Formula, name: str = "model") -> str:
     lines = [
         "/* GEP model exported by gepwb (C99).",
         f" * {name}({', '.join(features)}): the formula of the run.",
+        *[f" * argument {c} is column '{n}'".replace("*/", "* /")
+          for c, n in zip(features, formula.feature_names, strict=True) if c != n],
         " * Protected semantics (EPS = 1e-10): a / b is 1 and 1 / x is 1 where the divisor is",
         " * within EPS of 0; ln|x| and log10|x| are 0 where |x| <= EPS; sqrt and pow act on |x|.",
         " * Compile with -std=c99 (or -ffp-contract=off), without -ffast-math, for the numbers",

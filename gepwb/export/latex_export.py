@@ -10,47 +10,32 @@ what matplotlib's mathtext renders (no ``cases`` environment, no ``\\text``).
 
 from __future__ import annotations
 
+import numpy as np
 import sympy as sp
 
 from gepwb.engine.karva import Formula
+from gepwb.export.faithful import faithful_expression, round_decimal, round_floats
+from gepwb.export.names import latex_name
 from gepwb.export.sympy_export import gene_exprs, link, primitives_used
 
 
 def name_latex(name: str) -> str:
-    """LaTeX of a column name: ``speed_rpm`` -> ``\\mathrm{speed}_{\\mathrm{rpm}}``.
-
-    The first underscore starts the subscript (the unit, by the project's naming convention);
-    later ones are printed as underscores. Single letters stay italic (math variables), and
-    names without an underscore go through SymPy (``x0`` -> ``x_{0}``, ``alpha`` -> ``\\alpha``).
-    """
-    base, _, sub = name.partition("_")
-    if not sub:
-        return sp.latex(sp.Symbol(name))
-    base_tex = (
-        sp.latex(sp.Symbol(base))
-        if len(base) == 1 or not base.isalpha()
-        else (rf"\mathrm{{{base}}}")
-    )
-    sub_tex = sub.replace("_", r"\_")
-    return rf"{base_tex}_{{\mathrm{{{sub_tex}}}}}"
+    """LaTeX of a column name (:func:`gepwb.export.names.latex_name`, escaped)."""
+    return latex_name(name)
 
 
 def _round_floats(expr: sp.Expr, digits: int | None) -> sp.Expr:
-    if digits is None:
-        return expr
-    floats = {f: sp.Float(float(f), digits) for f in expr.atoms(sp.Float)}
-    return expr.xreplace(floats)
+    return expr if digits is None else round_floats(expr, digits)
 
 
 def _number(x: float, digits: int | None) -> str:
-    return sp.latex(sp.Float(x, digits) if digits is not None else sp.Float(x))
+    return sp.latex(round_decimal(x, digits) if digits is not None else sp.Float(x))
 
 
 def expression_latex(formula: Formula, *, digits: int | None = 6) -> str:
     """The right-hand side alone: ``intercept + slope (link of the genes)`` in LaTeX."""
     linked = _round_floats(link(formula, gene_exprs(formula, exact=False, real=True)), digits)
-    names = {s: name_latex(s.name) for s in linked.free_symbols}
-    body = sp.latex(linked, symbol_names=names).replace(r"\text{NaN}", r"\mathrm{NaN}")
+    body = _latex(linked)
     slope, intercept = float(formula.slope), float(formula.intercept)
     if slope == 1.0 and intercept == 0.0:
         return body
@@ -66,29 +51,60 @@ def expression_latex(formula: Formula, *, digits: int | None = 6) -> str:
     return f"{_number(intercept, digits)} {sign} {scaled}"
 
 
-def to_latex(formula: Formula, *, target: str | None = None, digits: int | None = 6) -> str:
+def _latex(expr: sp.Expr) -> str:
+    names = {s: name_latex(s.name) for s in expr.free_symbols}
+    return sp.latex(expr, symbol_names=names).replace(r"\text{NaN}", r"\mathrm{NaN}")
+
+
+def to_latex(
+    formula: Formula,
+    *,
+    target: str | None = None,
+    digits: int | None = 6,
+    X: np.ndarray | None = None,
+    y: np.ndarray | None = None,
+    tol: float = 1e-6,
+) -> str:
     """``formula.tex``: a ``%`` legend (structure, protections, rounding) and one formula line.
 
     ``target`` names the left-hand side (``target = ...``); ``digits`` rounds the printed
     constants to that many significant digits (``None``: full precision). ``formula.txt`` and
     ``formula.json`` hold the exact constants.
+
+    With ``X`` (the training rows, columns in feature order) the printed formula is made
+    faithful: the output map is first distributed and numbers folded (so constants that cancel,
+    like ``-3.07647e8 + 0.85 (... + 3.59834e8)``, are combined before rounding), and digits are
+    added until the printed expression agrees with the unrounded one within ``tol`` times the
+    range of ``y`` (else of the formula) on ``X`` (:func:`faithful_expression`).
     """
     n = len(formula.genes)
     joiner = " + " if formula.linker == "add" else " * "
     genes = joiner.join(f"gene_{i + 1}" for i in range(n))
-    lines = [f"% GEP formula (gepwb): intercept + slope * ({genes})"]
+    faithful = None if X is None else faithful_expression(formula, X, y=y, digits=digits, tol=tol)
+    if faithful is not None and faithful.simplified:
+        lines = [f"% GEP formula (gepwb): intercept + slope * ({genes}), expanded and its "
+                 "numbers combined"]
+    else:
+        lines = [f"% GEP formula (gepwb): intercept + slope * ({genes})"]
     protected = [p for p in primitives_used(formula) if p.protected]
     if protected:
         lines.append("% protected functions (the formula below shows the plain form):")
         lines += [f"%   {p.name}: {p.protected}" for p in protected]
     if any(p.name in ("sqrt", "pow") for p in primitives_used(formula)):
         lines.append("%   sqrt and pow act on |x| (shown)")
-    if digits is not None:
+    used_digits = faithful.digits if faithful is not None else digits
+    if used_digits is not None:
         lines.append(
-            f"% constants rounded to {digits} significant digits "
+            f"% constants rounded to {used_digits} significant digits "
             "(formula.txt and formula.json hold them exactly)"
         )
-    rhs = expression_latex(formula, digits=digits)
+    if faithful is not None:
+        ok = "within" if faithful.error <= faithful.allowed else "NOT within"
+        lines.append(f"% printed form {ok} {tol:g} of the range on the training rows "
+                     f"(largest difference {faithful.error:.3g})")
+        rhs = faithful.latex
+    else:
+        rhs = expression_latex(formula, digits=digits)
     lines.append(f"{name_latex(target)} = {rhs}" if target else rhs)
     return "\n".join(lines) + "\n"
 

@@ -22,6 +22,7 @@ from collections.abc import Callable, Sequence
 from gepwb.engine.karva import Formula, Tree
 from gepwb.engine.primitives import EPS, PRIMITIVES, Primitive
 from gepwb.errors import GepwbError
+from gepwb.export.names import CODE_RESERVED, check_feature_names, code_names
 from gepwb.export.sympy_export import primitives_used
 
 _ATOM = re.compile(r"^(?:[A-Za-z_][A-Za-z0-9_.]*|\(?-?[0-9][0-9.eE+\-]*\)?)$")
@@ -95,17 +96,16 @@ def python_literal(x: float) -> str:
 
 
 def check_python_names(names: Sequence[str], function_name: str = "model") -> None:
-    """Raise :class:`GepwbError` unless every name can be a keyword argument of the model."""
-    reserved = {"np", "EPS", "_pdiv", "_pinv", "_pln", "_plog10", "_out", "_shape"}
-    if not function_name.isidentifier() or keyword.iskeyword(function_name):
-        raise GepwbError(f"model name {function_name!r} is not a Python identifier")
-    for name in names:
-        if not name.isidentifier() or keyword.iskeyword(name):
-            raise GepwbError(f"feature name {name!r} is not a Python identifier")
-        if name in reserved or _TEMP.match(name):
-            raise GepwbError(f"feature name {name!r} clashes with a name of the exported code")
-    if len(set(names)) != len(names):
-        raise GepwbError("feature names are not unique")
+    """Raise :class:`GepwbError` unless the model can be exported to Python.
+
+    The function name must be a Python identifier; the feature names must be acceptable column
+    names (:func:`gepwb.export.names.check_feature_names`): in the code they are replaced by
+    :func:`gepwb.export.names.code_names`, so ``Speed (rpm)`` is fine.
+    """
+    if (not function_name.isidentifier() or keyword.iskeyword(function_name)
+            or function_name in CODE_RESERVED - {"model"} or _TEMP.match(function_name)):
+        raise GepwbError(f"model name {function_name!r} is not a usable Python identifier")
+    check_feature_names(names)
 
 
 def link_source(formula: Formula, gene_names: Sequence[str]) -> str:
@@ -128,8 +128,8 @@ def scaled_source(formula: Formula, linked: str, literal: Callable[[float], str]
 
 def to_python(formula: Formula, name: str = "model") -> str:
     """Source of a numpy-only module defining ``name(*, <features>)`` for the formula."""
-    features = list(formula.feature_names)
-    check_python_names(features, name)
+    check_python_names(formula.feature_names, name)
+    features = code_names(list(formula.feature_names))
     body: list[str] = []
     counter = [0]
 
@@ -168,9 +168,13 @@ def to_python(formula: Formula, name: str = "model") -> str:
         "import numpy as np",
         "",
         f"EPS = {EPS!r}",
-        "FEATURES = (" + "".join(f"{f!r}, " for f in features).rstrip() + ")",
+        "#: the columns of the data, in order (the real names; the arguments are code names)",
+        "FEATURES = (" + "".join(f"{f!r}, " for f in formula.feature_names).rstrip() + ")",
+        "ARGUMENTS = (" + "".join(f"{f!r}, " for f in features).rstrip() + ")",
         "",
     ]
+    lines[-4:-4] = [f"# argument {c} is column {n!r}"
+                    for c, n in zip(features, formula.feature_names, strict=True) if c != n]
     for h in helpers:
         lines += ["", h]
     lines += ["", signature, f'    """The formula; features: {", ".join(features) or "none"}."""']
