@@ -59,6 +59,31 @@ def _map(args: argparse.Namespace) -> int:
     return 0
 
 
+def _srbench(args: argparse.Namespace) -> int:
+    import sys
+
+    from gepwb.errors import GepwbError
+    from gepwb.workflows.srbench import run_suite
+
+    params = {k: v for k, v in (("generations", args.generations),
+                                ("population", args.population),
+                                ("functions", args.functions)) if v is not None}
+    try:
+        res = run_suite(args.suite, args.problems, args.seeds, params,
+                        progress=lambda line: print(line, file=sys.stderr, flush=True))
+    except ValueError as exc:
+        raise GepwbError(str(exc)) from None
+    if args.json:
+        write_json(args.json, res)
+    for p in res["problems"]:
+        print(f"{p['problem']:11s} solved {p['solution_rate']:.2f} recovered "
+              f"{p['recovery_rate']:.2f} median test R2 {p['median_test_r2']:.6f} "
+              f"{p['seconds_per_run']:.2f} s")
+    print(f"srbench {res['suite']}: solved {res['solved']}/{res['runs']}, recovered "
+          f"{res['recovered']}/{res['runs']}, {res['seconds_per_problem']:.2f} s per problem")
+    return 0
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("bench", help="benchmarks (Ferreira's symbolic regression, throughput)")
     inner = p.add_subparsers(dest="bench", metavar="BENCH", required=True)
@@ -99,3 +124,16 @@ def register(sub: argparse._SubParsersAction) -> None:
     m.add_argument("--jobs", type=positive_int, default=1)
     m.add_argument("--json", default=None)
     m.set_defaults(func=_map)
+    s = inner.add_parser("srbench", help="Nguyen or Keijzer suite: solution rate (test R2 > "
+                         "0.999), exact symbolic recovery, time per problem")
+    s.add_argument("--suite", required=True, choices=("nguyen", "keijzer"))
+    s.add_argument("--problems", type=lambda t: t.split(","), default=None,
+                   help="comma-separated names or numbers (default: the whole suite)")
+    s.add_argument("--seeds", type=positive_int, default=1)
+    s.add_argument("--generations", type=positive_int, default=None,
+                   help="default: GEPRegressor's")
+    s.add_argument("--population", type=positive_int, default=None,
+                   help="default: GEPRegressor's")
+    s.add_argument("--functions", default=None, help="default: GEPRegressor's")
+    s.add_argument("--json", default=None)
+    s.set_defaults(func=_srbench)
