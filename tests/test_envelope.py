@@ -79,7 +79,8 @@ def test_exp_overflow_is_not_certified():
 
 
 def test_unknown_primitive_leaves_it_to_sampling(monkeypatch):
-    monkeypatch.delitem(env.INTERVALS, "tanh")
+    known = env.interval_function
+    monkeypatch.setattr(env, "interval_function", lambda n: None if n == "tanh" else known(n))
     formula = one(f("tanh", X))
     iv = formula_interval(formula, [-1.0], [1.0])
     assert iv["unknown"] == ["tanh"] and iv["bounds"] == (-np.inf, np.inf)
@@ -87,6 +88,16 @@ def test_unknown_primitive_leaves_it_to_sampling(monkeypatch):
     assert res.verdict == "sampled" and res.ok
     assert res.n_samples >= 20_000
     assert -np.tanh(1) - 1e-12 <= res.output_bounds[0] < -0.99 * np.tanh(1)
+
+
+def test_record_interval_functions_are_applied_element_by_element():
+    def scalar_add(a, b):
+        assert isinstance(a[0], float) and isinstance(b[1], float)
+        return a[0] + b[0], a[1] + b[1]
+
+    lo, hi = env._elementwise(scalar_add)((np.array([0.0, 1.0]), np.array([1.0, 2.0])),
+                                          (np.array(0.5), np.array(0.75)))
+    assert lo.tolist() == [0.5, 1.5] and hi.tolist() == [1.75, 2.75]
 
 
 @pytest.mark.parametrize("functions", ["+,-,*,/,sqrt,exp,ln,sq",

@@ -3,13 +3,13 @@
 Keijzer (2003, "Improving symbolic regression with interval arithmetic and linear scaling")
 showed that interval arithmetic rules out formulas that are undefined between the data points.
 Here a formula is evaluated over a box of input intervals (the training inputs' bounding box or a
-user's bounds) with one interval function per primitive, in the formula's *plain* semantics: a
-divisor interval that contains 0, a logarithm of an interval that reaches 0, an ``|a|^b`` with
-``a`` reaching 0 and ``b`` negative, or an overflowing ``exp`` make the output unbounded. (The
-evaluator's protections, ``a / b`` = 1 where ``|b| <= 1e-10`` and the like, hide such poles from
-the data but do not make the formula a model of the engine between the grid points.) Where a
-protection can trigger inside an interval, its constant value (1 or 0) is joined to the result,
-so the bounds hold for the evaluator's protected semantics too.
+user's bounds) with one interval function per primitive, under the *pole rule*
+(:func:`apply_interval`): a divisor interval, or a logarithm's argument, that reaches
+``|x| <= 1e-10``, an ``|a|^b`` with ``a`` reaching 0 and ``b`` negative, an overflowing ``exp``,
+or any intermediate interval that is not finite make the output unbounded. (The evaluator's
+protections, ``a / b`` = 1 where ``|b| <= 1e-10`` and the like, hide such poles from the data
+but do not make the formula a model of the engine between the grid points.) A certified formula
+therefore never triggers a protection inside the box.
 
 Verdict (:func:`check_envelope`), with the band ``[min(y) - range(y), max(y) + range(y)]`` of
 the training target:
@@ -83,23 +83,8 @@ def _recip(b: Interval) -> Interval:
     return _out(np.where(away, 1.0 / safe_hi, -np.inf), np.where(away, 1.0 / safe_lo, np.inf))
 
 
-def _with_value(out: Interval, where: np.ndarray, value: float) -> Interval:
-    """``out`` joined with ``value`` where ``where``: a protection's constant result."""
-    return np.where(where, np.minimum(out[0], value), out[0]), np.where(
-        where, np.maximum(out[1], value), out[1])
-
-
-def _can_trigger(a: Interval) -> np.ndarray:
-    """True where the protection ``|a| <= 1e-10`` can hold somewhere in the interval."""
-    return _abs(a)[0] <= EPS
-
-
 def _div(a: Interval, b: Interval) -> Interval:
-    return _with_value(_mul(a, _recip(b)), _can_trigger(b), 1.0)
-
-
-def _inv(a: Interval) -> Interval:
-    return _with_value(_recip(a), _can_trigger(a), 1.0)
+    return _mul(a, _recip(b))
 
 
 def _abs(a: Interval) -> Interval:
@@ -111,14 +96,6 @@ def _abs(a: Interval) -> Interval:
 def _log_of_abs(a: Interval, log: Callable[[np.ndarray], np.ndarray]) -> Interval:
     m, big = _abs(a)
     return _out(np.where(m > 0, log(np.where(m > 0, m, 1.0)), -np.inf), log(big))
-
-
-def _ln(a: Interval) -> Interval:
-    return _with_value(_log_of_abs(a, np.log), _can_trigger(a), 0.0)
-
-
-def _log10(a: Interval) -> Interval:
-    return _with_value(_log_of_abs(a, np.log10), _can_trigger(a), 0.0)
 
 
 def _exp(a: Interval) -> Interval:
@@ -172,9 +149,9 @@ def _monotone(fn: Callable[[np.ndarray], np.ndarray]) -> IntervalFn:
 #: fallback interval functions (plain semantics) for primitives whose record has none
 INTERVALS: dict[str, IntervalFn] = {
     "add": _add, "sub": _sub, "mul": _mul, "div": _div, "pow": _pow, "exp": _exp,
-    "ln": _ln, "log10": _log10,
+    "ln": lambda a: _log_of_abs(a, np.log), "log10": lambda a: _log_of_abs(a, np.log10),
     "sqrt": _sqrt,
-    "sq": _sq, "cube": _cube, "inv": _inv,
+    "sq": _sq, "cube": _cube, "inv": _recip,
     "sin": lambda a: _periodic(a, np.sin, math.pi / 2),
     "cos": lambda a: _periodic(a, np.cos, 0.0),
     "tanh": _monotone(np.tanh),
@@ -184,11 +161,56 @@ INTERVALS: dict[str, IntervalFn] = {
 _PROTECTED_ARG = {"div": 1, "inv": 0, "ln": 0, "log10": 0}
 
 
+def _can_trigger(a: Interval) -> np.ndarray:
+    """True where the protection ``|a| <= 1e-10`` can hold somewhere in the interval."""
+    return _abs(a)[0] <= EPS
+
+
+def _elementwise(fn: Callable[..., tuple[float, float]]) -> IntervalFn:
+    """A record's interval function (one ``(lo, hi)`` pair of floats per argument) applied to
+    arrays of intervals, element by element."""
+
+    def run(*args: Interval) -> Interval:
+        k = len(args)
+        parts = np.broadcast_arrays(*(np.asarray(a[0], dtype=float) for a in args),
+                                    *(np.asarray(a[1], dtype=float) for a in args))
+        lo, hi = np.empty(parts[0].shape), np.empty(parts[0].shape)
+        for idx in np.ndindex(lo.shape):
+            lo[idx], hi[idx] = fn(*((float(parts[j][idx]), float(parts[k + j][idx]))
+                                    for j in range(k)))
+        return lo, hi
+
+    return run
+
+
 def interval_function(name: str) -> IntervalFn | None:
     """The interval function of a primitive: its record's, else the table's, else None."""
     prim = PRIMITIVES.get(name)
     fn = getattr(prim, "interval", None) if prim is not None else None
-    return fn if fn is not None else INTERVALS.get(name)
+    return _elementwise(fn) if fn is not None else INTERVALS.get(name)
+
+
+def apply_interval(name: str, args: Sequence[Interval]) -> Interval:
+    """A primitive's output intervals for argument intervals (arrays), under the pole rule.
+
+    The result is the whole line where an argument interval is not finite (an intermediate
+    overflow), where a protection can trigger (a divisor, or the argument of a logarithm,
+    reaching ``|x| <= 1e-10``: the formula has a pole or is undefined there), or where the
+    primitive has no interval function.
+    """
+    shape = np.broadcast(*(np.asarray(a[0]) for a in args)).shape
+    fn = interval_function(name)
+    if fn is None:
+        return np.full(shape, -np.inf), np.full(shape, np.inf)
+    with np.errstate(all="ignore"):
+        lo, hi = fn(*args)
+    bad = np.zeros(shape, dtype=bool)
+    for a in args:
+        bad |= ~(np.isfinite(a[0]) & np.isfinite(a[1]))
+    k = _PROTECTED_ARG.get(name)
+    if k is not None:
+        bad |= _can_trigger(args[k])
+    return np.where(bad, -np.inf, lo), np.where(bad, np.inf, hi)
 
 
 # ----------------------------------------------------------------------------- one formula
@@ -209,12 +231,9 @@ def _tree_interval(t: Tree, box: Interval, walk: _Walk) -> Interval:
     k = _PROTECTED_ARG.get(t[1])
     if k is not None and bool(_can_trigger(args[k])):
         walk.protections_inactive = False
-    fn = interval_function(t[1])
-    if fn is None:
+    if interval_function(t[1]) is None:
         walk.unknown.add(t[1])
-        return np.array(-np.inf), np.array(np.inf)
-    with np.errstate(all="ignore"):
-        return fn(*args)
+    return apply_interval(t[1], args)
 
 
 def formula_interval(formula: Formula, lo: Sequence[float], hi: Sequence[float]) -> dict:
@@ -279,12 +298,8 @@ def population_intervals(
                 idx = np.flatnonzero(sym == s)
                 if idx.size == 0:
                     continue
-                fn = interval_function(prim.name)
-                if fn is None:
-                    vlo[idx, p], vhi[idx, p] = -np.inf, np.inf
-                    continue
                 args = [(vlo[idx, c[idx] + k], vhi[idx, c[idx] + k]) for k in range(prim.arity)]
-                vlo[idx, p], vhi[idx, p] = fn(*args)
+                vlo[idx, p], vhi[idx, p] = apply_interval(prim.name, args)
         glo = vlo[:, 0].reshape(P, spec.n_genes)
         ghi = vhi[:, 0].reshape(P, spec.n_genes)
         op = _add if linker == "add" else _mul
