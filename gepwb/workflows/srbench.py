@@ -13,7 +13,7 @@ benchmarks report it (e.g. La Cava et al. 2021, SRBench):
   screen runs first (the rounded model must match the truth on the test set to 1e-9), so
   SymPy only simplifies candidates that can be equal; expressions of more than
   :data:`MAX_OPS` operations are not simplified (a bound by size, never by wall time);
-- **seconds**: wall time of the fit.
+- **seconds**: wall time of the fit (GEP's evaluator is compiled by a throw-away fit first).
 
 The scoring (:func:`score_model`) needs only numpy and SymPy, so a peer (pyoperon, say) can be
 measured the same way from its own environment.
@@ -31,6 +31,7 @@ import sympy as sp
 from gepwb.workflows.srbench_problems import Problem, suite
 
 SOLVED_R2 = 0.999
+_WARM: list[bool] = []
 MAX_OPS = 400
 REL_TOL = 1e-6
 
@@ -108,11 +109,18 @@ def fit_gep(problem: Problem, data: tuple[np.ndarray, ...], seed: int,
     from gepwb.engine.regressor import GEPRegressor
 
     X_train, y_train = data[0], data[1]
+    if not _WARM:  # compile the evaluator (numba) outside the timed fit
+        GEPRegressor(**{**params, "generations": 1}).fit(X_train, y_train)
+        _WARM.append(True)
     model = GEPRegressor(random_state=seed, **params)
     t0 = time.perf_counter()
     model.fit(X_train, y_train, feature_names=problem.feature_names)
     seconds = time.perf_counter() - t0
-    res = score_model(problem, model.predict, model.sympy(exact=False), data, seconds)
+    try:
+        expr = model.sympy(exact=False)
+    except ZeroDivisionError:  # a constant divided by a constant 0: keep the protection
+        expr = model.sympy(exact=True)
+    res = score_model(problem, model.predict, expr, data, seconds)
     res["n_evaluations"] = int(model.n_evaluations_)
     return res
 
