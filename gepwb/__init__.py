@@ -11,7 +11,14 @@ from __future__ import annotations
 
 __version__ = "0.1.0"
 
-__all__ = ["GEPRegressor", "__version__", "load_run"]
+__all__ = ["GEPRegressor", "__version__", "load_run", "register_fitness", "register_primitive",
+           "unregister_fitness", "unregister_primitive"]
+
+#: the extension points (gplearn's make_function / make_fitness), by module
+_EXTENSIONS = {"register_primitive": "gepwb.engine.extend",
+               "unregister_primitive": "gepwb.engine.extend",
+               "register_fitness": "gepwb.engine.fitness",
+               "unregister_fitness": "gepwb.engine.fitness"}
 
 
 def __getattr__(name: str):  # lazy: keep ``import gepwb`` cheap for the CLI
@@ -23,4 +30,8 @@ def __getattr__(name: str):  # lazy: keep ``import gepwb`` cheap for the CLI
         from gepwb.load import load_run
 
         return load_run
+    if name in _EXTENSIONS:
+        import importlib
+
+        return getattr(importlib.import_module(_EXTENSIONS[name]), name)
     raise AttributeError(f"module 'gepwb' has no attribute {name!r}")

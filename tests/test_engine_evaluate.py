@@ -205,7 +205,7 @@ def test_compiled_keys_and_scores_match_numpy():
     if not ev.HAVE_NUMBA:
         pytest.skip("numba not installed")
     from gepwb.engine import kernel_numba
-    from gepwb.engine.fitness import FITNESS_NAMES
+    from gepwb.engine.fitness import fitness_names
 
     for n_const in (0, 4):
         spec = GenomeSpec.build(head=7, n_genes=3, feature_names=["a", "b"],
@@ -216,12 +216,13 @@ def test_compiled_keys_and_scores_match_numpy():
     y = rng.normal(size=15)
     out = rng.normal(size=(40, 15)) * 3
     out[3, 4], out[5], out[7] = np.nan, np.inf, 1.0
-    for name in FITNESS_NAMES:
+    for name in fitness_names():
         for scaled in (True, False):
             spec = FitnessSpec(name, scaled, 2.0, 0.1)
             for u, v in zip(score_population(spec, out, y),
                             score_population(spec, out, y, compiled=True), strict=True):
-                np.testing.assert_allclose(u, v, rtol=1e-10)
+                # both sum left to right with the same formulas: the same bits
+                np.testing.assert_array_equal(u, v)
 
 
 def test_sympy_forms_decide_protection_for_concrete_numbers():

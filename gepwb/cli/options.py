@@ -14,13 +14,14 @@ import argparse
 from typing import Any
 
 from gepwb.cli.common import positive_int
+from gepwb.engine.fitness import fitness_names
+from gepwb.engine.primitives import function_help
 
-FITNESS_CHOICES = ("rmse", "mse", "mae", "r2", "selection-range")
+FITNESS_CHOICES = fitness_names()  # from the fitness records
 SELECTION_CHOICES = ("tournament", "roulette")
 EVALUATOR_CHOICES = ("auto", "numba", "numpy")
 BACKEND_CHOICES = ("loky", "threading", "multiprocessing", "dask")
-FUNCTION_HELP = ("function set, names or aliases: add,sub,mul,div,pow,exp,ln,log10,sqrt,sq,cube,"
-                 "inv,sin,cos,tanh (or +,-,*,/,^,log,x2,x3,1/x)")
+FUNCTION_HELP = f"function set, names or aliases: {function_help()}"  # from the records
 
 
 class Formatter(argparse.ArgumentDefaultsHelpFormatter):

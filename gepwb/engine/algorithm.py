@@ -1,42 +1,47 @@
 """The generational GEP algorithm with elitism (Ferreira 2001, §3.2), on a DEAP toolbox.
 
-The loop reads as the textbook does::
+:func:`gep_loop` reads as DEAP's ``algorithms.eaSimple`` does, one visible step per line::
 
-    create and evaluate a random population
-    repeat for each generation:
-        keep the best individual (cloned unchanged: elitism)
-        select the other P - 1 by roulette or tournament
-        apply the genetic operators, in Ferreira's order, to the selected copies
+    for each generation:
+        keep the best individual, cloned unchanged (elitism), and select the other P - 1
+        vary the selected copies with the genetic operators, in Ferreira's order
         evaluate the individuals the operators changed
+        update the hall of fame, record the generation in the Logbook
 
-The operators are registered on a ``deap.base.Toolbox``; the statistics, the logbook and the
-hall of fame are DEAP's. Individuals live in numpy arrays (genes (P, G, L), constants
-(P, G, C)) so that copying and evaluating a whole population costs a few array operations; the
-hall of fame holds DEAP individuals (``numpy.ndarray`` subclasses, as DEAP supports).
+The selection, every operator and the evaluation are registered on a ``deap.base.Toolbox``
+(:func:`build_toolbox`) and the loop calls them through it; the statistics, the Logbook and
+the hall of fame are DEAP's, updated every generation, and the Logbook is the run's one
+history. Individuals live in arrays (:mod:`gepwb.engine.population` says why: speed), so the
+toolbox's functions take and return arrays rather than lists of DEAP individuals.
+
+Around the loop, separate pieces: :func:`start` (a random population, or one resumed from a
+checkpoint), the per-generation callbacks (test-set tracking as extra Logbook columns, the
+checkpointer of :mod:`gepwb.engine.checkpoint`, progress reports) and :func:`package` (the
+champion as a :class:`RunResult`).
 
 Stopping: after ``generations`` rounds of breeding, or as soon as the best loss reaches
-``target_loss``. A run can write a checkpoint every ``checkpoint_every`` generations and resume
-from it with an identical result (the generator state is saved with the population).
+``target_loss``. With a checkpoint path, a checkpoint is written every ``checkpoint_every``
+generations and at the end; a run resumed or extended from it in a new process ends exactly as
+the uninterrupted run (the generator state and the uniform block are saved with the population).
 """
 
 from __future__ import annotations
 
-import hashlib
 import os
-import pickle
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
-from deap import base, creator, tools
+from deap import base, tools
 
 from gepwb import metrics
+from gepwb.engine import checkpoint as ckpt
 from gepwb.engine import operators as ops
 from gepwb.engine.evaluate import individual_outputs, population_outputs, resolve_backend
-from gepwb.engine.fitness import KIND_CODES, FitnessSpec, score_population
+from gepwb.engine.fitness import FitnessSpec, score_population
 from gepwb.engine.genome import GenomeSpec
+from gepwb.engine.population import Population, RunState
 from gepwb.engine.selection import make_selector
 from gepwb.errors import GepwbError
 
@@ -109,10 +114,10 @@ class RunResult:
     loss: float
     intercept: float
     slope: float
-    history: list[dict[str, float]]
+    history: list[dict[str, float]]  # the Logbook's rows
     n_evaluations: int
     generations: int
-    logbook: Any = None  # the same rows as ``history``, as a deap.tools.Logbook
+    logbook: Any = None  # the deap.tools.Logbook itself
 
 
 #: Ferreira's order of application (2001, §3.3; 2006 for the Dc operators)
@@ -122,9 +127,30 @@ VARIATION_ORDER = (
     "cross_gene",
 )
 
+#: on_generation(run_index, generation, best_loss): a progress hook, results never depend on it
+GenerationHook = Callable[[int, int, float], None]
 
-def build_toolbox(spec: GenomeSpec, config: GEPConfig) -> base.Toolbox:
-    """A DEAP toolbox with the operators bound to the genome and the rates."""
+
+def make_evaluator(spec: GenomeSpec, config: GEPConfig, data: Data) -> Callable[..., tuple]:
+    """evaluate(genes, consts) -> (fitness, loss, intercept, slope) on the training data."""
+    fz = config.fitness
+    XT = np.ascontiguousarray(data.XT, dtype=float)
+    y = np.ascontiguousarray(data.y, dtype=float)
+    if resolve_backend(config.backend, spec, fz.name) == "numba":
+        from gepwb.engine import kernel_numba
+
+        return kernel_numba.evaluator(spec, fz, XT, y, config.linker)
+
+    def evaluate_numpy(genes: np.ndarray, consts: np.ndarray) -> tuple:
+        return score_population(fz, population_outputs(spec, genes, consts, XT, config.linker,
+                                                       "numpy"), y)
+
+    return evaluate_numpy
+
+
+def build_toolbox(spec: GenomeSpec, config: GEPConfig, data: Data | None = None) -> base.Toolbox:
+    """A DEAP toolbox: ``select``, each operator of :data:`VARIATION_ORDER`, ``vary`` (all of
+    them in order on the offspring but the elite) and, with data, ``evaluate``."""
     r = config.rates
     tb = base.Toolbox()
     tl = tuple(r.transposon_lengths)
@@ -142,55 +168,139 @@ def build_toolbox(spec: GenomeSpec, config: GEPConfig) -> base.Toolbox:
     tb.register("cross_two_point", ops.two_point_recombination, spec, rate=r.two_point)
     tb.register("cross_gene", ops.gene_recombination, spec, rate=r.gene_recombination)
     tb.register("select", make_selector(config.selection, config.tournament_size))
+    bound = ops.UniformStream.bound(spec, config.population - 1)
+
+    def vary(offspring: Population, stream: ops.UniformStream) -> np.ndarray:
+        """Apply every operator to offspring 1..P-1 in place; True where one changed."""
+        og, oc = offspring.genes[1:], offspring.consts[1:]  # views: slot 0 is the elite
+        changed = np.zeros(len(offspring) - 1, dtype=bool)
+        stream.ensure(bound, 2 * bound)
+        for name in VARIATION_ORDER:
+            getattr(tb, name)(og, oc, stream, changed)
+        return np.concatenate(([False], changed))
+
+    tb.register("vary", vary)
+    if data is not None:
+        tb.register("evaluate", make_evaluator(spec, config, data))
     return tb
 
 
-def _individual_class() -> type:
-    if not hasattr(creator, "GepwbFitnessMax"):
-        creator.create("GepwbFitnessMax", base.Fitness, weights=(1.0,))
-    if not hasattr(creator, "GepwbChromosome"):
-        creator.create("GepwbChromosome", np.ndarray, fitness=creator.GepwbFitnessMax)
-    return creator.GepwbChromosome
+def gep_loop(state: RunState, toolbox: base.Toolbox, ngen: int, halloffame: tools.HallOfFame,
+             logbook: tools.Logbook, record: Callable[..., dict],
+             callbacks: list[Callable[[RunState], None]], reached: Callable[[RunState], bool]
+             ) -> RunState:
+    """Breed ``state`` until generation ``ngen`` or ``reached(state)``; eaSimple's steps."""
+    state.done = state.gen >= ngen or reached(state)
+    while not state.done:
+        pop = state.pop
+        chosen = np.concatenate(([state.extra["best"]],
+                                 toolbox.select(pop.fit, len(pop) - 1, state.rng)))
+        offspring = pop.take(chosen)
+        changed = toolbox.vary(offspring, state.stream)
+        idx = np.flatnonzero(changed)
+        if idx.size:
+            offspring.assign(idx, toolbox.evaluate(offspring.genes[idx], offspring.consts[idx]))
+        state.pop, state.gen, state.n_evals = offspring, state.gen + 1, state.n_evals + idx.size
+        elite = update_hall_of_fame(halloffame, state)
+        logbook.record(**record(state, elite, int(idx.size)))
+        state.done = state.gen >= ngen or reached(state)
+        for callback in callbacks:
+            callback(state)
+    return state
 
 
-def _fingerprint(spec: GenomeSpec, config: GEPConfig, data: Data, seed: Any) -> str:
-    h = hashlib.sha256()
-    # the budget and the checkpoint path may change between sessions: a run can be extended
-    kept = {k: v for k, v in asdict(config).items() if k not in ("checkpoint", "generations",
-                                                                 "checkpoint_every")}
-    h.update(repr((spec, kept, seed)).encode())
-    for a in (data.XT, data.y):
-        h.update(np.ascontiguousarray(a).tobytes())
-    return h.hexdigest()
+def update_hall_of_fame(halloffame: tools.HallOfFame, state: RunState) -> int:
+    """Offer the generation's best to the hall of fame; returns its index. (Elitism keeps
+    the best ever in slot 0, so the best of a generation is the only candidate; its DEAP
+    individual is built again only when it changes.)"""
+    best = state.extra["best"] = state.pop.best()
+    key = state.pop.key(best)
+    if state.extra.get("elite_key") != key:
+        state.extra["elite_key"], state.extra["elite"] = key, state.pop.individual(best)
+    halloffame.update([state.extra["elite"]])
+    return best
 
 
-def _save_checkpoint(path: str, state: dict[str, Any]) -> None:
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    tmp = p.with_name(f".{p.name}.{os.getpid()}.tmp")
-    with open(tmp, "wb") as fh:
-        pickle.dump(state, fh, protocol=pickle.HIGHEST_PROTOCOL)
-    os.replace(tmp, p)
+def tracker(spec: GenomeSpec, config: GEPConfig, data: Data) -> Callable[..., dict]:
+    """Extra Logbook columns: RMSE and R (Eq. 8.3) of the best individual on the training
+    data and on the test data (NaN without test data, so every history has the same
+    columns). Computed again only when the best individual changes."""
+    memo: dict[str, Any] = {"key": None, "row": {}}
+
+    def track(state: RunState, best: int) -> dict[str, float]:
+        key = state.extra["elite_key"]  # the best's, set by update_hall_of_fame
+        if key == memo["key"]:
+            return memo["row"]
+        pop, out = state.pop, {}
+        for name, XT, y in (("train", data.XT, data.y), ("test", data.XT_test, data.y_test)):
+            if XT is None or y is None:
+                out[f"{name}_rmse"] = out[f"{name}_r"] = float("nan")
+                continue
+            with np.errstate(all="ignore"):
+                pred = pop.a[best] + pop.b[best] * individual_outputs(
+                    spec, pop.genes[best], pop.consts[best], XT, config.linker, config.backend)
+            if np.all(np.isfinite(pred)):
+                out[f"{name}_rmse"] = float(np.sqrt(np.mean((pred - y) ** 2)))
+                out[f"{name}_r"] = metrics.r(y, pred)
+            else:
+                out[f"{name}_rmse"], out[f"{name}_r"] = float("inf"), float("nan")
+        memo["key"], memo["row"] = key, out
+        return out
+
+    return track
 
 
-def _tracked(spec: GenomeSpec, config: GEPConfig, data: Data, g: np.ndarray, c: np.ndarray,
-             a: float, b: float, loss: float) -> dict[str, float]:
-    """RMSE and R (Eq. 8.3) of one individual on the training data, and on the test data
-    when there is any (NaN columns otherwise, so every history has the same columns)."""
-    out: dict[str, float] = {}
-    parts = [("train", data.XT, data.y), ("test", data.XT_test, data.y_test)]
-    for name, XT, y in parts:
-        if XT is None or y is None:
-            out[f"{name}_rmse"] = out[f"{name}_r"] = float("nan")
-            continue
-        with np.errstate(all="ignore"):
-            pred = a + b * individual_outputs(spec, g, c, XT, config.linker, config.backend)
-        if np.all(np.isfinite(pred)):
-            out[f"{name}_rmse"] = float(np.sqrt(np.mean((pred - y) ** 2)))
-            out[f"{name}_r"] = metrics.r(y, pred)
-        else:
-            out[f"{name}_rmse"], out[f"{name}_r"] = float("inf"), float("nan")
-    return out
+def recorder(track: Callable[..., dict]) -> Callable[..., dict]:
+    """The Logbook row of a generation: DEAP statistics over the fitness array plus tracking."""
+    stats = tools.Statistics(key=np.asarray)
+    stats.register("avg_fitness", lambda v: float(v[0].sum()) / v[0].size)
+    stats.register("best_fitness", lambda v: float(v[0].max()))
+
+    def record(state: RunState, best: int, nevals: int) -> dict:
+        return {"gen": state.gen, "nevals": nevals, "train_loss": float(state.pop.loss[best]),
+                **stats.compile([state.pop.fit]), **track(state, best)}
+
+    return record
+
+
+def checkpointer(path: str, every: int, fp: str, logbook: tools.Logbook
+                 ) -> Callable[[RunState], None]:
+    """Save every ``every`` generations and when the run is done."""
+    def save(state: RunState) -> None:
+        if state.done or (state.gen > 0 and state.gen % max(every, 1) == 0):
+            ckpt.save(path, state, fp, [dict(r) for r in logbook])
+
+    return save
+
+
+def start(spec: GenomeSpec, config: GEPConfig, toolbox: base.Toolbox, seed: Any,
+          fp: str) -> tuple[RunState, list[dict] | None]:
+    """A fresh evaluated population, or the state of the run's checkpoint (with its rows)."""
+    bound = ops.UniformStream.bound(spec, config.population - 1)
+    if config.checkpoint and os.path.exists(config.checkpoint):
+        state, rows = ckpt.load(config.checkpoint, fp, spec, config.population,
+                                lambda rng: ops.UniformStream(rng, 0))
+        if state.gen > config.generations:
+            raise GepwbError(f"checkpoint {config.checkpoint} is at generation {state.gen}, "
+                             f"past the {config.generations} asked for")
+        return state, rows
+    rng = np.random.default_rng(seed)
+    genes, consts = spec.random_population(rng, config.population)
+    stream = ops.UniformStream(rng, 2 * bound)
+    pop = Population.scored(genes, consts, toolbox.evaluate(genes, consts))
+    return RunState(pop, rng, stream, gen=0, n_evals=config.population), None
+
+
+def package(spec: GenomeSpec, state: RunState, halloffame: tools.HallOfFame,
+            logbook: tools.Logbook) -> RunResult:
+    """The champion (the hall of fame's first) and the run's figures."""
+    champ = halloffame[0]
+    return RunResult(
+        genes=np.asarray(champ).reshape(spec.n_genes, spec.gene_length).astype(np.int64),
+        consts=np.asarray(champ.consts), fitness=float(champ.fitness.values[0]),
+        loss=float(champ.loss), intercept=champ.scale[0], slope=champ.scale[1],
+        history=[dict(r) for r in logbook], n_evaluations=int(state.n_evals),
+        generations=int(state.gen), logbook=logbook)
 
 
 def run_gep(
@@ -199,124 +309,36 @@ def run_gep(
     data: Data,
     seed: int | np.random.SeedSequence | None,
     progress: Callable[[int], None] | None = None,
+    on_generation: GenerationHook | None = None,
+    run_index: int = 0,
 ) -> RunResult:
-    """One GEP run. Deterministic for a given ``seed``."""
-    tb = build_toolbox(spec, config)
-    Chromosome = _individual_class()
-    P = config.population
-    fingerprint = _fingerprint(spec, config, data, seed) if config.checkpoint else ""
-    stream_size = ops.UniformStream.bound(spec, P - 1)
+    """One GEP run, deterministic for a given ``seed``. ``progress(gen)`` and
+    ``on_generation(run_index, gen, best_loss)`` are called after every generation."""
+    toolbox = build_toolbox(spec, config, data)
+    fp = ckpt.fingerprint(spec, config, data.XT, data.y, seed) if config.checkpoint else ""
+    state, rows = start(spec, config, toolbox, seed, fp)
+    logbook, hof = tools.Logbook(), tools.HallOfFame(1, similar=np.array_equal)
+    record = recorder(tracker(spec, config, data))
+    target = config.target_loss
 
-    compiled = resolve_backend(config.backend) == "numba"
+    def reached(s: RunState) -> bool:
+        return target is not None and bool(s.pop.loss[s.extra["best"]] <= target)
 
-    fz = config.fitness
-    XT, y = np.ascontiguousarray(data.XT, dtype=float), np.ascontiguousarray(data.y, dtype=float)
-
-    def evaluate(g: np.ndarray, c: np.ndarray) -> tuple[np.ndarray, ...]:
-        if compiled:  # the whole pipeline in one call (see kernel_numba)
-            from gepwb.engine import kernel_numba
-
-            return kernel_numba.evaluate_and_score(
-                spec, g, c, XT, y, config.linker, KIND_CODES[fz.name], fz.linear_scaling,
-                float(fz.selection_range), float(fz.precision))
-        out = population_outputs(spec, g, c, XT, config.linker, config.backend)
-        return score_population(fz, out, y)
-
-    # DEAP statistics over the population's fitness array (one compile per generation)
-    stats = tools.Statistics(key=np.asarray)
-    stats.register("avg_fitness", lambda v: float(v[0].sum()) / v[0].size)
-    stats.register("best_fitness", lambda v: float(v[0].max()))
-    logbook = tools.Logbook()
-    hof = tools.HallOfFame(1, similar=np.array_equal)
-
-    ckpt = config.checkpoint
-    if ckpt and os.path.exists(ckpt):
-        with open(ckpt, "rb") as fh:
-            state = pickle.load(fh)
-        if state.get("fingerprint") != fingerprint:
-            raise GepwbError(f"checkpoint {ckpt} belongs to another run (parameters, data or "
-                             "seed differ)")
-        rng = np.random.default_rng()
-        rng.bit_generator.state = state["rng"]
-        stream = ops.UniformStream(rng, 0)  # draws nothing: the saved block is restored
-        stream.u, stream.pos = state["stream_u"], state["stream_pos"]
-        genes, consts = state["genes"], state["consts"]
-        fit, loss, ia, ib = state["fit"], state["loss"], state["a"], state["b"]
-        gen, n_evals, history = state["gen"], state["n_evals"], list(state["history"])
-        nevals_gen = state["nevals_gen"]
-        for row in history:
-            logbook.record(**row)
-    else:
-        rng = np.random.default_rng(seed)
-        genes, consts = spec.random_population(rng, P)
-        stream = ops.UniformStream(rng, 2 * stream_size)
-        fit, loss, ia, ib = evaluate(genes, consts)
-        gen, n_evals, history = 0, P, []
-        nevals_gen = P
-
-    last_key: bytes | None = None
-    tracked: dict[str, float] = {}
-    while True:
-        best = int(np.argmax(fit))
-        key = genes[best].tobytes() + consts[best].tobytes()
-        if key != last_key:
-            tracked = _tracked(spec, config, data, genes[best], consts[best], ia[best], ib[best],
-                               float(loss[best]))
-            last_key = key
-        row = {"gen": gen, "nevals": nevals_gen, "train_loss": float(loss[best]),
-               **stats.compile([fit]), **tracked}
+    best = update_hall_of_fame(hof, state)
+    for row in rows if rows is not None else [record(state, best, len(state.pop))]:
         logbook.record(**row)
-        history.append(row)
-        if progress is not None:
-            progress(gen)
-        reached = config.target_loss is not None and loss[best] <= config.target_loss
-        if gen >= config.generations or reached:
-            break
-        # ---- breed the next generation
-        # slot 0: the best, cloned unchanged; slots 1..P-1: the selected, to be varied
-        chosen = np.empty(P, dtype=np.int64)
-        chosen[0] = best
-        chosen[1:] = tb.select(fit, P - 1, rng)
-        genes, consts = genes[chosen], consts[chosen]
-        fit, loss, ia, ib = fit[chosen], loss[chosen], ia[chosen], ib[chosen]
-        og, oc = genes[1:], consts[1:]  # views: the operators work in place
-        changed = np.zeros(P - 1, dtype=bool)
-        stream.ensure(stream_size, 2 * stream_size)
-        for name in VARIATION_ORDER:
-            getattr(tb, name)(og, oc, stream, changed)
-        idx = np.flatnonzero(changed) + 1
-        if idx.size:
-            fit[idx], loss[idx], ia[idx], ib[idx] = evaluate(genes[idx], consts[idx])
-        nevals_gen = int(idx.size)
-        n_evals += nevals_gen
-        gen += 1
-        if ckpt and (gen % max(config.checkpoint_every, 1) == 0 or gen == config.generations):
-            _save_checkpoint(ckpt, {
-                "fingerprint": fingerprint, "rng": rng.bit_generator.state,
-                "stream_u": stream.u.copy(), "stream_pos": stream.pos.copy(), "genes": genes,
-                "consts": consts, "fit": fit, "loss": loss, "a": ia, "b": ib, "gen": gen,
-                "n_evals": n_evals, "nevals_gen": nevals_gen, "history": history,
-            })
-
-    # elitism keeps the best ever in slot 0 (it wins ties), so the hall of fame needs only the
-    # last generation's best
-    best = int(np.argmax(fit))
-    ind = Chromosome(genes[best].ravel())
-    ind.consts = consts[best].copy()
-    ind.scale = (float(ia[best]), float(ib[best]))
-    ind.loss = float(loss[best])
-    ind.fitness.values = (float(fit[best]),)
-    hof.update([ind])
-    champion = hof[0]
-    return RunResult(
-        genes=np.asarray(champion).reshape(spec.n_genes, spec.gene_length).astype(np.int64),
-        consts=np.asarray(champion.consts),
-        fitness=float(champion.fitness.values[0]),
-        loss=float(champion.loss),
-        intercept=champion.scale[0],
-        slope=champion.scale[1],
-        history=history,
-        n_evaluations=int(n_evals),
-        generations=int(gen),
-        logbook=logbook,
-    )
+    callbacks: list[Callable[[RunState], None]] = []
+    if config.checkpoint:
+        callbacks.append(checkpointer(config.checkpoint, config.checkpoint_every, fp, logbook))
+    if progress is not None:
+        callbacks.append(lambda s: progress(s.gen))
+    if on_generation is not None:
+        callbacks.append(lambda s: on_generation(run_index, s.gen,
+                                                       float(s.pop.loss[s.extra["best"]])))
+    if rows is None:
+        state.done = state.gen >= config.generations or reached(state)
+        for callback in callbacks:
+            callback(state)
+    state = gep_loop(state, toolbox, config.generations, hof, logbook, record, callbacks,
+                     reached)
+    return package(spec, state, hof, logbook)

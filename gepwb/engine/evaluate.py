@@ -6,11 +6,15 @@ No expression is turned into source text or a Python callable per individual. In
    leaves actually use (:func:`gene_keys`), so genes that differ only in their non-coding
    regions count as identical;
 2. each distinct key is evaluated once (:func:`unique_gene_outputs`), by the numba kernel of
-   :mod:`gepwb.engine.kernel_numba` when numba is installed or by the pure-numpy kernel below;
-3. the chromosome outputs are the linked gene outputs (``add`` or ``mul``).
+   :mod:`gepwb.engine.kernel_numba` when numba is installed and compiles every primitive of the
+   function set, or by the pure-numpy kernel below (each record's ``numpy`` form);
+3. the chromosome outputs are the linked gene outputs (``add`` or ``mul``), genes joined left
+   to right on both paths.
 
 The two kernels implement the protected semantics of :mod:`gepwb.engine.primitives` and are
-tested against each other and against SymPy.
+tested against each other and against SymPy. On IEEE-exact primitives (+, -, *, /, sq, cube,
+inv, sqrt) they give the same bits; the C library's and numpy's transcendental functions may
+differ in the last ulp.
 """
 
 from __future__ import annotations
@@ -27,15 +31,22 @@ if _JIT:  # optional accelerator (absent, or switched off by GEPWB_DISABLE_NUMBA
 HAVE_NUMBA = _nb is not None
 
 
-def resolve_backend(backend: str) -> str:
-    """"auto" -> "numba" when available, else "numpy"."""
-    if backend == "auto":
-        return "numba" if HAVE_NUMBA else "numpy"
-    if backend == "numba" and not HAVE_NUMBA:
-        raise ImportError("numba is not installed: pip install 'gepwb[fast]' or use 'numpy'")
-    if backend not in ("numba", "numpy"):
+def resolve_backend(backend: str, spec: GenomeSpec | None = None,
+                    fitness: str | None = None) -> str:
+    """"auto" -> "numba" when numba is available and its generated kernel holds every
+    primitive of ``spec`` (and the ``fitness``), else "numpy"."""
+    if backend not in ("auto", "numba", "numpy"):
         raise ValueError(f"unknown evaluation backend {backend!r}")
-    return backend
+    if backend == "numpy":
+        return backend
+    if not HAVE_NUMBA:
+        if backend == "numba":
+            raise ImportError("numba is not installed: pip install 'gepwb[fast]' or use 'numpy'")
+        return "numpy"
+    ok = _nb.supports(spec.functions if spec is not None else (), fitness)
+    if backend == "numba" and not ok:
+        raise ValueError("the numba evaluator cannot compile this function set or fitness")
+    return "numba" if ok else "numpy"
 
 
 def expressed_lengths(spec: GenomeSpec, coding: np.ndarray) -> np.ndarray:
@@ -99,7 +110,7 @@ def unique_gene_outputs(
     lead = genes.shape[:-1]
     flat = genes.reshape(-1, spec.gene_length)
     cflat = consts.reshape(flat.shape[0], spec.n_constants)
-    compiled = resolve_backend(backend) == "numba"
+    compiled = resolve_backend(backend, spec) == "numba"
     if compiled:
         first, inverse = _nb.dedupe(_nb.gene_keys(spec, genes, consts))
     else:
@@ -112,11 +123,21 @@ def unique_gene_outputs(
     return out, inverse.reshape(lead)
 
 
+def link_parts(parts: np.ndarray, linker: str) -> np.ndarray:
+    """Gene outputs (..., G, rows) linked over G left to right: ((g1 o g2) o g3) ..."""
+    out = parts[..., 0, :].copy()
+    with np.errstate(all="ignore"):
+        for g in range(1, parts.shape[-2]):
+            if linker == "add":
+                out += parts[..., g, :]
+            else:
+                out *= parts[..., g, :]
+    return out
+
+
 def link(gene_out: np.ndarray, index: np.ndarray, linker: str) -> np.ndarray:
     """Chromosome outputs (P, rows) from distinct gene outputs and the (P, G) index."""
-    parts = gene_out[index]  # (P, G, rows)
-    with np.errstate(all="ignore"):
-        return parts.sum(axis=1) if linker == "add" else parts.prod(axis=1)
+    return link_parts(gene_out[index], linker)
 
 
 def population_outputs(
@@ -129,7 +150,7 @@ def population_outputs(
 ) -> np.ndarray:
     """Outputs of chromosomes ``genes`` (P, G, L) on the data ``XT`` (features, rows)."""
     out, index = unique_gene_outputs(spec, genes, consts, XT, backend)
-    if resolve_backend(backend) == "numba":
+    if resolve_backend(backend, spec) == "numba":
         return _nb.link(out, index.reshape(genes.shape[0], -1), linker)
     return link(out, index, linker)
 
@@ -140,12 +161,11 @@ def individual_outputs(
 ) -> np.ndarray:
     """Output of one chromosome (genes (G, L), consts (G, C)): no de-duplication needed."""
     c = consts.reshape(spec.n_genes, spec.n_constants)
-    if resolve_backend(backend) == "numba":
+    if resolve_backend(backend, spec) == "numba":
         parts = _nb.eval_genes(spec, genes, c, XT)
     else:
         parts = eval_genes_numpy(spec, genes, c, XT)
-    with np.errstate(all="ignore"):
-        return parts.sum(axis=0) if linker == "add" else parts.prod(axis=0)
+    return link_parts(parts, linker)
 
 
 # ----------------------------------------------------------------------------- numpy kernel

@@ -130,16 +130,6 @@ class GenomeSpec:
         table.setflags(write=False)
         return table
 
-    def op_codes(self) -> np.ndarray:
-        """Evaluator op code of each function symbol (see ``primitives.OP_CODES``)."""
-        return self._op_codes
-
-    @cached_property
-    def _op_codes(self) -> np.ndarray:
-        codes = np.array([f.code for f in self.functions], dtype=np.int64)
-        codes.setflags(write=False)
-        return codes
-
     def symbol_name(self, s: int) -> str:
         if s < self.n_functions:
             return self.functions[s].name

@@ -86,8 +86,9 @@ class Formula:
             return PRIMITIVES[t[1]].numpy(*(ev(c) for c in t[2]))
 
         with np.errstate(all="ignore"):
-            outs = [ev(g) for g in self.genes]
-            linked = np.sum(outs, axis=0) if self.linker == "add" else np.prod(outs, axis=0)
+            linked = ev(self.genes[0]) + 0.0 * X[:, 0]  # own array, broadcast to the rows
+            for g in self.genes[1:]:  # left to right, as the evaluators link
+                linked = linked + ev(g) if self.linker == "add" else linked * ev(g)
             return self.intercept + self.slope * linked
 
 

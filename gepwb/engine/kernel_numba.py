@@ -1,8 +1,18 @@
-"""The numba-compiled Karva evaluator (optional extra ``gepwb[fast]``).
+"""The numba-compiled evaluator (optional extra ``gepwb[fast]``), generated from the records.
 
-Same semantics as :func:`gepwb.engine.evaluate.eval_genes_numpy` and the numpy forms of
-:mod:`gepwb.engine.primitives`; only the expressed part (ORF) of each gene is evaluated. The
-compiled code is cached on disk by numba (``cache=True``), so only the first run pays for it.
+The fixed kernels below (gene keys, exact de-duplication, linking) know nothing of primitives
+or fitness. The kernels that do (Karva evaluation, scoring and the fused per-generation
+pipeline, in :mod:`gepwb.engine.kernel_template`) are compiled inside a module that
+:func:`build` generates from the registries: ``_apply`` with one branch per compilable record
+of :data:`gepwb.engine.primitives.PRIMITIVES` (its op code is its position there), and
+``_term`` / ``_loss`` / ``_select`` with one branch per record of
+:data:`gepwb.engine.fitness.MEASURES`; each branch calls the record's own scalar function, and
+an unknown code raises. The module is written to a cache folder (``GEPWB_CACHE_DIR``, default
+``~/.cache/gepwb``) under a name hashed from its text and the sources of the functions it
+calls, so numba's ``cache=True`` lets a second process start at once.
+
+A registered primitive or fitness that numba cannot compile is left out of the dispatch (one
+warning); runs that use it go to the numpy evaluator (:func:`supports`).
 
 The elementary functions come from the C library here and from numpy's own (vectorised) loops
 in the numpy kernel and the exports; they agree to an ulp or so, except sin and cos of huge
@@ -11,132 +21,22 @@ arguments (|x| beyond about 1e15), whose argument reduction differs between impl
 
 from __future__ import annotations
 
-import math
+import hashlib
+import importlib.util
+import inspect
+import os
+import sys
+import tempfile
+import warnings
+from pathlib import Path
+from types import ModuleType
 
 import numpy as np
 from numba import njit
 
+from gepwb.engine import fitness as _fit
+from gepwb.engine import primitives as _prims
 from gepwb.engine.genome import GenomeSpec
-from gepwb.engine.primitives import EPS
-
-
-@njit(cache=True, inline="always")
-def _apply(op: int, a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
-    n = out.shape[0]
-    if op == 0:
-        for r in range(n):
-            out[r] = a[r] + b[r]
-    elif op == 1:
-        for r in range(n):
-            out[r] = a[r] - b[r]
-    elif op == 2:
-        for r in range(n):
-            out[r] = a[r] * b[r]
-    elif op == 3:
-        for r in range(n):
-            out[r] = a[r] / b[r] if abs(b[r]) > EPS else 1.0
-    elif op == 4:
-        for r in range(n):
-            out[r] = np.power(abs(a[r]), b[r])
-    elif op == 5:
-        for r in range(n):
-            out[r] = math.exp(a[r])
-    elif op == 6:
-        for r in range(n):
-            out[r] = math.log(abs(a[r])) if abs(a[r]) > EPS else 0.0
-    elif op == 7:
-        for r in range(n):
-            out[r] = math.log10(abs(a[r])) if abs(a[r]) > EPS else 0.0
-    elif op == 8:
-        for r in range(n):
-            out[r] = math.sqrt(abs(a[r]))
-    elif op == 9:
-        for r in range(n):
-            out[r] = a[r] * a[r]
-    elif op == 10:
-        for r in range(n):
-            out[r] = a[r] * a[r] * a[r]
-    elif op == 11:
-        for r in range(n):
-            out[r] = 1.0 / a[r] if abs(a[r]) > EPS else 1.0
-    elif op == 12:
-        for r in range(n):
-            out[r] = math.sin(a[r])
-    elif op == 13:
-        for r in range(n):
-            out[r] = math.cos(a[r])
-    else:
-        for r in range(n):
-            out[r] = math.tanh(a[r])
-
-
-@njit(cache=True)
-def _eval(
-    genes: np.ndarray,
-    consts: np.ndarray,
-    XT: np.ndarray,
-    arity: np.ndarray,
-    opcode: np.ndarray,
-    n_func: int,
-    n_feat: int,
-    const_sym: int,
-    coding_len: int,
-    out: np.ndarray,
-) -> None:
-    n = genes.shape[0]
-    rows = XT.shape[1]
-    values = np.empty((coding_len, rows))
-    first_child = np.empty(coding_len, dtype=np.int64)
-    for g in range(n):
-        need = 1
-        i = 0
-        while i < need:
-            first_child[i] = need
-            need += arity[genes[g, i]]
-            i += 1
-        length = need
-        rank = 0
-        for p in range(length):
-            s = genes[g, p]
-            if s == const_sym:
-                c = consts[g, genes[g, coding_len + rank]]
-                rank += 1
-                for r in range(rows):
-                    values[p, r] = c
-        for p in range(length - 1, -1, -1):
-            s = genes[g, p]
-            if s < n_func:
-                c0 = first_child[p]
-                b = values[c0 + 1] if arity[s] == 2 else values[c0]
-                _apply(opcode[s], values[c0], b, values[p])
-            elif s < n_func + n_feat:
-                k = s - n_func
-                for r in range(rows):
-                    values[p, r] = XT[k, r]
-        for r in range(rows):
-            out[g, r] = values[0, r]
-
-
-def eval_genes(
-    spec: GenomeSpec, genes: np.ndarray, consts: np.ndarray, XT: np.ndarray
-) -> np.ndarray:
-    """Outputs (n, rows) of n genes (n, L) with constants (n, C) on data (features, rows)."""
-    out = np.empty((genes.shape[0], XT.shape[1]))
-    c = consts if consts.shape[1] else np.zeros((genes.shape[0], 1))
-    _eval(
-        np.ascontiguousarray(genes, dtype=np.int64),
-        np.ascontiguousarray(c, dtype=np.float64),
-        np.ascontiguousarray(XT, dtype=np.float64),
-        spec.arity_table(),
-        spec.op_codes(),
-        spec.n_functions,
-        spec.n_features,
-        spec.const_symbol,
-        spec.coding_length,
-        out,
-    )
-    return out
-
 
 
 @njit(cache=True)
@@ -162,98 +62,6 @@ def _keys(genes, consts, arity, const_sym, coding_len, dc_len, sym_out, const_ou
                 const_out[g, k] = consts[g, genes[g, coding_len + k]]
             else:
                 const_out[g, k] = 0.0
-
-
-def gene_keys(spec: GenomeSpec, genes: np.ndarray, consts: np.ndarray) -> np.ndarray:
-    """The same keys as :func:`gepwb.engine.evaluate.gene_keys`, compiled."""
-    flat = np.ascontiguousarray(genes.reshape(-1, spec.gene_length), dtype=np.int64)
-    n = flat.shape[0]
-    sym = np.empty((n, spec.coding_length), dtype=np.int64)
-    cv = np.empty((n, spec.dc))
-    c = consts.reshape(n, spec.n_constants) if spec.uses_constants else np.zeros((n, 1))
-    _keys(flat, np.ascontiguousarray(c, dtype=np.float64), spec.arity_table(),
-          spec.const_symbol, spec.coding_length, spec.dc, sym, cv)
-    if not spec.uses_constants:
-        return sym
-    return np.concatenate([sym, cv.view(np.int64)], axis=1)
-
-
-@njit(cache=True)
-def _score(outputs, y, kind, linear, M, precision, fit, loss, a_out, b_out):
-    """kind: 0 mse, 1 rmse, 2 mae, 3 r2, 4 selection-range (see gepwb.engine.fitness)."""
-    P, n = outputs.shape
-    ym = 0.0
-    for r in range(n):
-        ym += y[r]
-    ym /= n
-    ss_tot = 0.0
-    for r in range(n):
-        ss_tot += (y[r] - ym) ** 2
-    for i in range(P):
-        finite = True
-        fm = 0.0
-        for r in range(n):
-            v = outputs[i, r]
-            if not math.isfinite(v):
-                finite = False
-                break
-            fm += v
-        if not finite:
-            fit[i], loss[i], a_out[i], b_out[i] = 0.0, math.inf, 0.0, 1.0
-            continue
-        a, b = 0.0, 1.0
-        if linear:
-            fm /= n
-            var = 0.0
-            cov = 0.0
-            for r in range(n):
-                d = outputs[i, r] - fm
-                var += d * d
-                cov += d * (y[r] - ym)
-            b = cov / var if (var > 1e-300 and math.isfinite(var)) else 0.0
-            a = ym - b * fm
-        acc = 0.0
-        ok = True
-        for r in range(n):
-            e = a + b * outputs[i, r] - y[r]
-            if not math.isfinite(e):
-                ok = False
-                break
-            if kind == 2:
-                acc += abs(e)
-            elif kind == 4:
-                e = abs(e)
-                if e <= precision:
-                    e = 0.0
-                acc += max(0.0, M - e)
-            else:
-                acc += e * e
-        if not ok:
-            fit[i], loss[i], a_out[i], b_out[i] = 0.0, math.inf, a, b
-            continue
-        if kind == 0 or kind == 2:
-            lo = acc / n
-        elif kind == 1:
-            lo = math.sqrt(acc / n)
-        elif kind == 3:
-            lo = acc / ss_tot if ss_tot > 0 else acc
-        else:
-            lo = M * n - acc
-        if not math.isfinite(lo):
-            fit[i], loss[i], a_out[i], b_out[i] = 0.0, math.inf, a, b
-            continue
-        f = M * n - lo if kind == 4 else 1000.0 / (1.0 + lo)
-        fit[i] = f if (math.isfinite(f) and f > 0) else 0.0
-        loss[i], a_out[i], b_out[i] = lo, a, b
-
-
-def score(kind: int, linear: bool, M: float, precision: float, outputs: np.ndarray,
-          y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    P = outputs.shape[0]
-    fit, loss, a, b = np.empty(P), np.empty(P), np.empty(P), np.empty(P)
-    _score(np.ascontiguousarray(outputs), np.ascontiguousarray(y, dtype=np.float64), kind,
-           linear, M, precision, fit, loss, a, b)
-    return fit, loss, a, b
 
 
 @njit(cache=True)
@@ -291,15 +99,6 @@ def _dedupe(keys, first, inverse):
     return count
 
 
-def dedupe(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(first, inverse) of the distinct rows of ``keys``, in order of first appearance."""
-    n = keys.shape[0]
-    first = np.empty(n, dtype=np.int64)
-    inverse = np.empty(n, dtype=np.int64)
-    count = _dedupe(np.ascontiguousarray(keys), first, inverse)
-    return first[:count], inverse
-
-
 @njit(cache=True)
 def _link(gene_out, index, mul, out):
     P, G = index.shape
@@ -317,53 +116,244 @@ def _link(gene_out, index, mul, out):
                     out[i, r] += gene_out[k, r]
 
 
+
+def gene_keys(spec: GenomeSpec, genes: np.ndarray, consts: np.ndarray) -> np.ndarray:
+    """The same keys as :func:`gepwb.engine.evaluate.gene_keys`, compiled."""
+    flat = np.ascontiguousarray(genes.reshape(-1, spec.gene_length), dtype=np.int64)
+    n = flat.shape[0]
+    sym = np.empty((n, spec.coding_length), dtype=np.int64)
+    cv = np.empty((n, spec.dc))
+    c = consts.reshape(n, spec.n_constants) if spec.uses_constants else np.zeros((n, 1))
+    _keys(flat, np.ascontiguousarray(c, dtype=np.float64), spec.arity_table(),
+          spec.const_symbol, spec.coding_length, spec.dc, sym, cv)
+    if not spec.uses_constants:
+        return sym
+    return np.concatenate([sym, cv.view(np.int64)], axis=1)
+
+
+
+def dedupe(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(first, inverse) of the distinct rows of ``keys``, in order of first appearance."""
+    n = keys.shape[0]
+    first = np.empty(n, dtype=np.int64)
+    inverse = np.empty(n, dtype=np.int64)
+    count = _dedupe(np.ascontiguousarray(keys), first, inverse)
+    return first[:count], inverse
+
+
+
 def link(gene_out: np.ndarray, index: np.ndarray, linker: str) -> np.ndarray:
     out = np.empty((index.shape[0], gene_out.shape[1]))
     _link(gene_out, np.ascontiguousarray(index, dtype=np.int64), linker == "mul", out)
     return out
 
 
-@njit(cache=True)
-def _evaluate_and_score(genes, consts, XT, y, arity, opcode, n_func, n_feat, const_sym,
-                        coding_len, dc_len, mul, kind, linear, M, precision,
-                        fit, loss, a_out, b_out):
-    """keys -> de-duplication -> distinct genes evaluated once -> linking -> scoring."""
-    P, G, L = genes.shape
-    flat = genes.reshape(P * G, L)
-    cflat = consts.reshape(P * G, consts.shape[2])
-    n = P * G
-    sym = np.empty((n, coding_len), dtype=np.int64)
-    cv = np.empty((n, dc_len))
-    _keys(flat, cflat, arity, const_sym, coding_len, dc_len, sym, cv)
-    keys = np.empty((n, coding_len + dc_len), dtype=np.int64)
-    keys[:, :coding_len] = sym
-    if dc_len:
-        keys[:, coding_len:] = cv.view(np.int64)
-    first = np.empty(n, dtype=np.int64)
-    inverse = np.empty(n, dtype=np.int64)
-    count = _dedupe(keys, first, inverse)
-    ug = np.empty((count, L), dtype=np.int64)
-    uc = np.empty((count, cflat.shape[1]))
-    for k in range(count):
-        ug[k] = flat[first[k]]
-        uc[k] = cflat[first[k]]
-    gene_out = np.empty((count, XT.shape[1]))
-    _eval(ug, uc, XT, arity, opcode, n_func, n_feat, const_sym, coding_len, gene_out)
-    out = np.empty((P, XT.shape[1]))
-    _link(gene_out, inverse.reshape(P, G), mul, out)
-    _score(out, y, kind, linear, M, precision, fit, loss, a_out, b_out)
+# ----------------------------------------------------------------------------- generation
 
 
-def evaluate_and_score(spec: GenomeSpec, genes: np.ndarray, consts: np.ndarray,
-                       XT: np.ndarray, y: np.ndarray, linker: str, kind: int, linear: bool,
-                       M: float, precision: float) -> tuple[np.ndarray, ...]:
-    """(fitness, loss, intercept, slope) of chromosomes (P, G, L) in one compiled call."""
-    P = genes.shape[0]
+def _source_of(fn) -> str | None:
+    try:
+        return inspect.getsource(getattr(fn, "py_func", fn))
+    except (OSError, TypeError):
+        return None
+
+
+def _jitted(fn):
+    """An inlinable numba dispatcher of a scalar function (a dispatcher is kept as it is)."""
+    if hasattr(fn, "py_func"):
+        return fn
+    return njit(inline="always", error_model="numpy")(fn)
+
+
+_WARNED: set[str] = set()
+
+
+def _compiles(kind: str, name: str, fn, n_args: int) -> bool:
+    """True when numba compiles ``fn`` on ``n_args`` floats (warned once otherwise)."""
+    try:
+        njit(error_model="numpy")(getattr(fn, "py_func", fn)).compile(("float64",) * n_args)
+        return True
+    except Exception as exc:  # noqa: BLE001 - numba raises many kinds of typing errors
+        if (kind, name) not in _WARNED:
+            _WARNED.add((kind, name))
+            warnings.warn(f"{kind} {name!r} cannot be compiled by numba "
+                          f"({type(exc).__name__}); runs that use it take the numpy evaluator",
+                          RuntimeWarning, stacklevel=3)
+        return False
+
+
+def _compilable_primitives() -> list[_prims.Primitive]:
+    out = []
+    for p in _prims.PRIMITIVES.values():
+        if p.scalar is None:
+            continue
+        if p.name in _prims.BUILTIN_NAMES or _compiles("primitive", p.name, p.scalar, p.arity):
+            out.append(p)
+    return out
+
+
+def _compilable_measures() -> list[_fit.Measure]:
+    out = []
+    for m in _fit.MEASURES.values():
+        n = (1, 2, 1) if m.short else (3, 4, 3)
+        if not m.short or all(_compiles("fitness", m.name, f, k)
+                              for f, k in zip((m.term, m.loss, m.select), n, strict=True)):
+            out.append(m)
+    return out
+
+
+def _branches(var: str, calls: list[str], indent: str = "    ") -> list[str]:
+    lines = []
+    for k, call in enumerate(calls):
+        lines.append(f"{indent}{'if' if k == 0 else 'elif'} {var} == {k}:")
+        lines.append(f"{indent}    {call}")
+    return lines
+
+
+def dispatch_source(prims: list[_prims.Primitive], measures: list[_fit.Measure],
+                    cache: bool) -> str:
+    """The generated head of the kernel module: the dispatch functions."""
+    deco = f'@njit(cache={cache}, inline="always", error_model="numpy")'
+    lines = ['"""Generated by gepwb.engine.kernel_numba from the records; do not edit."""', "",
+             "from numba import njit", "", "from gepwb.engine.kernel_numba import _STAGED", "",
+             f"CACHE = {cache}"]
+    lines += [f"_p{k} = _STAGED['p'][{k}]  # {p.name}" for k, p in enumerate(prims)]
+    for k, m in enumerate(measures):
+        lines += [f"_t{k}, _l{k}, _s{k} = _STAGED['f'][{k}]  # {m.name}"]
+    lines += ["", "", deco, "def _apply(op, a, b, out):", "    n = out.shape[0]"]
+    calls = [f"for r in range(n):\n            out[r] = _p{k}(a[r]{', b[r]' * (p.arity == 2)})"
+             for k, p in enumerate(prims)]
+    lines += _branches("op", calls)
+    lines += ["    else:", '        raise ValueError("unknown op code")']
+    for fn, args, short_args, prefix in (
+            ("_term", "kind, e, m, p", "e", "_t"),
+            ("_loss", "kind, total, n, ss_tot, m", "total, n", "_l"),
+            ("_select", "kind, loss, n, m", "loss", "_s")):
+        full = args.split(", ", 1)[1]
+        calls = [f"return {prefix}{k}({short_args if m.short else full})"
+                 for k, m in enumerate(measures)]
+        lines += ["", "", deco, f"def {fn}({args}):"] + _branches("kind", calls)
+        lines += ['    raise ValueError("unknown fitness code")']
+    return "\n".join(lines) + "\n"
+
+
+def cache_dir() -> Path:
+    """Where generated kernel modules (and numba's caches of them) live."""
+    root = os.environ.get("GEPWB_CACHE_DIR") or os.path.join(
+        os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "gepwb")
+    path = Path(root) / "kernels"
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        if os.access(path, os.W_OK):
+            return path
+    except OSError:
+        pass
+    path = Path(tempfile.gettempdir()) / f"gepwb-kernels-{os.getuid()}"
+    path.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+_STAGED: dict[str, list] = {}
+_BUILT: dict[tuple[int, int], tuple[ModuleType, dict[str, int], dict[str, int]]] = {}
+
+
+def build() -> tuple[ModuleType, dict[str, int], dict[str, int]]:
+    """The kernel module for the current registries, with the op and fitness codes."""
+    key = (_prims.registry_version(), _fit.fitness_version())
+    if key in _BUILT:
+        return _BUILT[key]
+    prims, measures = _compilable_primitives(), _compilable_measures()
+    fns = [p.scalar for p in prims] + [f for m in measures for f in (m.term, m.loss, m.select)]
+    sources = [_source_of(f) for f in fns]
+    cache = all(s is not None for s in sources)
+    template = Path(__file__).with_name("kernel_template.py").read_text()
+    text = dispatch_source(prims, measures, cache) + "\n\n" + template
+    digest = hashlib.sha256("\0".join([text, *[s or "" for s in sources]]).encode())
+    name = f"gepwb_kernel_{digest.hexdigest()[:20]}"
+    path = cache_dir() / f"{name}.py"
+    if not path.exists():
+        tmp = path.with_name(f".{name}.{os.getpid()}.tmp")
+        tmp.write_text(text)
+        os.replace(tmp, path)
+    _STAGED["p"] = [_jitted(p.scalar) for p in prims]
+    _STAGED["f"] = [tuple(_jitted(f) for f in (m.term, m.loss, m.select)) for m in measures]
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module
+    spec.loader.exec_module(module)
+    codes = {p.name: k for k, p in enumerate(prims)}
+    kinds = {m.name: k for k, m in enumerate(measures)}
+    _BUILT[key] = (module, codes, kinds)
+    return _BUILT[key]
+
+
+def supports(functions, fitness: str | None = None) -> bool:
+    """True when the compiled kernel holds every primitive given (and the fitness)."""
+    _, codes, kinds = build()
+    return all(p.name in codes for p in functions) and (fitness is None or fitness in kinds)
+
+
+def op_codes(spec: GenomeSpec) -> np.ndarray:
+    _, codes, _ = build()
+    return np.array([codes[p.name] for p in spec.functions], dtype=np.int64)
+
+
+# ----------------------------------------------------------------------------- entry points
+
+
+def eval_genes(
+    spec: GenomeSpec, genes: np.ndarray, consts: np.ndarray, XT: np.ndarray
+) -> np.ndarray:
+    """Outputs (n, rows) of n genes (n, L) with constants (n, C) on data (features, rows)."""
+    module = build()[0]
+    out = np.empty((genes.shape[0], XT.shape[1]))
+    c = consts if consts.shape[1] else np.zeros((genes.shape[0], 1))
+    module._eval(np.ascontiguousarray(genes, dtype=np.int64),
+                 np.ascontiguousarray(c, dtype=np.float64),
+                 np.ascontiguousarray(XT, dtype=np.float64), spec.arity_table(),
+                 op_codes(spec), spec.n_functions, spec.n_features, spec.const_symbol,
+                 spec.coding_length, out)
+    return out
+
+
+def score(spec: _fit.FitnessSpec, outputs: np.ndarray,
+          y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(fitness, loss, intercept, slope): :func:`gepwb.engine.fitness.score_population`."""
+    module, _, kinds = build()
+    P = outputs.shape[0]
     fit, loss, a, b = np.empty(P), np.empty(P), np.empty(P), np.empty(P)
-    c = consts if consts.shape[2] else np.zeros(genes.shape[:2] + (1,))
-    _evaluate_and_score(np.ascontiguousarray(genes, dtype=np.int64),
-                        np.ascontiguousarray(c, dtype=np.float64), XT, y, spec.arity_table(),
-                        spec.op_codes(), spec.n_functions, spec.n_features, spec.const_symbol,
-                        spec.coding_length, spec.dc, linker == "mul", kind, linear, M,
-                        precision, fit, loss, a, b)
+    module._score(np.ascontiguousarray(outputs, dtype=np.float64),
+                  np.ascontiguousarray(y, dtype=np.float64), kinds[spec.name],
+                  spec.linear_scaling, float(spec.selection_range), float(spec.precision),
+                  fit, loss, a, b)
     return fit, loss, a, b
+
+
+def evaluator(spec: GenomeSpec, fz: _fit.FitnessSpec, XT: np.ndarray, y: np.ndarray,
+              linker: str):
+    """evaluate(genes, consts) -> (fitness, loss, intercept, slope) of chromosomes (P, G, L),
+    in one compiled call each; everything but the population is bound once here."""
+    module, codes, kinds = build()
+    run = module._evaluate_and_score
+    XT = np.ascontiguousarray(XT, dtype=np.float64)
+    y = np.ascontiguousarray(y, dtype=np.float64)
+    fixed = (spec.arity_table(), op_codes(spec), spec.n_functions, spec.n_features,
+             spec.const_symbol, spec.coding_length, spec.dc, linker == "mul", kinds[fz.name],
+             fz.linear_scaling, float(fz.selection_range), float(fz.precision))
+
+    def evaluate(genes: np.ndarray, consts: np.ndarray) -> tuple[np.ndarray, ...]:
+        P = genes.shape[0]
+        fit, loss, a, b = np.empty(P), np.empty(P), np.empty(P), np.empty(P)
+        c = consts if consts.shape[2] else np.zeros(genes.shape[:2] + (1,))
+        run(np.ascontiguousarray(genes, dtype=np.int64), np.ascontiguousarray(c, dtype=np.float64),
+            XT, y, *fixed, fit, loss, a, b)
+        return fit, loss, a, b
+
+    return evaluate
+
+
+def evaluate_and_score(spec: GenomeSpec, fz: _fit.FitnessSpec, genes: np.ndarray,
+                       consts: np.ndarray, XT: np.ndarray, y: np.ndarray,
+                       linker: str) -> tuple[np.ndarray, ...]:
+    """(fitness, loss, intercept, slope) of chromosomes (P, G, L) in one compiled call."""
+    return evaluator(spec, fz, XT, y, linker)(genes, consts)

@@ -15,7 +15,7 @@ from dataclasses import replace
 import numpy as np
 from joblib import Parallel, delayed, parallel_config
 
-from gepwb.engine.algorithm import Data, GEPConfig, RunResult, run_gep
+from gepwb.engine.algorithm import Data, GenerationHook, GEPConfig, RunResult, run_gep
 from gepwb.engine.genome import GenomeSpec
 
 
@@ -40,11 +40,15 @@ def run_many(
     n_jobs: int = 1,
     backend: str | None = None,
     progress: Callable[[int], None] | None = None,
+    on_generation: GenerationHook | None = None,
 ) -> list[RunResult]:
     """``n_runs`` independent runs on ``n_jobs`` workers, returned in run order.
 
     With one run, ``progress(gen)`` is called each generation; with several, ``progress(k)``
-    once per finished run.
+    once per finished run. ``on_generation(run_index, generation, best_loss)`` is called in
+    this process after every generation of every run when the runs are here (``n_jobs`` 1),
+    and once per finished run, with its last generation, when they run on workers. Neither
+    hook changes any result.
     """
     if n_runs < 1:
         raise ValueError("n_runs must be at least 1")
@@ -55,7 +59,8 @@ def run_many(
     if n_runs == 1 or n_jobs == 1:
         out = []
         for k, s in enumerate(seeds):
-            out.append(run_gep(spec, configs[k], data, s, progress if n_runs == 1 else None))
+            out.append(run_gep(spec, configs[k], data, s, progress if n_runs == 1 else None,
+                               on_generation, k))
             if progress is not None and n_runs > 1:
                 progress(k + 1)
         return out
@@ -67,6 +72,8 @@ def run_many(
         out = []
         for k, res in enumerate(jobs):
             out.append(res)
+            if on_generation is not None:
+                on_generation(k, res.generations, res.loss)
             if progress is not None:
                 progress(k + 1)
     return out

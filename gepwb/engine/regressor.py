@@ -14,19 +14,25 @@ workers and keeps the best. Learned attributes end in ``_``.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from dataclasses import fields
 from typing import Any
 
 import numpy as np
 
 from gepwb import metrics
 from gepwb.data import DataError
-from gepwb.engine.algorithm import Data, GEPConfig, OperatorRates
+from gepwb.engine.algorithm import Data, GenerationHook, GEPConfig, OperatorRates
 from gepwb.engine.fitness import FitnessSpec
 from gepwb.engine.genome import GenomeSpec
 from gepwb.engine.karva import Formula, decode
 from gepwb.engine.parallel import best_run, run_many
 from gepwb.engine.primitives import DEFAULT_FUNCTIONS
+from gepwb.errors import check_is_fitted
 from gepwb.params import ParamsMixin
+
+# the defaults of the parameters that map to a config dataclass are that dataclass's own
+_CONFIG, _RATES, _FITNESS = GEPConfig(), OperatorRates(), FitnessSpec()
+_GENOME = {f.name: f.default for f in fields(GenomeSpec)}
 
 
 def _check_xy(X: Any, y: Any | None = None) -> tuple[np.ndarray, np.ndarray | None]:
@@ -66,105 +72,70 @@ class GEPRegressor(ParamsMixin):
     joblib backend for ``n_jobs`` > 1; ``eval_backend`` picks the evaluator ("auto", "numba",
     "numpy"). ``checkpoint`` is a file to save to every ``checkpoint_every`` generations and
     resume from. ``progress`` draws a tqdm bar on stderr (or is a callable taking the
-    generation / finished-run count).
+    generation / finished-run count); ``on_generation(run_index, generation, best_loss)`` is
+    called after each generation (see :func:`gepwb.engine.parallel.run_many`). Neither changes
+    the result. A fitted model pickles (``pickle``, ``joblib.dump``); primitives are stored by
+    name, so one registered by the user must be registered again before loading.
     """
 
     def __init__(
         self,
         *,
-        population: int = 50,
-        generations: int = 200,
+        population: int = _CONFIG.population,
+        generations: int = _CONFIG.generations,
         head: int = 8,
         genes: int = 3,
-        linker: str = "add",
+        linker: str = _CONFIG.linker,
         functions: Sequence[str] | str = DEFAULT_FUNCTIONS,
         n_constants: int = 10,
-        constant_range: tuple[float, float] = (-10.0, 10.0),
-        mutation: float = 0.044,
-        inversion: float = 0.1,
-        is_transposition: float = 0.1,
-        ris_transposition: float = 0.1,
-        gene_transposition: float = 0.1,
-        one_point: float = 0.3,
-        two_point: float = 0.3,
-        gene_recombination: float = 0.1,
-        dc_mutation: float = 0.044,
-        dc_inversion: float = 0.1,
-        dc_transposition: float = 0.1,
-        constant_mutation: float = 0.01,
-        transposon_lengths: Sequence[int] = (1, 2, 3),
-        selection: str | Callable = "tournament",
-        tournament_size: int = 3,
-        fitness: str = "rmse",
-        selection_range: float = 100.0,
-        precision: float = 0.01,
-        linear_scaling: bool = True,
+        constant_range: tuple[float, float] = _GENOME["constant_range"],
+        mutation: float = _RATES.mutation,
+        inversion: float = _RATES.inversion,
+        is_transposition: float = _RATES.is_transposition,
+        ris_transposition: float = _RATES.ris_transposition,
+        gene_transposition: float = _RATES.gene_transposition,
+        one_point: float = _RATES.one_point,
+        two_point: float = _RATES.two_point,
+        gene_recombination: float = _RATES.gene_recombination,
+        dc_mutation: float = _RATES.dc_mutation,
+        dc_inversion: float = _RATES.dc_inversion,
+        dc_transposition: float = _RATES.dc_transposition,
+        constant_mutation: float = _RATES.constant_mutation,
+        transposon_lengths: Sequence[int] = _RATES.transposon_lengths,
+        selection: str | Callable = _CONFIG.selection,
+        tournament_size: int = _CONFIG.tournament_size,
+        fitness: str = _FITNESS.name,
+        selection_range: float = _FITNESS.selection_range,
+        precision: float = _FITNESS.precision,
+        linear_scaling: bool = _FITNESS.linear_scaling,
         target_fitness: float | None = None,
         n_runs: int = 1,
         n_jobs: int = 1,
         backend: str | None = None,
-        eval_backend: str = "auto",
+        eval_backend: str = _CONFIG.backend,
         random_state: int | None = None,
-        checkpoint: str | None = None,
-        checkpoint_every: int = 100,
+        checkpoint: str | None = _CONFIG.checkpoint,
+        checkpoint_every: int = _CONFIG.checkpoint_every,
         progress: bool | Callable[[int], None] = False,
+        on_generation: GenerationHook | None = None,
     ) -> None:
-        self.population = population
-        self.generations = generations
-        self.head = head
-        self.genes = genes
-        self.linker = linker
-        self.functions = functions
-        self.n_constants = n_constants
-        self.constant_range = constant_range
-        self.mutation = mutation
-        self.inversion = inversion
-        self.is_transposition = is_transposition
-        self.ris_transposition = ris_transposition
-        self.gene_transposition = gene_transposition
-        self.one_point = one_point
-        self.two_point = two_point
-        self.gene_recombination = gene_recombination
-        self.dc_mutation = dc_mutation
-        self.dc_inversion = dc_inversion
-        self.dc_transposition = dc_transposition
-        self.constant_mutation = constant_mutation
-        self.transposon_lengths = transposon_lengths
-        self.selection = selection
-        self.tournament_size = tournament_size
-        self.fitness = fitness
-        self.selection_range = selection_range
-        self.precision = precision
-        self.linear_scaling = linear_scaling
-        self.target_fitness = target_fitness
-        self.n_runs = n_runs
-        self.n_jobs = n_jobs
-        self.backend = backend
-        self.eval_backend = eval_backend
-        self.random_state = random_state
-        self.checkpoint = checkpoint
-        self.checkpoint_every = checkpoint_every
-        self.progress = progress
+        params = locals()
+        for name in self._param_names():  # scikit-learn: store the parameters as given
+            setattr(self, name, params[name])
 
     # ------------------------------------------------------------------ configuration
     def _config(self, n_cases: int) -> GEPConfig:
-        rates = OperatorRates(
-            mutation=self.mutation, inversion=self.inversion,
-            is_transposition=self.is_transposition, ris_transposition=self.ris_transposition,
-            gene_transposition=self.gene_transposition, one_point=self.one_point,
-            two_point=self.two_point, gene_recombination=self.gene_recombination,
-            dc_mutation=self.dc_mutation, dc_inversion=self.dc_inversion,
-            dc_transposition=self.dc_transposition, constant_mutation=self.constant_mutation,
-            transposon_lengths=tuple(int(t) for t in self.transposon_lengths),
-        )
-        fit = FitnessSpec(self.fitness, self.linear_scaling, self.selection_range,
-                          self.precision)
-        return GEPConfig(
-            population=self.population, generations=self.generations, linker=self.linker,
-            rates=rates, selection=self.selection, tournament_size=self.tournament_size,
-            fitness=fit, target_loss=self._target_loss(fit, n_cases), backend=self.eval_backend,
-            checkpoint=self.checkpoint, checkpoint_every=self.checkpoint_every,
-        )
+        """The config dataclasses from the parameters of the same names (``fitness`` is
+        FitnessSpec's ``name``, ``eval_backend`` GEPConfig's ``backend``)."""
+        rates = OperatorRates(**{f.name: getattr(self, f.name) for f in fields(OperatorRates)
+                                 if f.name != "transposon_lengths"},
+                              transposon_lengths=tuple(int(t) for t in self.transposon_lengths))
+        fit = FitnessSpec(self.fitness, **{f.name: getattr(self, f.name)
+                                           for f in fields(FitnessSpec) if f.name != "name"})
+        same = {f.name: getattr(self, f.name) for f in fields(GEPConfig)
+                if f.name not in ("rates", "fitness", "target_loss", "backend")}
+        return GEPConfig(**same, rates=rates, fitness=fit, backend=self.eval_backend,
+                         target_loss=self._target_loss(fit, n_cases))
 
     def _target_loss(self, fit: FitnessSpec, n_cases: int) -> float | None:
         """``target_fitness`` is in the fitness's own terms: a loss to reach for the error
@@ -211,10 +182,10 @@ class GEPRegressor(ParamsMixin):
         spec = self._spec(names)
         config = self._config(ya.size)
         data = Data(np.ascontiguousarray(Xa.T), ya, XT_test, y_t)
-        bar, callback = self._progress_callback()
+        bar, callback, hook = self._progress_callback()
         try:
             results = run_many(spec, config, data, self.random_state, self.n_runs,
-                               self.n_jobs, self.backend, callback)
+                               self.n_jobs, self.backend, callback, hook)
         finally:
             if bar is not None:
                 bar.close()
@@ -239,30 +210,32 @@ class GEPRegressor(ParamsMixin):
         self.n_generations_ = best.generations
         return self
 
-    def _progress_callback(self):
+    def _progress_callback(self) -> tuple[Any, Callable | None, GenerationHook | None]:
+        """(tqdm bar, progress callable, on_generation hook) for ``fit``: the bar counts
+        runs x generations; the user's ``on_generation`` is called as well."""
+        user = self.on_generation
         if callable(self.progress):
-            return None, self.progress
+            return None, self.progress, user
         if not self.progress:
-            return None, None
+            return None, None, user
         from tqdm import tqdm
 
-        total = self.generations if self.n_runs == 1 else self.n_runs
-        unit = "gen" if self.n_runs == 1 else "run"
-        bar = tqdm(total=total, unit=unit, desc="gepwb evolve", leave=False)
-        state = {"n": 0}
+        bar = tqdm(total=self.n_runs * self.generations, unit="gen", desc="gepwb evolve",
+                   leave=False)
+        done = [0] * self.n_runs
 
-        def cb(k: int) -> None:
-            step = k - state["n"]
-            if step > 0:
-                bar.update(step)
-                state["n"] = k
+        def hook(run: int, gen: int, loss: float) -> None:
+            if gen > done[run]:
+                bar.update(gen - done[run])
+                done[run] = gen
+            if user is not None:
+                user(run, gen, loss)
 
-        return bar, cb
+        return bar, None, hook
 
     # ------------------------------------------------------------------ using the model
     def _check_fitted(self) -> Formula:
-        if not hasattr(self, "best_"):
-            raise RuntimeError("this GEPRegressor is not fitted yet; call fit first")
+        check_is_fitted(self, "best_")
         return self.best_
 
     def predict(self, X: Any) -> np.ndarray:

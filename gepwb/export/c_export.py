@@ -16,7 +16,7 @@ import re
 from collections.abc import Sequence
 
 from gepwb.engine.karva import Formula
-from gepwb.engine.primitives import EPS
+from gepwb.engine.primitives import EPS, c_called_names
 from gepwb.errors import GepwbError
 from gepwb.export.names import check_feature_names, code_names
 from gepwb.export.python_export import link_source, render_tree, scaled_source
@@ -27,25 +27,11 @@ C_KEYWORDS = frozenset(
     "inline int long register restrict return short signed sizeof static struct switch typedef "
     "union unsigned void volatile while _Bool _Complex _Imaginary".split()
 )
-#: names the generated code itself calls; a feature cannot shadow them
-C_CALLED = frozenset(
-    "fabs pow exp log log10 sqrt sin cos tanh INFINITY NAN GEPWB_EPS "
-    "gepwb_pdiv gepwb_pinv gepwb_pln gepwb_plog10".split()
-)
+#: names the exporter's own C code uses; a feature cannot shadow them (the primitives' helper
+#: and C library names come from the records: ``primitives.c_called_names``)
+C_OWN = frozenset("INFINITY NAN GEPWB_EPS".split())
 _C_IDENT = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 _TEMP = re.compile(r"^_[gt][0-9]+$")
-
-C_HELPERS = {
-    "div": "static inline double gepwb_pdiv(double a, double b)\n"
-    "{\n    return fabs(b) > GEPWB_EPS ? a / b : 1.0;\n}",
-    "inv": "static inline double gepwb_pinv(double x)\n"
-    "{\n    return fabs(x) > GEPWB_EPS ? 1.0 / x : 1.0;\n}",
-    "ln": "static inline double gepwb_pln(double x)\n"
-    "{\n    return fabs(x) > GEPWB_EPS ? log(fabs(x)) : 0.0;\n}",
-    "log10": "static inline double gepwb_plog10(double x)\n"
-    "{\n    return fabs(x) > GEPWB_EPS ? log10(fabs(x)) : 0.0;\n}",
-}
-
 
 def c_literal(x: float) -> str:
     """A C double literal that reads back to the same double."""
@@ -64,7 +50,7 @@ def check_c_names(names: Sequence[str], function_name: str = "model") -> None:
     names must be acceptable column names: in the code they are replaced by
     :func:`gepwb.export.names.code_names`.
     """
-    if (not _C_IDENT.match(function_name) or function_name in C_KEYWORDS | C_CALLED
+    if (not _C_IDENT.match(function_name) or function_name in C_KEYWORDS | C_OWN | c_called_names()
             or _TEMP.match(function_name)):
         raise GepwbError(f"model name {function_name!r} is not a usable C identifier")
     check_feature_names(names)
@@ -73,6 +59,9 @@ def check_c_names(names: Sequence[str], function_name: str = "model") -> None:
 def to_c(formula: Formula, name: str = "model") -> str:
     """C99 source defining ``double name(double <feature>, ...)`` for the formula."""
     check_c_names(formula.feature_names, name)
+    no_c = [p.name for p in primitives_used(formula) if p.c is None]
+    if no_c:
+        raise GepwbError(f"no C form for the function(s) {', '.join(no_c)}")
     features = code_names(list(formula.feature_names))
     body: list[str] = []
     counter = [0]
@@ -117,9 +106,9 @@ def to_c(formula: Formula, name: str = "model") -> str:
         "#endif",
     ]
     for p in used:
-        if p.name in C_HELPERS:
+        if p.c_helper:  # from the record
             guard = f"GEPWB_HELPER_{p.name.upper()}"
-            lines += ["", f"#ifndef {guard}", f"#define {guard}", C_HELPERS[p.name], "#endif"]
+            lines += ["", f"#ifndef {guard}", f"#define {guard}", p.c_helper, "#endif"]
     lines += ["", f"double {name}({params});", "", f"double {name}({params})", "{"]
     lines += [f"    (void){features[j]};" for j in range(len(features)) if j not in used_features]
     lines += [f"    {stmt}" for stmt in body]

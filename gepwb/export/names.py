@@ -29,15 +29,23 @@ _ALLOWED = re.compile(r"^[\w .,:;()\[\]/%#+*^°µ²³·=<>@&|!?~-]+$")
 _FORBIDDEN = set("'\"\\`${}")
 _ASCII_IDENT = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 _TEMP = re.compile(r"^_[gt][0-9]+$")
-#: names the generated Python and C code use themselves (helpers, temporaries, C library)
+#: names the exporters' own code uses (temporaries aside); the primitives' helpers and the C
+#: library functions their templates call come from the records (:func:`code_reserved`)
 CODE_RESERVED = frozenset(
-    "np EPS _pdiv _pinv _pln _plog10 _out _shape model "
+    "np EPS _out _shape model "
     "auto break case char const continue default do double else enum extern float for goto if "
     "inline int long register restrict return short signed sizeof static struct switch typedef "
     "union unsigned void volatile while _Bool _Complex _Imaginary "
-    "fabs pow exp log log10 sqrt sin cos tanh INFINITY NAN GEPWB_EPS "
-    "gepwb_pdiv gepwb_pinv gepwb_pln gepwb_plog10".split()
+    "INFINITY NAN GEPWB_EPS".split()
 )
+
+
+def code_reserved() -> frozenset[str]:
+    """Every name the generated Python and C code uses: the exporters' own and those the
+    registered primitives' templates and helpers define or call."""
+    from gepwb.engine.primitives import c_called_names, python_reserved_names
+
+    return CODE_RESERVED | python_reserved_names() | c_called_names()
 
 
 def check_feature_name(name: object, what: str = "feature name") -> str:
@@ -70,7 +78,7 @@ def check_feature_names(names: Sequence[object], what: str = "feature name") -> 
 def usable_identifier(name: str) -> bool:
     """True when ``name`` can stand for itself in the Python, C and SymPy exports."""
     return bool(_ASCII_IDENT.match(name)) and not (
-        keyword.iskeyword(name) or name in CODE_RESERVED or _TEMP.match(name))
+        keyword.iskeyword(name) or name in code_reserved() or _TEMP.match(name))
 
 
 def _sanitise(name: str) -> str:

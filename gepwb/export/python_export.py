@@ -22,37 +22,11 @@ from collections.abc import Callable, Sequence
 from gepwb.engine.karva import Formula, Tree
 from gepwb.engine.primitives import EPS, PRIMITIVES, Primitive
 from gepwb.errors import GepwbError
-from gepwb.export.names import CODE_RESERVED, check_feature_names, code_names
+from gepwb.export.names import check_feature_names, code_names, code_reserved
 from gepwb.export.sympy_export import primitives_used
 
 _ATOM = re.compile(r"^(?:[A-Za-z_][A-Za-z0-9_.]*|\(?-?[0-9][0-9.eE+\-]*\)?)$")
 _TEMP = re.compile(r"^_[gt][0-9]+$")
-
-PY_HELPERS = {
-    "div": '''def _pdiv(a, b):
-    """a / b, and 1 where |b| <= EPS (protected division)."""
-    ok = np.abs(b) > EPS
-    return np.where(ok, a / np.where(ok, b, 1.0), 1.0)
-''',
-    "inv": '''def _pinv(x):
-    """1 / x, and 1 where |x| <= EPS (protected inverse)."""
-    ok = np.abs(x) > EPS
-    return np.where(ok, 1.0 / np.where(ok, x, 1.0), 1.0)
-''',
-    "ln": '''def _pln(x):
-    """ln|x|, and 0 where |x| <= EPS (protected natural logarithm)."""
-    ax = np.abs(x)
-    ok = ax > EPS
-    return np.where(ok, np.log(np.where(ok, ax, 1.0)), 0.0)
-''',
-    "log10": '''def _plog10(x):
-    """log10|x|, and 0 where |x| <= EPS (protected decimal logarithm)."""
-    ax = np.abs(x)
-    ok = ax > EPS
-    return np.where(ok, np.log10(np.where(ok, ax, 1.0)), 0.0)
-''',
-}
-
 
 def render_tree(
     tree: Tree,
@@ -103,7 +77,7 @@ def check_python_names(names: Sequence[str], function_name: str = "model") -> No
     :func:`gepwb.export.names.code_names`, so ``Speed (rpm)`` is fine.
     """
     if (not function_name.isidentifier() or keyword.iskeyword(function_name)
-            or function_name in CODE_RESERVED - {"model"} or _TEMP.match(function_name)):
+            or function_name in code_reserved() - {"model"} or _TEMP.match(function_name)):
         raise GepwbError(f"model name {function_name!r} is not a usable Python identifier")
     check_feature_names(names)
 
@@ -155,7 +129,7 @@ def to_python(formula: Formula, name: str = "model") -> str:
     )
 
     used = primitives_used(formula)
-    helpers = [PY_HELPERS[p.name] for p in used if p.name in PY_HELPERS]
+    helpers = [p.py_helper for p in used if p.py_helper]  # from the records
     kwargs = ", ".join(features)
     signature = f"def {name}(*, {kwargs}):" if features else f"def {name}():"
     lines = [

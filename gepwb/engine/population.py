@@ -1,0 +1,81 @@
+"""A GEP population as arrays, and the state of a run.
+
+DEAP keeps a population as a list of individuals, each a list with a ``fitness`` attribute.
+Here the chromosomes of a whole population are one integer array ``genes`` (P, G, L) and one
+float array ``consts`` (P, G, C), with the scores alongside (selection fitness, loss, and the
+linear-scaling intercept and slope). Copying the population after selection is then one fancy
+index (:meth:`Population.take`) and evaluating it one call, instead of P Python objects; this is
+where gepwb's speed comes from (a generation of Ferreira's benchmark costs tens of
+microseconds). DEAP individuals are built only for the hall of fame (:meth:`individual`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from deap import base, creator
+
+
+@dataclass
+class Population:
+    """Chromosomes and their scores, individual i in row i of every array."""
+
+    genes: np.ndarray
+    consts: np.ndarray
+    fit: np.ndarray
+    loss: np.ndarray
+    a: np.ndarray
+    b: np.ndarray
+
+    @classmethod
+    def scored(cls, genes: np.ndarray, consts: np.ndarray, scores: tuple) -> Population:
+        return cls(genes, consts, *scores)
+
+    def __len__(self) -> int:
+        return int(self.genes.shape[0])
+
+    def take(self, idx: np.ndarray) -> Population:
+        """A new population of copies of the individuals ``idx`` (repeats allowed)."""
+        return Population(self.genes[idx], self.consts[idx], self.fit[idx], self.loss[idx],
+                          self.a[idx], self.b[idx])
+
+    def assign(self, idx: np.ndarray, scores: tuple) -> None:
+        """Store (fitness, loss, intercept, slope) of the individuals ``idx``."""
+        if idx.size:
+            self.fit[idx], self.loss[idx], self.a[idx], self.b[idx] = scores
+
+    def best(self) -> int:
+        """Index of the fittest individual (the first one on ties: the elite, in slot 0)."""
+        return int(np.argmax(self.fit))
+
+    def key(self, i: int) -> bytes:
+        """Bytes that identify individual i's chromosome."""
+        return self.genes[i].tobytes() + self.consts[i].tobytes()
+
+    def individual(self, i: int) -> Any:
+        """Individual i as a DEAP individual (an ``ndarray`` subclass with a fitness)."""
+        if not hasattr(creator, "GepwbFitnessMax"):
+            creator.create("GepwbFitnessMax", base.Fitness, weights=(1.0,))
+        if not hasattr(creator, "GepwbChromosome"):
+            creator.create("GepwbChromosome", np.ndarray, fitness=creator.GepwbFitnessMax)
+        ind = creator.GepwbChromosome(self.genes[i].ravel())  # DEAP copies the iterable
+        ind.consts = self.consts[i].copy()
+        ind.scale = (float(self.a[i]), float(self.b[i]))
+        ind.loss = float(self.loss[i])
+        ind.fitness.values = (float(self.fit[i]),)
+        return ind
+
+
+@dataclass
+class RunState:
+    """Everything a run needs to go on: what a checkpoint saves."""
+
+    pop: Population
+    rng: np.random.Generator
+    stream: Any  # operators.UniformStream
+    gen: int = 0
+    n_evals: int = 0
+    done: bool = False
+    extra: dict[str, Any] = field(default_factory=dict)
