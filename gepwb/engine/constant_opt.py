@@ -11,10 +11,11 @@ The optimised values are written back into the chromosome's constant arrays (Lam
 learning: offspring inherit them).
 
 Residuals come from the engine's own evaluator (:func:`gepwb.engine.evaluate.
-population_outputs`, compiled when numba is present). The Jacobian is by forward differences,
-but all of its columns are evaluated in one population call: the perturbed chromosomes differ
-in one constant each, so the evaluator's de-duplication re-evaluates only the genes that read
-it. Every chromosome evaluated (residual or Jacobian column) counts as one evaluation.
+individual_outputs` and ``population_outputs``, compiled when numba is present). The Jacobian
+is by forward differences, but all of its columns are evaluated in one population call: the
+perturbed chromosomes differ in one constant each, so the evaluator's de-duplication
+re-evaluates only the genes that read it. Every chromosome evaluated (residual or Jacobian
+column) counts as one evaluation.
 
 LM needs at least as many residuals as parameters; a chromosome with more parameters than rows
 (plus 2 with scaling) is left unchanged and reported as skipped.
@@ -26,8 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gepwb.engine.evaluate import expressed_lengths, population_outputs
-from gepwb.engine.fitness import linear_scale
+from gepwb.engine.evaluate import expressed_lengths, individual_outputs, population_outputs
 from gepwb.engine.genome import GenomeSpec
 
 
@@ -97,6 +97,8 @@ class _Problem:
         self.g = np.array([p[0] for p in pairs], dtype=np.int64)
         self.k = np.array([p[1] for p in pairs], dtype=np.int64)
         self.n_evaluations = 0
+        self.y_mean = float(y.mean())
+        self.y_c = y - self.y_mean
 
     def with_params(self, theta: np.ndarray) -> np.ndarray:
         """Constant arrays (m, G, C) for parameter vectors ``theta`` (m, n)."""
@@ -104,23 +106,29 @@ class _Problem:
         c[:, self.g, self.k] = theta
         return c
 
-    def residuals_many(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Residuals (m, rows) and scaling (a, b) for parameter vectors (m, n)."""
-        m = theta.shape[0]
-        genes = np.broadcast_to(self.genes, (m, *self.genes.shape))
-        out = population_outputs(self.spec, np.ascontiguousarray(genes), self.with_params(theta),
-                                 self.XT, self.linker, self.backend)
+    def _residuals(self, out: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        m = out.shape[0]
         self.n_evaluations += m
         if self.scaling:
-            a, b = linear_scale(out, self.y)
+            a, b = _scale(out, self.y, self.y_mean, self.y_c)
         else:
             a, b = np.zeros(m), np.ones(m)
         with np.errstate(all="ignore"):
             r = a[:, None] + b[:, None] * out - self.y
         return np.where(np.isfinite(r), r, 1e150), a, b  # LM must see finite numbers
 
+    def residuals_many(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Residuals (m, rows) and scaling (a, b) for parameter vectors (m, n)."""
+        genes = np.broadcast_to(self.genes, (theta.shape[0], *self.genes.shape))
+        out = population_outputs(self.spec, np.ascontiguousarray(genes), self.with_params(theta),
+                                 self.XT, self.linker, self.backend)
+        return self._residuals(out)
+
     def fun(self, theta: np.ndarray) -> np.ndarray:
-        return self.residuals_many(theta[None])[0][0]
+        c = self.consts.copy()
+        c[self.g, self.k] = theta
+        out = individual_outputs(self.spec, self.genes, c, self.XT, self.linker, self.backend)
+        return self._residuals(out[None])[0][0]
 
     def jac(self, theta: np.ndarray) -> np.ndarray:
         n = theta.size
@@ -129,6 +137,20 @@ class _Problem:
         trial[1 + np.arange(n), np.arange(n)] += h
         r, _, _ = self.residuals_many(trial)
         return ((r[1:] - r[0]) / h[:, None]).T
+
+
+def _scale(out: np.ndarray, y: np.ndarray, y_mean: float,
+           y_c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Least-squares a, b of y ~ a + b f per row of ``out`` (the LM's inner problem; the
+    engine re-scores the result with its own scaling)."""
+    with np.errstate(all="ignore"):
+        fm = out.mean(axis=1)
+        fc = out - fm[:, None]
+        var = np.einsum("ij,ij->i", fc, fc)
+        ok = np.isfinite(var) & (var > 1e-300)
+        b = np.where(ok, (fc @ y_c) / np.where(ok, var, 1.0), 0.0)
+        a = np.where(np.isfinite(fm), y_mean - b * fm, 0.0)
+    return a, b
 
 
 def _rmse(r: np.ndarray) -> float:
