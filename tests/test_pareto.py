@@ -10,8 +10,10 @@ from gepwb.engine.evaluate import expressed_lengths
 from gepwb.engine.genome import GenomeSpec
 from gepwb.engine.karva import decode
 from gepwb.engine.pareto import (
+    carve_validation,
     choose_model,
     empty_archive,
+    final_choice,
     formula_complexity,
     non_dominated_mask,
     population_complexity,
@@ -144,3 +146,19 @@ def test_pareto_csv_round_trips(tmp_path):
     with pytest.raises(ValueError):
         write_pareto_csv(tmp_path / "bad.csv", [1], [1.0], [1.0], ["x"], 3)
     assert not (tmp_path / "bad.csv").exists()
+
+
+def test_validation_carve_out_and_final_choice():
+    train, val, note = carve_validation(63, 0.2, seed=5)
+    assert note == "" and val.size == 13 and train.size == 50
+    assert np.array_equal(np.sort(np.concatenate([train, val])), np.arange(63))
+    again = carve_validation(63, 0.2, seed=5)
+    assert np.array_equal(again[1], val)
+    train, val, note = carve_validation(20, 0.2)
+    assert val.size == 0 and train.size == 20 and "no validation carve-out" in note
+    with pytest.raises(ValueError):
+        carve_validation(100, 0.0)
+    comp, tr = np.array([1, 4, 9]), np.array([3.0, 1.0, 0.5])
+    assert final_choice(comp, tr, None) == 2
+    assert final_choice(comp, tr, np.array([np.nan] * 3)) == 2
+    assert final_choice(comp, tr, np.array([1.2, 1.0, 1.01])) == 1

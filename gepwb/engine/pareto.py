@@ -35,6 +35,8 @@ PARETO_COLUMNS = ("complexity", "train_loss", "validation_loss", "formula", "cho
 
 #: default relative tolerance of :func:`choose_model` (validation loss within 2 % of the best)
 DEFAULT_TOLERANCE = 0.02
+#: smallest validation carve-out (and smallest training remainder) worth having
+MIN_VALIDATION_ROWS = 8
 
 
 # ----------------------------------------------------------------------------- complexity
@@ -211,6 +213,42 @@ def choose_model(
     ok = np.flatnonzero(finite & (v <= best * (1.0 + tolerance) + absolute))
     order = np.lexsort((ok, v[ok], c[ok]))
     return int(ok[order[0]])
+
+
+def carve_validation(
+    n_rows: int, fraction: float = 0.2, seed: int = 0, min_rows: int = MIN_VALIDATION_ROWS,
+    min_train: int = MIN_VALIDATION_ROWS,
+) -> tuple[np.ndarray, np.ndarray, str]:
+    """Training and validation row indices carved from the *training* rows, and a note.
+
+    The carve-out is ``round(fraction * n_rows)`` rows drawn by ``default_rng(seed)``
+    (:func:`gepwb.data.split_indices`). When it would hold fewer than ``min_rows`` rows, or
+    leave fewer than ``min_train`` for training, there is no carve-out: every row trains, the
+    validation set is empty and the note says why.
+    """
+    from gepwb.data import split_indices
+
+    if not 0.0 < fraction < 1.0:
+        raise ValueError(f"validation fraction must be in (0, 1), got {fraction}")
+    n_val = int(round(fraction * n_rows))
+    if n_val < min_rows or n_rows - n_val < min_train:
+        note = (f"no validation carve-out: {n_rows} training rows give {n_val} validation rows "
+                f"(need {min_rows}, leaving {min_train} to train); the final model is the "
+                f"archived one of lowest training loss")
+        return np.arange(n_rows), np.zeros(0, dtype=np.int64), note
+    train, val = split_indices(n_rows, test_size=n_val, seed=seed, min_train=min_train)
+    return train, val, ""
+
+
+def final_choice(
+    complexity: np.ndarray, train_loss: np.ndarray, validation_loss: np.ndarray | None,
+    tolerance: float = DEFAULT_TOLERANCE,
+) -> int:
+    """The archived model to keep: :func:`choose_model` on validation loss when there is one,
+    else the lowest training loss (ties to the simpler model)."""
+    if validation_loss is not None and np.isfinite(np.asarray(validation_loss, float)).any():
+        return choose_model(complexity, validation_loss, tolerance)
+    return choose_model(complexity, train_loss, tolerance=0.0)
 
 
 def write_pareto_csv(
