@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from gepwb.engine import operators as ops
 from gepwb.engine.genome import GenomeSpec
+from gepwb.engine.jit import HAVE_NUMBA
 
 FUNCTION_SETS = ["+,-,*,/", "+,*,sqrt", "sin,cos,exp", "+,-,*,/,pow,exp,ln,log10,sqrt,sq,cube,inv"]
 
@@ -91,11 +93,21 @@ def test_ris_transposition_puts_a_function_at_the_root():
     spec = _spec()
     rng = np.random.default_rng(6)
     genes, consts = spec.random_population(rng, 40)
+    g0 = genes.copy()
     changed = apply(ops.ris_transposition, True, spec, genes, consts, rng, 1.0)
-    # a changed gene starts with a function; at least one individual changed
-    assert changed.any()
-    roots = genes[changed][:, :, 0]
-    assert np.any(roots < spec.n_functions)
+    assert changed.sum() > 20
+    h = spec.head
+    for i, k in zip(*np.nonzero(np.any(genes != g0, axis=2)), strict=True):
+        assert changed[i]
+        new, old = genes[i, k], g0[i, k]
+        # the new head is an RIS element (a stretch of the old coding region that starts with
+        # a function in the head) followed by the old head, cut to the head's length
+        assert new[0] < spec.n_functions
+        assert any(old[s] < spec.n_functions and np.array_equal(
+            new[:h], np.r_[old[s : s + n], old[:h]][:h]) for s in range(h) for n in (1, 2, 3))
+        assert np.array_equal(new[h:], old[h:])
+    # exactly one gene per changed individual
+    assert np.all(np.any(genes != g0, axis=2).sum(axis=1) <= 1)
 
 
 def test_gene_transposition_permutes_genes_with_their_constants():
@@ -105,10 +117,18 @@ def test_gene_transposition_permutes_genes_with_their_constants():
     g0, c0 = genes.copy(), consts.copy()
     changed = apply(ops.gene_transposition, False, spec, genes, consts, rng, 1.0)
     assert changed.all()
+    moved = set()
     for i in range(20):
-        before = {g0[i, k].tobytes() + c0[i, k].tobytes() for k in range(4)}
-        after = {genes[i, k].tobytes() + consts[i, k].tobytes() for k in range(4)}
-        assert before == after
+        # Ferreira's gene transposition: gene g goes to the front, genes 0..g-1 shift back
+        order = [g for g in range(1, 4) if np.array_equal(genes[i, 0], g0[i, g])
+                 and np.array_equal(consts[i, 0], c0[i, g])]
+        assert order, i
+        g = order[0]
+        rest = [k for k in range(4) if k != g]
+        assert np.array_equal(genes[i], g0[i, [g, *rest]])
+        assert np.array_equal(consts[i], c0[i, [g, *rest]])
+        moved.add(g)
+    assert moved == {1, 2, 3}
 
 
 def test_recombination_conserves_symbols_position_by_position():
@@ -146,12 +166,13 @@ def test_inversion_reverses_a_head_stretch():
     genes, consts = spec.random_population(rng, 30)
     g0 = genes.copy()
     apply(ops.inversion, False, spec, genes, consts, rng, 1.0)
+    h = spec.head
     for i in range(30):
-        d = np.flatnonzero(genes[i, 0] != g0[i, 0])
-        if d.size:
-            a, b = d.min(), d.max()
-            assert b < spec.head
-            assert np.array_equal(genes[i, 0, a : b + 1], g0[i, 0, a : b + 1][::-1])
+        # the whole gene is the old one with one stretch [a, b] of the head reversed
+        assert any(np.array_equal(genes[i, 0], np.r_[g0[i, 0, :a], g0[i, 0, a : b + 1][::-1],
+                                                       g0[i, 0, b + 1 :]])
+                   for a in range(h) for b in range(a + 1, h))
+    assert np.mean(np.any(genes != g0, axis=(1, 2))) > 0.5  # most heads hold no palindrome
 
 
 def test_point_mutation_rate_is_per_position():
@@ -162,10 +183,14 @@ def test_point_mutation_rate_is_per_position():
     apply(ops.point_mutation, False, spec, genes, consts, rng, 0.044)
     coding = slice(0, spec.coding_length)
     frac = np.mean(genes[:, :, coding] != g0[:, :, coding])
-    # a mutated position keeps its symbol with probability 1/alphabet; expect ~0.044 * (1 - ~1/8)
-    assert 0.03 < frac < 0.05
+    # a mutated position keeps its symbol with probability 1/alphabet: 7 symbols in the head
+    # (10 positions), 3 terminals in the tail (11 positions), so the expected changed fraction
+    # is 0.044 (10 (1 - 1/7) + 11 (1 - 1/3)) / 21 = 0.0333; 42,000 positions: sd 0.0009
+    want = 0.044 * (10 * (1 - 1 / 7) + 11 * (1 - 1 / 3)) / 21
+    assert abs(frac - want) < 0.004
 
 
+@pytest.mark.skipif(not HAVE_NUMBA, reason="without numba both sides are the same Python code")
 def test_compiled_and_plain_python_operators_agree():
     spec = _spec()
     for op, lengths in ALL_OPS:
