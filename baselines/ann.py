@@ -33,7 +33,7 @@ import numpy as np
 from scipy.optimize import least_squares
 from scipy.special import expit
 
-from gepwb.errors import GepwbError, ModelError
+from gepwb.errors import GepwbError, ModelError, check_is_fitted
 from gepwb.metrics import r, r2
 from gepwb.params import ParamsMixin
 
@@ -308,8 +308,7 @@ class SteadyANN(ParamsMixin):
         return self
 
     def _require_fitted(self) -> None:
-        if not hasattr(self, "weights_"):
-            raise GepwbError("the network is not fitted yet; call fit first")
+        check_is_fitted(self, "weights_")
 
     def predict(self, X: np.ndarray) -> np.ndarray:
         self._require_fitted()

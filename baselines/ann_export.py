@@ -22,13 +22,12 @@ from collections.abc import Sequence
 import numpy as np
 import sympy
 
-from gepwb.errors import GepwbError, ModelError
+from gepwb.errors import GepwbError, ModelError, check_is_fitted
 
 
 def _check_names(model, feature_names: Sequence[str]) -> list[str]:
     names = [str(n) for n in feature_names]
-    if not hasattr(model, "weights_"):
-        raise GepwbError("the network is not fitted yet; call fit first")
+    check_is_fitted(model, "weights_")
     if len(names) != model.n_features_in_:
         raise GepwbError(
             f"{len(names)} feature names for a network of {model.n_features_in_} inputs"

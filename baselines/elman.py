@@ -10,14 +10,15 @@ Eq. 5.12), and the output is linear ("purelin", §8.2.5.2.3)::
 Training (torch, CPU, float64, one thread) minimises the one-step error (Eq. 5.16) over the
 whole teacher-forced training sequence: the y lags are the *measured* outputs and the context
 runs through the record, with full back-propagation through time. The thesis used Matlab's LM;
-here the optimiser is L-BFGS with a strong-Wolfe line search (default; ``epochs`` = its
-iterations) or Adam (``optimizer="adam"``, ``epochs`` = full-sequence steps, ``lr`` 0.01 by
+here the optimiser is L-BFGS with a strong-Wolfe line search (default; ``max_iter`` = its
+iterations) or Adam (``optimizer="adam"``, ``max_iter`` = full-sequence steps, ``lr`` 0.01 by
 default). Weights start from a Nguyen-Widrow draw of ``numpy.random.default_rng(random_state)``;
 torch's own RNG is seeded from ``random_state`` inside a forked RNG state, so the global RNG is
 left untouched and the same ``random_state`` gives the same model.
 
 One-step prediction runs the recurrence over the measured regressors; free-run simulation feeds
-back the model's own outputs into the y lags while carrying the context.
+back the model's own outputs into the y lags while carrying the context; the k-step prediction
+y(t | t-k) starts from the context of the one-step run at t-k and runs k steps on its own outputs.
 
 Initial context: Eq. 5.12 starts it at zero (``context_init="zero"``). With a zero start a network
 that leans on its context makes a large error at the first sample of every new record, so the
@@ -34,12 +35,12 @@ from typing import Any
 import numpy as np
 import torch
 
-from baselines.common import FittedMixin, check_int, finite_input, sweep_rows
-from baselines.ffnn import THESIS_HIDDEN, THESIS_ORDERS, Standardiser, nguyen_widrow
-from baselines.lagged import Lags, check_record, divergence_bound, free_run, regressors
+from baselines.common import check_int
+from baselines.ffnn import Standardiser, nguyen_widrow, thesis_grid
 from gepwb.data import DataError
+from gepwb.dynamic import Lags, input_regressors, regressors
+from gepwb.dynamic_model import DynamicModel
 from gepwb.errors import GepwbError, ModelError
-from gepwb.params import ParamsMixin
 
 OPTIMIZERS = ("lbfgs", "adam")
 CONTEXT_INITS = ("steady", "zero")
@@ -66,7 +67,7 @@ class _ElmanNet(torch.nn.Module):
 
 def _train_once(
     x: np.ndarray, ys: np.ndarray, hidden: int, rng: np.random.Generator, *, optimizer: str,
-    epochs: int, lr: float, warmup: int,
+    max_iter: int, lr: float, warmup: int,
 ) -> tuple[float, dict[str, np.ndarray]]:
     """One training run from a fresh draw; returns (final MSE, numpy weights)."""
     n_in = x.shape[1]
@@ -88,8 +89,8 @@ def _train_once(
         return torch.mean((net(xt, warmup) - yt) ** 2)
 
     if optimizer == "lbfgs":
-        opt = torch.optim.LBFGS(net.parameters(), lr=lr, max_iter=epochs,
-                                max_eval=int(epochs * 1.25) + 1, tolerance_grad=1e-10,
+        opt = torch.optim.LBFGS(net.parameters(), lr=lr, max_iter=max_iter,
+                                max_eval=int(max_iter * 1.25) + 1, tolerance_grad=1e-10,
                                 tolerance_change=1e-14, history_size=20,
                                 line_search_fn="strong_wolfe")
 
@@ -102,7 +103,7 @@ def _train_once(
         opt.step(closure)
     else:
         opt = torch.optim.Adam(net.parameters(), lr=lr)
-        for _ in range(epochs):
+        for _ in range(max_iter):
             opt.zero_grad()
             loss = loss_fn()
             if not torch.isfinite(loss):
@@ -122,7 +123,7 @@ def _train_once(
     return (final if finite else math.nan), weights
 
 
-class ElmanNARX(FittedMixin, ParamsMixin):
+class ElmanNARX(DynamicModel):
     """Elman network on NARX regressors; defaults are the thesis's 8-10-1 (Table 8.12)."""
 
     _fitted_attribute = "weights_"
@@ -134,7 +135,7 @@ class ElmanNARX(FittedMixin, ParamsMixin):
         nb: int = 4,
         nk: int = 1,
         hidden: int = 10,
-        epochs: int = 200,
+        max_iter: int = 200,
         lr: float | None = None,
         optimizer: str = "lbfgs",
         context_init: str = "steady",
@@ -145,7 +146,7 @@ class ElmanNARX(FittedMixin, ParamsMixin):
         self.nb = nb
         self.nk = nk
         self.hidden = hidden
-        self.epochs = epochs
+        self.max_iter = max_iter
         self.lr = lr
         self.optimizer = optimizer
         self.context_init = context_init
@@ -155,7 +156,7 @@ class ElmanNARX(FittedMixin, ParamsMixin):
     # -- fitting ---------------------------------------------------------------------------
     def fit(self, u: np.ndarray, y: np.ndarray) -> ElmanNARX:
         hidden = check_int("hidden", self.hidden)
-        epochs = check_int("epochs", self.epochs)
+        max_iter = check_int("max_iter", self.max_iter)
         n_restarts = check_int("n_restarts", self.n_restarts)
         if self.optimizer not in OPTIMIZERS:
             raise GepwbError(f"optimizer must be one of {', '.join(OPTIMIZERS)}, "
@@ -166,8 +167,7 @@ class ElmanNARX(FittedMixin, ParamsMixin):
         lr = self.lr if self.lr is not None else (1.0 if self.optimizer == "lbfgs" else 0.01)
         if not (isinstance(lr, (int, float)) and math.isfinite(lr) and lr > 0):
             raise GepwbError(f"lr must be a positive number, got {self.lr!r}")
-        lags = Lags(int(self.na), int(self.nb), int(self.nk))
-        u, y = check_record(u, y, lags)
+        lags, u, y = self._fit_lags(u, y)
         phi, target = regressors(u, y, lags)
         n_params = hidden * (lags.n_regressors + hidden + 2) + 1
         if target.size < n_params:
@@ -187,7 +187,7 @@ class ElmanNARX(FittedMixin, ParamsMixin):
                 torch.manual_seed(int(self.random_state))
                 for _ in range(n_restarts):
                     loss, weights = _train_once(xs, ys, hidden, rng, optimizer=self.optimizer,
-                                                epochs=epochs, lr=float(lr),
+                                                max_iter=max_iter, lr=float(lr),
                                                 warmup=self._warmup())
                     losses.append(loss)
                     if math.isfinite(loss) and (best is None or loss < best[0]):
@@ -196,56 +196,73 @@ class ElmanNARX(FittedMixin, ParamsMixin):
             torch.set_num_threads(threads)
         if best is None:
             raise ModelError("Elman training gave no finite solution in any restart")
-        self.lags_ = lags
-        self.max_lag_ = lags.max_lag
+        self._set_record_state(lags, y)
         self.weights_ = best[1]
         self.train_mse_scaled_ = best[0]
         self.restart_mse_scaled_ = losses
-        self.bound_ = divergence_bound(y)
         return self
 
     # -- prediction ------------------------------------------------------------------------
     def _warmup(self) -> int:
         return CONTEXT_WARMUP if self.context_init == "steady" else 0
 
-    def _step_fn(self):
-        """A stateful f(row) -> y(t) carrying the context h (zero, then warmed up if steady)."""
+    def _cell(self, row: np.ndarray, h: np.ndarray, first: bool) -> tuple[float, np.ndarray]:
+        """One step of Eq. 5.13: y(t) and the new context from a regressor row and the old one
+        (the first step of a run first settles a "steady" context)."""
         w = self.weights_
-        h = np.zeros(int(self.hidden))
-        xm, xsc = self.x_scaler_.mean, self.x_scaler_.scale
-        ym, ysc = float(self.y_scaler_.mean[0]), float(self.y_scaler_.scale[0])
-        first = True
+        drive = w["W1"] @ ((row - self.x_scaler_.mean) / self.x_scaler_.scale) + w["b1"]
+        for _ in range(self._warmup() if first else 0):
+            h = np.tanh(drive + w["W3"] @ h)
+        h = np.tanh(drive + w["W3"] @ h)
+        out = float(w["w2"] @ h + w["b2"]) * float(self.y_scaler_.scale[0])
+        return out + float(self.y_scaler_.mean[0]), h
+
+    def _stepper(self):
+        """A stateful f(row) -> y(t) carrying the context (zero, then warmed up if steady)."""
+        state = {"h": np.zeros(int(self.hidden)), "first": True}
 
         def step(row: np.ndarray) -> float:
-            nonlocal h, first
-            drive = w["W1"] @ ((row - xm) / xsc) + w["b1"]
-            for _ in range(self._warmup() if first else 0):
-                h = np.tanh(drive + w["W3"] @ h)
-            first = False
-            h = np.tanh(drive + w["W3"] @ h)
-            return float(w["w2"] @ h + w["b2"]) * ysc + ym
+            out, state["h"] = self._cell(row, state["h"], state["first"])
+            state["first"] = False
+            return out
 
         return step
 
-    def predict(self, u: np.ndarray, y: np.ndarray) -> np.ndarray:
+    def _one_step(self, U: np.ndarray, y: np.ndarray) -> np.ndarray:
         """One-step-ahead: the recurrence runs over the *measured* regressors."""
-        self._check_fitted()
-        u, y = check_record(u, y, self.lags_)
-        phi, _ = regressors(u, y, self.lags_)
-        step = self._step_fn()
+        phi, _ = regressors(U, y, self.lags_)
+        step = self._stepper()
         out = y.astype(float).copy()
         out[self.max_lag_:] = [step(row) for row in phi]
         return out
 
-    def simulate(self, u: np.ndarray, y_init: np.ndarray) -> np.ndarray:
-        """Free run: own outputs fed back into the y lags, context carried; NaN after divergence.
+    def _k_step(self, U: np.ndarray, y: np.ndarray, k: int) -> np.ndarray:
+        """y(t | t-k): the one-step run's context after sample t-k, then k steps on the
+        model's own outputs (from the start of the record when t-k < max_lag_)."""
+        m, na = self.max_lag_, self.lags_.na
+        phi, _ = regressors(U, y, self.lags_)
+        u_part = input_regressors(U, self.lags_)
+        contexts, h = [], np.zeros(int(self.hidden))
+        for i, row in enumerate(phi):
+            _, h = self._cell(row, h, i == 0)
+            contexts.append(h)
+        out = y.astype(float).copy()
+        for t in range(m, y.size):
+            s = max(t - k + 1, m)
+            h = contexts[s - 1 - m] if s > m else np.zeros(int(self.hidden))
+            hist = y[:t].astype(float).copy()
+            for j in range(s, t + 1):
+                row = np.concatenate([hist[j - 1::-1][:na], u_part[j - m]])
+                v, h = self._cell(row, h, j == m)
+                if j < t:
+                    hist[j] = v
+            out[t] = v
+        return out
 
-        Sets ``diverged_`` to whether |y| left ``bound_`` (1e3 x the training record's scale).
-        """
-        self._check_fitted()
-        u = finite_input(u, self.lags_)
-        ys, self.diverged_ = free_run(self._step_fn(), u, y_init, self.lags_, bound=self.bound_)
-        return ys
+    @classmethod
+    def default_grid(cls) -> list[dict[str, Any]]:
+        """Table 8.12: nu = ny in {2, 3, 4} x hidden units 7-10."""
+        return thesis_grid()
 
     # -- export ----------------------------------------------------------------------------
     def parameters_dict(self) -> dict[str, Any]:
@@ -258,6 +275,7 @@ class ElmanNARX(FittedMixin, ParamsMixin):
             "na": self.lags_.na,
             "nb": self.lags_.nb,
             "nk": self.lags_.nk,
+            "n_inputs": self.lags_.n_inputs,
             "hidden": int(self.hidden),
             "regressors": self.lags_.names(),
             "x_mean": self.x_scaler_.mean.tolist(),
@@ -272,7 +290,7 @@ class ElmanNARX(FittedMixin, ParamsMixin):
             "optimizer": self.optimizer,
             "context_init": self.context_init,
             "context_warmup": self._warmup(),
-            "epochs": int(self.epochs),
+            "max_iter": int(self.max_iter),
             "train_mse_scaled": self.train_mse_scaled_,
             "restart_mse_scaled": self.restart_mse_scaled_,
             "divergence_bound": self.bound_,
@@ -287,7 +305,7 @@ class ElmanNARX(FittedMixin, ParamsMixin):
                         context_init=str(params.get("context_init", "steady")))
             if model.context_init not in CONTEXT_INITS:
                 raise ValueError(f"context_init {model.context_init!r}")
-            model.lags_ = Lags(model.na, model.nb, model.nk)
+            model.lags_ = Lags(model.na, model.nb, model.nk, int(params.get("n_inputs", 1)))
             model.max_lag_ = model.lags_.max_lag
             model.x_scaler_ = Standardiser(np.asarray(params["x_mean"], float),
                                            np.asarray(params["x_scale"], float))
@@ -306,22 +324,3 @@ class ElmanNARX(FittedMixin, ParamsMixin):
                 or w["w2"].shape != (h,)):
             raise GepwbError("bad Elman parameters: weight shapes do not match na, nb, hidden")
         return model
-
-
-def sweep(
-    u_train: np.ndarray,
-    y_train: np.ndarray,
-    u_val: np.ndarray | None = None,
-    y_val: np.ndarray | None = None,
-    *,
-    orders=THESIS_ORDERS,
-    hidden=THESIS_HIDDEN,
-    nk: int = 1,
-    **kwargs: Any,
-) -> list[dict[str, Any]]:
-    """Table 8.12: Elman one-step and free-run R/MSE/MAPE over (na, nb) x hidden sizes."""
-    val = None if u_val is None else (u_val, y_val)
-    return sweep_rows(
-        lambda na, nb, h: ElmanNARX(na=na, nb=nb, nk=nk, hidden=h, **kwargs),
-        (u_train, y_train), val, orders=orders, hidden=hidden,
-    )

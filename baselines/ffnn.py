@@ -12,25 +12,23 @@ first-layer weights). Weights start from a Nguyen-Widrow draw; several restarts 
 the lowest *finite* training error.
 
 Also here, shared with :mod:`baselines.elman`: the :class:`Standardiser`, the Nguyen-Widrow
-initialisation and the order / hidden-size sweep of Tables 8.11-8.12 (its scoring and row
-building live in :mod:`baselines.common`).
+initialisation and the order / hidden-size grid of Tables 8.11-8.12 (the sweep itself is
+:meth:`gepwb.dynamic_model.DynamicModel.sweep`).
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from scipy.optimize import least_squares
 
-from baselines.common import RegressorMapNARX, check_int, finite_input, sweep_rows
-from baselines.common import dynamic_scores as dynamic_scores  # re-export (tests, elman)
-from baselines.lagged import Lags, check_record, divergence_bound, free_run, regressors
+from baselines.common import check_int
 from gepwb.data import DataError
+from gepwb.dynamic import Lags, regressors
+from gepwb.dynamic_model import DynamicModel
 from gepwb.errors import GepwbError, ModelError
-from gepwb.params import ParamsMixin
 
 
 @dataclass(frozen=True)
@@ -72,10 +70,6 @@ def nguyen_widrow(
     return w / input_halfwidth, b
 
 
-#: Former name of :func:`baselines.common.check_int` (one-line GepwbError by default).
-check_hyper = check_int
-
-
 def forward(theta: np.ndarray, x: np.ndarray, hidden: int) -> tuple[np.ndarray, np.ndarray]:
     """Network output and hidden activations for standardised regressors ``x`` (N, n)."""
     w1, b1, w2, b2 = unpack(theta, x.shape[1], hidden)
@@ -106,7 +100,7 @@ def jacobian(theta: np.ndarray, x: np.ndarray, hidden: int) -> np.ndarray:
     return np.hstack([dw1, d, a, np.ones((x.shape[0], 1))])
 
 
-class FFNNNARX(RegressorMapNARX, ParamsMixin):
+class FFNNNARX(DynamicModel):
     """NARX ``y(t) = f(y(t-1..na), u(t-nk..t-nk-nb+1))`` with a tansig-linear network.
 
     Defaults are the thesis's 8-10-1 model (``na = nb = 4``, ten hidden units, §8.2.5.2.1).
@@ -141,8 +135,7 @@ class FFNNNARX(RegressorMapNARX, ParamsMixin):
         hidden = check_int("hidden", self.hidden)
         n_restarts = check_int("n_restarts", self.n_restarts)
         max_nfev = check_int("max_nfev", self.max_nfev)
-        lags = Lags(int(self.na), int(self.nb), int(self.nk))
-        u, y = check_record(u, y, lags)
+        lags, u, y = self._fit_lags(u, y)
         phi, target = regressors(u, y, lags)
         n_params = hidden * (lags.n_regressors + 2) + 1
         if target.size < n_params:
@@ -175,31 +168,22 @@ class FFNNNARX(RegressorMapNARX, ParamsMixin):
                 best = (cost, res.x.copy(), int(res.nfev))
         if best is None:
             raise ModelError("FFNN training gave no finite solution in any restart")
-        self.lags_ = lags
-        self.max_lag_ = lags.max_lag
+        self._set_record_state(lags, y)
         self.theta_ = best[1]
         self.train_mse_scaled_ = best[0]
         self.nfev_ = best[2]
         self.restart_mse_scaled_ = costs
-        self.bound_ = divergence_bound(y)
         return self
 
-    # -- prediction (predict: RegressorMapNARX) -------------------------------------------
+    # -- prediction (the modes: DynamicModel) -------------------------------------------
     def _f(self, phi: np.ndarray) -> np.ndarray:
         out, _ = forward(self.theta_, self.x_scaler_.transform(phi), int(self.hidden))
         return self.y_scaler_.inverse(out[:, None]).ravel()
 
-    def simulate(self, u: np.ndarray, y_init: np.ndarray) -> np.ndarray:
-        """Free-run simulation from ``y_init[:max_lag_]``; NaN from a divergence on.
-
-        Sets ``diverged_`` to whether |y| left ``bound_`` (1e3 x the training record's scale).
-        """
-        self._check_fitted()
-        u = finite_input(u, self.lags_)
-        ys, self.diverged_ = free_run(
-            lambda row: self._f(row[None, :])[0], u, y_init, self.lags_, bound=self.bound_
-        )
-        return ys
+    @classmethod
+    def default_grid(cls) -> list[dict[str, Any]]:
+        """Table 8.11: nu = ny in {2, 3, 4} x hidden units 7-10."""
+        return thesis_grid()
 
     # -- export ----------------------------------------------------------------------------
     def parameters_dict(self) -> dict[str, Any]:
@@ -212,6 +196,7 @@ class FFNNNARX(RegressorMapNARX, ParamsMixin):
             "na": self.lags_.na,
             "nb": self.lags_.nb,
             "nk": self.lags_.nk,
+            "n_inputs": self.lags_.n_inputs,
             "hidden": int(self.hidden),
             "regressors": self.lags_.names(),
             "x_mean": self.x_scaler_.mean.tolist(),
@@ -234,7 +219,7 @@ class FFNNNARX(RegressorMapNARX, ParamsMixin):
         try:
             model = cls(na=int(params["na"]), nb=int(params["nb"]), nk=int(params["nk"]),
                         hidden=int(params["hidden"]))
-            model.lags_ = Lags(model.na, model.nb, model.nk)
+            model.lags_ = Lags(model.na, model.nb, model.nk, int(params.get("n_inputs", 1)))
             model.max_lag_ = model.lags_.max_lag
             model.x_scaler_ = Standardiser(np.asarray(params["x_mean"], float),
                                            np.asarray(params["x_scale"], float))
@@ -259,20 +244,6 @@ THESIS_ORDERS = ((2, 2), (3, 3), (4, 4))
 THESIS_HIDDEN = (7, 8, 9, 10)
 
 
-def sweep(
-    u_train: np.ndarray,
-    y_train: np.ndarray,
-    u_val: np.ndarray | None = None,
-    y_val: np.ndarray | None = None,
-    *,
-    orders: Iterable[tuple[int, int]] = THESIS_ORDERS,
-    hidden: Sequence[int] = THESIS_HIDDEN,
-    nk: int = 1,
-    **kwargs: Any,
-) -> list[dict[str, Any]]:
-    """Table 8.11: FFNN one-step and free-run R/MSE/MAPE over (na, nb) x hidden sizes."""
-    val = None if u_val is None else (u_val, y_val)
-    return sweep_rows(
-        lambda na, nb, h: FFNNNARX(na=na, nb=nb, nk=nk, hidden=h, **kwargs),
-        (u_train, y_train), val, orders=orders, hidden=hidden,
-    )
+def thesis_grid() -> list[dict[str, int]]:
+    """The (na, nb) x hidden grid of Tables 8.11 and 8.12, one dict of overrides per model."""
+    return [{"na": na, "nb": nb, "hidden": h} for na, nb in THESIS_ORDERS for h in THESIS_HIDDEN]

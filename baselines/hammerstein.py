@@ -8,7 +8,7 @@ Model (Eqs. 8.6-8.8, with the thesis's normalisation gamma_1 = 1 of Eq. 8.10)::
     A(q^-1) = 1 + a_1 q^-1 + ... + a_na q^-na        (sign convention of Eq. 8.14: -y(t-i))
     B(q^-1) = b_1 + b_2 q^-1 + ... + b_nb q^-(nb-1)   (nb coefficients from delay nk)
 
-``nb`` counts input coefficients as in :class:`baselines.lagged.Lags`: the thesis's nb = 3 with
+``nb`` counts input coefficients as in :class:`gepwb.dynamic.Lags`: the thesis's nb = 3 with
 b_0..b_3 on u(t)..u(t-3) (Table 8.6) is ``nb=4, nk=0`` here. ``d`` (``intercept=True``) is an
 optional constant not in the thesis.
 
@@ -22,29 +22,23 @@ by max|u| for conditioning; the transform back to the original units is exact.
 
 Stability is decided by the roots of z^na A(1/z) (``roots_``, ``stable_``). ``simulate`` of an
 unstable model raises :class:`ModelError` unless ``allow_unstable=True``; then a diverging free run
-returns NaN from the sample where it diverged (baselines.lagged.free_run).
+returns NaN from the sample where it diverged (:func:`gepwb.dynamic.free_run`). Prediction modes
+and sweeps are those of :class:`gepwb.dynamic_model.DynamicModel`, the static nonlinearity its
+``_input_map``.
 """
 
 from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
-from functools import partial
 from typing import Any
 
 import numpy as np
 import scipy.linalg
 
-from baselines.common import FittedMixin, check_int, mse_r_scores, score_rows, split_records
-from baselines.lagged import (
-    Lags,
-    check_record,
-    divergence_bound,
-    free_run,
-    one_step,
-    regressors,
-)
+from baselines.common import check_int
+from gepwb.dynamic import Lags, divergence_bound, regressors
+from gepwb.dynamic_model import DynamicModel
 from gepwb.errors import ModelError
-from gepwb.params import ParamsMixin
 
 #: Table 8.6 of the thesis (n = 2, na = 4, nb = 3 with b_0..b_3).
 TABLE_8_6 = {
@@ -83,7 +77,7 @@ def rls(phi: np.ndarray, y: np.ndarray, *, forgetting: float, p0: float) -> tupl
     return theta, y_prior
 
 
-class HammersteinModel(FittedMixin, ParamsMixin):
+class HammersteinModel(DynamicModel):
     """Polynomial-ARX Hammerstein model identified by two-step RLS (Eqs. 8.7-8.15, step iv)."""
 
     _fitted_attribute = "a_"
@@ -166,12 +160,15 @@ class HammersteinModel(FittedMixin, ParamsMixin):
 
     # ------------------------------------------------------------------ fit
     def fit(self, u: np.ndarray, y: np.ndarray) -> HammersteinModel:
-        self.lags_ = self._lags()
+        self._lags()
         if not (0.0 < float(self.forgetting) <= 1.0):
             raise ModelError(f"forgetting factor must be in (0, 1], got {self.forgetting!r}")
         if not (np.isfinite(self.p0) and float(self.p0) > 0.0):
             raise ModelError(f"initial covariance p0 must be positive, got {self.p0!r}")
-        u, y = check_record(u, y, self.lags_)
+        lags, U, y = self._fit_lags(u, y)
+        if lags.n_inputs != 1:
+            raise ModelError("the Hammerstein model takes one input")
+        self.lags_, u = lags, U[:, 0]
         self.n_input_levels_ = count_levels(u)
         if self.order > 1 and self.n_input_levels_ <= self.order:
             raise ModelError(
@@ -199,10 +196,9 @@ class HammersteinModel(FittedMixin, ParamsMixin):
         self.theta_batch_ = self._unscale(coef_batch)
         self.a_, self.b_, self.gamma_, self.offset_ = self._split(self.theta_rls_)
         self.a_batch_, self.b_batch_, self.gamma_batch_, _ = self._split(self.theta_batch_)
-        self.max_lag_ = self.lags_.max_lag
+        self._set_record_state(self.lags_, y)
         self.rls_prediction_ = y.copy()
         self.rls_prediction_[self.max_lag_:] = y_prior
-        self.bound_ = divergence_bound(y)
         self._set_roots()
         return self
 
@@ -220,17 +216,22 @@ class HammersteinModel(FittedMixin, ParamsMixin):
     def _coef(self) -> np.ndarray:
         return np.concatenate([-self.a_, self.b_])
 
-    def predict(self, u: np.ndarray, y: np.ndarray) -> np.ndarray:
-        """One-step-ahead prediction from measured past outputs (series-parallel)."""
-        self._check_fitted()
-        u, y = check_record(u, y, self.lags_)
-        coef, d = self._coef(), self.offset_
-        return one_step(lambda phi: phi @ coef + d, self.nonlinearity(u), y, self.lags_)
+    def _input_map(self, U: np.ndarray) -> np.ndarray:
+        return self.nonlinearity(U)
 
-    def simulate(
-        self, u: np.ndarray, y_init: np.ndarray, *, allow_unstable: bool | None = None
-    ) -> np.ndarray:
-        """Free-run simulation from y_init[:max_lag_]; NaN from the sample where it diverged."""
+    def _f(self, phi: np.ndarray) -> np.ndarray:
+        return phi @ self._coef() + self.offset_
+
+    def _stepper(self):
+        coef, d = self._coef(), self.offset_
+        return lambda row: float(row @ coef) + d
+
+    def simulate(self, u: np.ndarray, y_init: np.ndarray, *, allow_unstable: bool | None = None,
+                 strict: bool = False) -> np.ndarray:
+        """Free-run simulation from y_init[:max_lag_]; NaN from the sample where it diverged.
+
+        An unstable model (a root of A on or outside the unit circle) is refused unless
+        ``allow_unstable`` (default: the parameter of that name)."""
         self._check_fitted()
         allow = self.allow_unstable if allow_unstable is None else allow_unstable
         if not self.stable_ and not allow:
@@ -239,13 +240,38 @@ class HammersteinModel(FittedMixin, ParamsMixin):
                 f"identified model is unstable: A(q^-1) has a root of magnitude {worst:.4g} >= 1; "
                 f"free-run simulation diverges (pass allow_unstable=True to simulate anyway)"
             )
-        u = np.asarray(u, dtype=float).ravel()
-        if not np.all(np.isfinite(u)):
-            raise ModelError("input signal has non-finite values")
-        coef, d = self._coef(), self.offset_
-        ys, _ = free_run(lambda row: float(row @ coef) + d, self.nonlinearity(u), y_init,
-                         self.lags_, bound=self.bound_)
-        return ys
+        return super().simulate(u, y_init, strict=strict)
+
+    # ------------------------------------------------------------------ sweeps
+    @classmethod
+    def default_grid(cls) -> list[dict[str, Any]]:
+        """Table 8.7 (na = nb = 1..7) then Table 8.8 (polynomial order 1..4), §8.2.3.6."""
+        return _grid("linear", None) + _grid("poly", None)
+
+    @classmethod
+    def sweep(cls, u: Any, y: Any, u_val: Any = None, y_val: Any = None, *,
+              grid: Iterable[dict[str, Any]] | None = None, **params: Any
+              ) -> list[dict[str, Any]]:
+        """:meth:`DynamicModel.sweep` with unstable orders simulated (their free run flagged
+        as diverged, not refused); a row that varies na = nb (Table 8.7) or the polynomial
+        order alone (Table 8.8) says so in ``table``, ``vary`` and ``value``."""
+        params.setdefault("allow_unstable", True)
+        grid = cls.default_grid() if grid is None else list(grid)
+        rows = super().sweep(u, y, u_val, y_val, grid=grid, **params)
+        for g, row in zip(grid, rows, strict=True):
+            if set(g) == {"na", "nb"} and g["na"] == g["nb"]:
+                row.update({"table": "8.7", "vary": "linear", "value": g["na"]})
+            elif set(g) == {"order"}:
+                row.update({"table": "8.8", "vary": "poly", "value": g["order"]})
+        return rows
+
+    def sweep_extras(self) -> dict[str, Any]:
+        extras: dict[str, Any] = {"order": int(self.order), "na": self.lags_.na,
+                                  "nb": self.lags_.nb, "nk": self.lags_.nk,
+                                  "stable": self.stable_,
+                                  "max_abs_root": float(np.max(np.abs(self.roots_), initial=0.0))}
+        extras.update({f"gamma_{j + 1}": g for j, g in enumerate(self.gamma_)})
+        return extras
 
     def parameters_dict(self) -> dict[str, Any]:
         """JSON-able learned parameters (parameters.json)."""
@@ -315,14 +341,16 @@ def from_published_table_8_6(sign: str = "thesis", *, bound: float | None = None
                                             nk=0, bound=bound, **params)
 
 
-#: Column order of a Hammerstein sweep row's scores (per split), as sweep.csv has always had.
-_SCORE_KEYS = ("one_step_MSE", "one_step_R", "free_run_diverged", "free_run_MSE", "free_run_R")
+#: Table 8.7 (na = nb = m, polynomial order fixed) and Table 8.8 (polynomial order m).
+TABLE_ORDERS = {"linear": ("8.7", range(1, 8)), "poly": ("8.8", range(1, 5))}
 
 
-def _scores(model: HammersteinModel, u: np.ndarray, y: np.ndarray) -> dict[str, Any]:
-    """mse_r_scores with the free run allowed to diverge (unstable orders are flagged)."""
-    sc = mse_r_scores(model, u, y, simulate=partial(model.simulate, allow_unstable=True))
-    return {key: sc[key] for key in _SCORE_KEYS}
+def _grid(vary: str, orders: Iterable[int] | None) -> list[dict[str, int]]:
+    if vary not in TABLE_ORDERS:
+        raise ModelError(f"vary must be 'linear' or 'poly', got {vary!r}")
+    orders = TABLE_ORDERS[vary][1] if orders is None else orders
+    return [{"na": int(m), "nb": int(m)} if vary == "linear" else {"order": int(m)}
+            for m in orders]
 
 
 def order_sweep(
@@ -330,42 +358,5 @@ def order_sweep(
     *, vary: str = "linear", orders: Iterable[int] | None = None, **params: Any,
 ) -> list[dict[str, Any]]:
     """Order sweep in the shape of Table 8.7 (``vary="linear"``: na = nb = m, polynomial order
-    fixed, default m = 1..7) or Table 8.8 (``vary="poly"``: polynomial order m, default 1..4).
-
-    A model order that cannot be fitted (unidentifiable, rank deficient) gives a row with
-    ``status`` and ``message`` and no scores; free runs that diverge are flagged, not scored.
-    """
-    if vary not in ("linear", "poly"):
-        raise ModelError(f"vary must be 'linear' or 'poly', got {vary!r}")
-    orders = list(orders) if orders is not None else list(range(1, 8 if vary == "linear" else 5))
-    records = split_records(u, y, u_val, y_val)
-    rows = []
-    for m in orders:
-        p = dict(params)
-        p.update({"na": m, "nb": m} if vary == "linear" else {"order": m})
-        model = HammersteinModel(**p)
-        row: dict[str, Any] = {"table": "8.7" if vary == "linear" else "8.8", "vary": vary,
-                               "value": m, "order": model.order, "na": model.na, "nb": model.nb,
-                               "nk": model.nk}
-        try:
-            model.fit(u, y)
-        except ModelError as exc:
-            rows.append({**row, "status": "not_fitted", "message": str(exc)})
-            continue
-        row.update({"status": "ok", "message": "", "stable": model.stable_,
-                    "max_abs_root": float(np.max(np.abs(model.roots_), initial=0.0))})
-        row.update({f"gamma_{j + 1}": g for j, g in enumerate(model.gamma_)})
-        row.update(score_rows(model, records, scorer=_scores))
-        rows.append(row)
-    return rows
-
-
-def sweep(
-    u: np.ndarray, y: np.ndarray, u_val: np.ndarray | None = None, y_val: np.ndarray | None = None,
-    *, order: int = 2, na: int = 4, nb: int = 3, **params: Any,
-) -> list[dict[str, Any]]:
-    """Both sweeps of §8.2.3.6: Table 8.7 (na = nb = 1..7 at polynomial ``order``) then
-    Table 8.8 (polynomial order 1..4 at ``na``, ``nb``)."""
-    linear = order_sweep(u, y, u_val, y_val, vary="linear", order=order, **params)
-    poly = order_sweep(u, y, u_val, y_val, vary="poly", na=na, nb=nb, **params)
-    return linear + poly
+    fixed, default m = 1..7) or Table 8.8 (``vary="poly"``: polynomial order m, default 1..4)."""
+    return HammersteinModel.sweep(u, y, u_val, y_val, grid=_grid(vary, orders), **params)

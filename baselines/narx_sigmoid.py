@@ -22,31 +22,24 @@ translations that put each sigmoid's transition inside the data, their ``a_k`` b
 on the linear residual; then all parameters are refined together by Levenberg-Marquardt
 (``scipy.optimize.least_squares(method="lm")``) with the analytic Jacobian of the one-step
 residuals. ``n_restarts`` random starts are made and the lowest finite training cost is kept.
-``n_units=0`` gives a plain ARX model fitted by least squares.
+``hidden=0`` (no sigmoid units) gives a plain ARX model fitted by least squares.
 """
 
 from __future__ import annotations
 
 import math
 import time
-from collections.abc import Iterable
 from typing import Any
 
 import numpy as np
 from scipy.optimize import least_squares
 from scipy.special import expit
 
-from baselines.common import (
-    RegressorMapNARX,
-    check_int,
-    mse_r_scores,
-    score_rows,
-    split_records,
-)
-from baselines.lagged import Lags, check_record, divergence_bound, regressors
+from baselines.common import check_int
 from gepwb.data import DataError
+from gepwb.dynamic import regressors
+from gepwb.dynamic_model import DynamicModel
 from gepwb.errors import ModelError
-from gepwb.params import ParamsMixin
 
 #: Principal axes with singular value below this fraction of the largest are dropped.
 RANK_TOL = 1e-9
@@ -65,11 +58,11 @@ def principal_projection(phi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return r, vt[keep].T / std[:, None]
 
 
-class SigmoidNARX(RegressorMapNARX, ParamsMixin):
+class SigmoidNARX(DynamicModel):
     """Sigmoidnet NARX (Eq. 8.19) fitted by prediction-error minimisation.
 
-    Defaults are the thesis's model: na = 5, nb = 4, nk = 1 (§8.2.4.3) and 10 sigmoid units.
-    ``predict`` and ``simulate`` come from :class:`baselines.common.RegressorMapNARX`.
+    Defaults are the thesis's model: na = 5, nb = 4, nk = 1 (§8.2.4.3) and ``hidden`` = 10
+    sigmoid units. The prediction modes are :class:`gepwb.dynamic_model.DynamicModel`'s.
     """
 
     _fitted_attribute = "theta_"
@@ -80,7 +73,7 @@ class SigmoidNARX(RegressorMapNARX, ParamsMixin):
         na: int = 5,
         nb: int = 4,
         nk: int = 1,
-        n_units: int = 10,
+        hidden: int = 10,
         n_restarts: int = 3,
         max_nfev: int = 200,
         random_state: int = 0,
@@ -88,14 +81,14 @@ class SigmoidNARX(RegressorMapNARX, ParamsMixin):
         self.na = na
         self.nb = nb
         self.nk = nk
-        self.n_units = n_units
+        self.hidden = hidden
         self.n_restarts = n_restarts
         self.max_nfev = max_nfev
         self.random_state = random_state
 
     # ------------------------------------------------------------------ model
     def _unpack(self, theta: np.ndarray, p: int, q: int) -> tuple[np.ndarray, ...]:
-        n = self.n_units
+        n = int(self.hidden)
         i = 0
         lin = theta[i:i + p]
         i += p
@@ -124,7 +117,7 @@ class SigmoidNARX(RegressorMapNARX, ParamsMixin):
 
     def _start(self, z: np.ndarray, y: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """Linear part by least squares, random units, their ``a_k`` on the residual."""
-        n, q = self.n_units, z.shape[1]
+        n, q = int(self.hidden), z.shape[1]
         design = np.hstack([z, np.ones((z.shape[0], 1))])
         coef = np.linalg.lstsq(design, y, rcond=None)[0]
         if n == 0:
@@ -141,14 +134,13 @@ class SigmoidNARX(RegressorMapNARX, ParamsMixin):
 
     # ------------------------------------------------------------------ API
     def fit(self, u: np.ndarray, y: np.ndarray) -> SigmoidNARX:
-        """Estimate Eq. 8.19 from one training record (1-D input ``u``, output ``y``)."""
-        lags = Lags(check_int("na", self.na, 0, error=DataError),
-                    check_int("nb", self.nb, 0, error=DataError),
-                    check_int("nk", self.nk, 0, error=DataError))
-        n_units = check_int("n_units", self.n_units, 0, error=DataError)
+        """Estimate Eq. 8.19 from one training record (input ``u``, output ``y``)."""
+        for name in ("na", "nb", "nk"):
+            check_int(name, getattr(self, name), 0, error=DataError)
+        n_units = check_int("hidden", self.hidden, 0, error=DataError)
         check_int("n_restarts", self.n_restarts, 1, error=DataError)
         check_int("max_nfev", self.max_nfev, 1, error=DataError)
-        u, y = check_record(u, y, lags)
+        lags, u, y = self._fit_lags(u, y)
         phi, target = regressors(u, y, lags)
         r, proj = principal_projection(phi)
         z = (phi - r) @ proj
@@ -179,8 +171,7 @@ class SigmoidNARX(RegressorMapNARX, ParamsMixin):
                 best = (cost, theta, nfev, msg)
         if best is None:
             raise ModelError("sigmoidnet fit failed: every restart gave a non-finite cost")
-        self.lags_ = lags
-        self.max_lag_ = lags.max_lag
+        self._set_record_state(lags, y)
         self.r_ = r
         self.P_ = proj
         self.Q_ = proj
@@ -189,12 +180,17 @@ class SigmoidNARX(RegressorMapNARX, ParamsMixin):
         self.nfev_ = best[2]
         self.optimizer_message_ = best[3]
         self.fit_seconds_ = time.perf_counter() - t0
-        self.bound_ = divergence_bound(y)
         return self
 
     def _f(self, phi: np.ndarray) -> np.ndarray:
         p = self.P_.shape[1]
         return self._eval((np.atleast_2d(phi) - self.r_) @ self.P_, self.theta_, p, p)
+
+    @classmethod
+    def default_grid(cls) -> list[dict[str, Any]]:
+        """Table 8.10's orders: m = 1..7 with na = m, nb = max(m - 1, 1) (order 5 is the
+        thesis's na = 5, nb = 4)."""
+        return [{"na": m, "nb": max(m - 1, 1)} for m in range(1, 8)]
 
     def parameters_dict(self) -> dict[str, Any]:
         """Eq. 8.19's learned quantities (r, P, Q, L, b_k, a_k, c_k, d), JSON-able."""
@@ -205,7 +201,7 @@ class SigmoidNARX(RegressorMapNARX, ParamsMixin):
             "model": "sigmoidnet NARX, Eq. 8.19",
             "na": self.lags_.na, "nb": self.lags_.nb, "nk": self.lags_.nk,
             "regressors": self.lags_.names(),
-            "n_units": int(self.n_units),
+            "hidden": int(self.hidden),
             "r": self.r_.tolist(),
             "P": self.P_.tolist(),
             "Q": self.Q_.tolist(),
@@ -218,51 +214,3 @@ class SigmoidNARX(RegressorMapNARX, ParamsMixin):
             "nfev": self.nfev_,
             "optimizer_message": self.optimizer_message_,
         }
-
-
-# ---------------------------------------------------------------------- sweeps
-#: One-step / free-run MSE and R of a fitted model on one record, None where the free run
-#: diverged (:func:`baselines.common.mse_r_scores`; the name tests and callers import).
-#: ``score_rows`` (``{split}_{key}`` per record) is :func:`baselines.common.score_rows`.
-dynamic_scores = mse_r_scores
-
-
-def _order_pair(order: int | tuple[int, int]) -> tuple[int, int]:
-    if isinstance(order, tuple):
-        return int(order[0]), int(order[1])
-    return int(order), max(int(order) - 1, 1)
-
-
-def sweep_orders(
-    u_train: np.ndarray,
-    y_train: np.ndarray,
-    u_val: np.ndarray | None = None,
-    y_val: np.ndarray | None = None,
-    *,
-    orders: Iterable[int | tuple[int, int]] = range(1, 8),
-    n_units: Iterable[int] = (10,),
-    nk: int = 1,
-    n_restarts: int = 3,
-    max_nfev: int = 200,
-    random_state: int = 0,
-) -> list[dict[str, Any]]:
-    """Order / unit-count sweep in the manner of Table 8.10.
-
-    An integer order ``m`` means na = m, nb = max(m - 1, 1), so order 5 is the thesis's
-    na = 5, nb = 4 model; pass ``(na, nb)`` tuples to choose otherwise. Each row holds the
-    orders, the unit count, the fit time and the one-step and free-run MSE/R on the training
-    record and (when given) the validation record.
-    """
-    records = split_records(u_train, y_train, u_val, y_val)
-    rows = []
-    for order in orders:
-        na, nb = _order_pair(order)
-        for units in n_units:
-            model = SigmoidNARX(na=na, nb=nb, nk=nk, n_units=units, n_restarts=n_restarts,
-                                max_nfev=max_nfev, random_state=random_state)
-            model.fit(u_train, y_train)
-            row: dict[str, Any] = {"na": na, "nb": nb, "nk": nk, "n_units": units,
-                                   "fit_seconds": model.fit_seconds_}
-            row.update(score_rows(model, records))
-            rows.append(row)
-    return rows

@@ -19,12 +19,12 @@ Training (§8.2.5.2.2, two stages):
    orthogonalised (modified Gram-Schmidt) against the bias and the centres already chosen, and
    the candidate with the largest error-reduction ratio ``[err] = (w.d)^2 / ((w.w)(d.d))`` is
    added; near-dependent candidates (orthogonal norm below ``DEPENDENCE_TOL`` of their own) are
-   skipped, and selection stops at ``max_centres`` or when the target is explained.
+   skipped, and selection stops at ``hidden`` centres or when the target is explained.
 2. Width: one width for all units, ``lambda = width_factor x`` the mean centre spacing (the mean
    distance from each centre to its nearest other centre), "about twice the average space
    between the basis function centers" for the default 2.0. Since the spacing depends on the
    centres and the centres on the width, the two are iterated: start from the spacing of
-   ``max_centres`` random training regressors, select, move the width half-way (geometric mean)
+   ``hidden`` random training regressors, select, move the width half-way (geometric mean)
    to ``width_factor x`` the new spacing, reselect, until the width is consistent within 5 %
    or after ``WIDTH_ITERATIONS`` passes; the most self-consistent pass is kept (its ratio
    width / spacing is reported as ``width_over_mean_spacing``).
@@ -39,17 +39,16 @@ drift on a record whose simulated regressors leave the training cloud.
 from __future__ import annotations
 
 import time
-from collections.abc import Iterable
 from typing import Any
 
 import numpy as np
 from scipy.spatial.distance import cdist
 
-from baselines.common import RegressorMapNARX, check_int, score_rows, split_records
-from baselines.lagged import Lags, check_record, divergence_bound, regressors
+from baselines.common import check_int
 from gepwb.data import DataError
+from gepwb.dynamic import regressors
+from gepwb.dynamic_model import DynamicModel
 from gepwb.errors import ModelError
-from gepwb.params import ParamsMixin
 
 #: At most this many training regressors are candidate centres (a random subset beyond it).
 MAX_CANDIDATES = 2000
@@ -126,10 +125,10 @@ def mean_spacing(centres: np.ndarray) -> float:
     return spacing if spacing > 0 else 1.0
 
 
-class RBFNARX(RegressorMapNARX, ParamsMixin):
-    """Gaussian RBF network NARX, centres by OLS; nu = ny = 4 and 10 units by default.
-
-    ``predict`` and ``simulate`` come from :class:`baselines.common.RegressorMapNARX`.
+class RBFNARX(DynamicModel):
+    """Gaussian RBF network NARX, centres by OLS; nu = ny = 4 and ``hidden`` = 10 units (at
+    most: selection may stop earlier) by default. The prediction modes are
+    :class:`gepwb.dynamic_model.DynamicModel`'s.
     """
 
     _fitted_attribute = "weights_"
@@ -140,32 +139,31 @@ class RBFNARX(RegressorMapNARX, ParamsMixin):
         na: int = 4,
         nb: int = 4,
         nk: int = 1,
-        max_centres: int = 10,
+        hidden: int = 10,
         width_factor: float = 2.0,
         random_state: int = 0,
     ) -> None:
         self.na = na
         self.nb = nb
         self.nk = nk
-        self.max_centres = max_centres
+        self.hidden = hidden
         self.width_factor = width_factor
         self.random_state = random_state
 
     def _select(self, xs: np.ndarray, cand: np.ndarray, target: np.ndarray,
                 width: float) -> tuple[list[int], list[float]]:
         return orthogonal_least_squares(gaussian_design(xs, cand, width), target,
-                                        int(self.max_centres))
+                                        int(self.hidden))
 
     def fit(self, u: np.ndarray, y: np.ndarray) -> RBFNARX:
         """Standardise the regressors, choose centres and width, then the output weights."""
-        lags = Lags(check_int("na", self.na, 0, error=DataError),
-                    check_int("nb", self.nb, 0, error=DataError),
-                    check_int("nk", self.nk, 0, error=DataError))
-        check_int("max_centres", self.max_centres, 1, error=DataError)
+        for name in ("na", "nb", "nk"):
+            check_int(name, getattr(self, name), 0, error=DataError)
+        check_int("hidden", self.hidden, 1, error=DataError)
         factor = float(self.width_factor)
         if not np.isfinite(factor) or factor <= 0:
             raise DataError(f"width_factor must be a positive number, got {self.width_factor!r}")
-        u, y = check_record(u, y, lags)
+        lags, u, y = self._fit_lags(u, y)
         t0 = time.perf_counter()
         phi, target = regressors(u, y, lags)
         mean = phi.mean(axis=0)
@@ -177,7 +175,7 @@ class RBFNARX(RegressorMapNARX, ParamsMixin):
         cand_rows = np.sort(rng.choice(n, MAX_CANDIDATES, replace=False)) if n > MAX_CANDIDATES \
             else np.arange(n)
         cand = xs[cand_rows]
-        start = rng.choice(cand.shape[0], min(int(self.max_centres), cand.shape[0]), replace=False)
+        start = rng.choice(cand.shape[0], min(int(self.hidden), cand.shape[0]), replace=False)
         width = factor * mean_spacing(cand[start])
         history = []  # (width used, selection, its err, width that selection implies)
         for _ in range(WIDTH_ITERATIONS):
@@ -196,8 +194,7 @@ class RBFNARX(RegressorMapNARX, ParamsMixin):
         coef = np.linalg.lstsq(design, target, rcond=None)[0]
         if not np.all(np.isfinite(coef)):
             raise ModelError("RBF output weights are not finite")
-        self.lags_ = lags
-        self.max_lag_ = lags.max_lag
+        self._set_record_state(lags, y)
         self.scaler_mean_ = mean
         self.scaler_scale_ = scale
         self.centres_ = centres
@@ -209,13 +206,20 @@ class RBFNARX(RegressorMapNARX, ParamsMixin):
         self.bias_ = float(coef[0])
         self.weights_ = coef[1:]
         self.train_mse_ = float(np.mean((design @ coef - target) ** 2))
-        self.bound_ = divergence_bound(y)
         self.fit_seconds_ = time.perf_counter() - t0
         return self
 
     def _f(self, phi: np.ndarray) -> np.ndarray:
         xs = (np.atleast_2d(phi) - self.scaler_mean_) / self.scaler_scale_
         return self.bias_ + gaussian_design(xs, self.centres_, self.width_) @ self.weights_
+
+    @classmethod
+    def default_grid(cls) -> list[dict[str, Any]]:
+        """Tables 8.11-8.12's structures: nu = ny in {2, 3, 4} x 7-10 units."""
+        return [{"na": m, "nb": m, "hidden": h} for m in (2, 3, 4) for h in (7, 8, 9, 10)]
+
+    def sweep_extras(self) -> dict[str, Any]:
+        return {"n_centres": int(self.centres_.shape[0])}
 
     def parameters_dict(self) -> dict[str, Any]:
         """Centres (standardised and in regressor units), width, weights, bias and the scaler."""
@@ -237,37 +241,3 @@ class RBFNARX(RegressorMapNARX, ParamsMixin):
             "bias": self.bias_,
             "train_one_step_mse": self.train_mse_,
         }
-
-
-def sweep_structures(
-    u_train: np.ndarray,
-    y_train: np.ndarray,
-    u_val: np.ndarray | None = None,
-    y_val: np.ndarray | None = None,
-    *,
-    orders: Iterable[int | tuple[int, int]] = (2, 3, 4),
-    units: Iterable[int] = (7, 8, 9, 10),
-    nk: int = 1,
-    width_factor: float = 2.0,
-    random_state: int = 0,
-) -> list[dict[str, Any]]:
-    """Structure sweep like Tables 8.11-8.12: nu = ny in ``orders`` x hidden units ``units``.
-
-    An integer order m means nu = ny = m; pass ``(ny, nu)`` tuples to choose otherwise. Rows
-    hold ``na`` (= ny), ``nb`` (= nu), ``n_units`` (centres actually selected may be fewer,
-    see ``n_centres``), the fit time and one-step / free-run MSE and R per record.
-    """
-    records = split_records(u_train, y_train, u_val, y_val)
-    units = list(units)
-    rows = []
-    for order in orders:
-        na, nb = (int(order[0]), int(order[1])) if isinstance(order, tuple) else (order, order)
-        for hn in units:
-            model = RBFNARX(na=na, nb=nb, nk=nk, max_centres=hn, width_factor=width_factor,
-                            random_state=random_state).fit(u_train, y_train)
-            row: dict[str, Any] = {"na": na, "nb": nb, "nk": nk, "n_units": hn,
-                                   "n_centres": int(model.centres_.shape[0]),
-                                   "fit_seconds": model.fit_seconds_}
-            row.update(score_rows(model, records))
-            rows.append(row)
-    return rows

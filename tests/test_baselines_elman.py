@@ -9,11 +9,17 @@ import numpy as np
 import pytest
 import torch
 
-from baselines.elman import ElmanNARX, _ElmanNet, sweep
-from baselines.ffnn import FFNNNARX, dynamic_scores
-from baselines.lagged import Lags, regressors
+from baselines.elman import ElmanNARX, _ElmanNet
+from baselines.ffnn import FFNNNARX
 from gepwb.data import DataError
+from gepwb.dynamic import Lags, regressors
+from gepwb.dynamic_model import evaluate
 from gepwb.errors import GepwbError, ModelError
+
+
+def dynamic_scores(model, u, y):
+    """The one-step and free-run score blocks of gepwb.dynamic_model.evaluate."""
+    return evaluate(model, u, y)["scores"]
 
 
 def arx_record(n: int, seed: int, noise: float = 1e-3) -> tuple[np.ndarray, np.ndarray]:
@@ -39,7 +45,7 @@ def records():
 @pytest.fixture(scope="module")
 def fitted(records):
     (u, y), _ = records
-    return ElmanNARX(hidden=6, epochs=60, random_state=0).fit(u, y)
+    return ElmanNARX(hidden=6, max_iter=60, random_state=0).fit(u, y)
 
 
 def tiny_params(rng: np.random.Generator, *, context_init: str = "zero") -> dict:
@@ -114,9 +120,9 @@ def test_deterministic_and_global_rng_untouched(records):
     (u, y), _ = records
     state = torch.get_rng_state()
     threads = torch.get_num_threads()
-    a = ElmanNARX(hidden=3, epochs=8, random_state=11).fit(u[:300], y[:300])
-    b = ElmanNARX(hidden=3, epochs=8, random_state=11).fit(u[:300], y[:300])
-    c = ElmanNARX(hidden=3, epochs=8, random_state=12).fit(u[:300], y[:300])
+    a = ElmanNARX(hidden=3, max_iter=8, random_state=11).fit(u[:300], y[:300])
+    b = ElmanNARX(hidden=3, max_iter=8, random_state=11).fit(u[:300], y[:300])
+    c = ElmanNARX(hidden=3, max_iter=8, random_state=12).fit(u[:300], y[:300])
     assert torch.equal(state, torch.get_rng_state())
     assert torch.get_num_threads() == threads
     for k in ("W1", "W3", "b1", "w2"):
@@ -126,7 +132,7 @@ def test_deterministic_and_global_rng_untouched(records):
 
 def test_adam_also_trains(records):
     (u, y), (uv, yv) = records
-    m = ElmanNARX(hidden=6, epochs=60, optimizer="adam", lr=0.02).fit(u[:400], y[:400])
+    m = ElmanNARX(hidden=6, max_iter=60, optimizer="adam", lr=0.02).fit(u[:400], y[:400])
     assert dynamic_scores(m, uv, yv)["one_step"]["R"] > 0.99
 
 
@@ -138,7 +144,6 @@ def test_divergence_gives_nan_from_the_diverging_sample_on():
     u = np.zeros(50)
     u[20:] = 1.0
     sim = m.simulate(u, [0.1])
-    assert m.diverged_ is True
     np.testing.assert_allclose(sim[1:21], 0.0, atol=1e-9)
     assert np.all(np.isnan(sim[21:]))
 
@@ -171,7 +176,9 @@ def test_bad_input_is_a_clear_error(records):
 
 def test_sweep_rows(records):
     (u, y), (uv, yv) = records
-    rows = sweep(u[:400], y[:400], uv, yv, orders=((1, 1), (2, 2)), hidden=(3,), epochs=30)
+    rows = ElmanNARX.sweep(u[:400], y[:400], uv, yv, max_iter=30,
+                           grid=[{"na": 1, "nb": 1, "hidden": 3},
+                                 {"na": 2, "nb": 2, "hidden": 3}])
     assert [(r["na"], r["nb"]) for r in rows] == [(1, 1), (2, 2)]
     assert rows[1]["validation_one_step_MSE"] < rows[0]["validation_one_step_MSE"]
 

@@ -9,9 +9,15 @@ import numpy as np
 import pytest
 
 from baselines import ffnn
-from baselines.ffnn import FFNNNARX, dynamic_scores
+from baselines.ffnn import FFNNNARX
 from gepwb.data import DataError
+from gepwb.dynamic_model import evaluate
 from gepwb.errors import GepwbError, ModelError
+
+
+def dynamic_scores(model, u, y):
+    """The one-step and free-run score blocks of gepwb.dynamic_model.evaluate."""
+    return evaluate(model, u, y)["scores"]
 
 
 def arx_record(n: int, seed: int, noise: float = 1e-3) -> tuple[np.ndarray, np.ndarray]:
@@ -78,7 +84,6 @@ def test_predict_and_simulate_follow_the_lag_convention(records, fitted):
     assert one.shape == sim.shape == yv.shape
     np.testing.assert_array_equal(one[:4], yv[:4])
     np.testing.assert_array_equal(sim[:4], yv[:4])
-    assert fitted.diverged_ is False
 
 
 def test_same_seed_same_model_other_seed_other_weights(records):
@@ -112,20 +117,20 @@ def test_divergence_gives_nan_from_the_diverging_sample_on():
     u[37:] = 1.0  # u(t-1) > 0.5 first at t = 38
     m = threshold_model(bound=1e3)
     sim = m.simulate(u, [0.25])
-    assert m.diverged_ is True
     assert sim[0] == 0.25
     np.testing.assert_allclose(sim[1:38], 0.0, atol=1e-9)
     assert np.all(np.isnan(sim[38:]))
     sc = dynamic_scores(m, u, np.linspace(0.0, 1.0, 60))
     assert sc["free_run"]["diverged"] is True
-    assert np.isnan(sc["free_run"]["R"]) and np.isnan(sc["free_run"]["MSE"])
+    assert sc["free_run"]["R"] is None and sc["free_run"]["MSE"] is None
+    assert sc["free_run"]["diverged_at"] == 38
 
 
 def test_parameters_dict_is_json_and_round_trips(records, fitted):
     _, (uv, yv) = records
     params = json.loads(json.dumps(fitted.parameters_dict()))
     assert np.asarray(params["W1"]).shape == (10, 8)
-    assert params["regressors"][0] == "y(t-1)" and params["regressors"][4] == "u(t-1)"
+    assert params["regressors"][0] == "y_lag1" and params["regressors"][4] == "u_lag1"
     again = FFNNNARX.from_parameters_dict(params)
     np.testing.assert_allclose(again.predict(uv, yv), fitted.predict(uv, yv), rtol=0, atol=1e-12)
     with pytest.raises(GepwbError, match="bad FFNN parameters"):
@@ -160,8 +165,9 @@ def test_params_follow_estimator_conventions():
 def test_sweep_prefers_the_true_order(records):
     """The system is second order: na = nb = 1 cannot represent it, na = nb = 2 can."""
     (u, y), (uv, yv) = records
-    rows = ffnn.sweep(u, y, uv, yv, orders=((1, 1), (2, 2)), hidden=(3,), max_nfev=60,
-                      n_restarts=1)
+    rows = FFNNNARX.sweep(u, y, uv, yv, grid=[{"na": 1, "nb": 1, "hidden": 3},
+                                            {"na": 2, "nb": 2, "hidden": 3}],
+                          max_nfev=60, n_restarts=1)
     assert [(r["na"], r["nb"], r["hidden"]) for r in rows] == [(1, 1, 3), (2, 2, 3)]
     for key in ("train_one_step_R", "validation_free_run_MSE", "validation_free_run_diverged"):
         assert key in rows[0]

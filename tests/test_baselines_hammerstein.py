@@ -22,7 +22,6 @@ from baselines.hammerstein import (
     from_published_table_8_6,
     order_sweep,
     rls,
-    sweep,
 )
 from gepwb.errors import GepwbError, ModelError
 
@@ -196,7 +195,7 @@ def test_order_sweeps_have_the_shape_of_tables_8_7_and_8_8():
     assert [r["value"] for r in rows] == list(range(1, 8))
     mse = {r["value"]: r["validation_free_run_MSE"] for r in rows}
     assert mse[4] < 0.01 * mse[1]  # the true structure (na = 4) beats a first-order one
-    both = sweep(u, y, order=2, na=4, nb=3)
+    both = HammersteinModel.sweep(u, y, order=2, na=4, nb=3)
     assert [r["table"] for r in both] == ["8.7"] * 7 + ["8.8"] * 4
     assert [r["order"] for r in both[7:]] == [1, 2, 3, 4]
     u2 = np.where(np.arange(800) % 30 < 15, 30.0, 70.0)

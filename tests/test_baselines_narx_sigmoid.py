@@ -9,13 +9,21 @@ import numpy as np
 import pytest
 from scipy.special import expit
 
-from baselines.lagged import divergence_bound
-from baselines.narx_sigmoid import SigmoidNARX, dynamic_scores, sweep_orders
+from baselines.narx_sigmoid import SigmoidNARX
 from gepwb.data import DataError
+from gepwb.dynamic import divergence_bound
+from gepwb.dynamic_model import evaluate
 from gepwb.errors import ModelError
 
 TRUE_A = (1.5, -0.7)  # y(t) = 1.5 y(t-1) - 0.7 y(t-2) + 0.5 u(t-1) + 0.2 u(t-2)
 TRUE_B = (0.5, 0.2)
+
+
+def dynamic_scores(model, u, y):
+    """Flat one-step / free-run MSE and R (None where the free run diverged) and the flag."""
+    s = evaluate(model, u, y)["scores"]
+    flat = {f"{mode}_{k}": s[mode][k] for mode in s for k in ("MSE", "R")}
+    return {**flat, "free_run_diverged": s["free_run"]["diverged"]}
 
 
 def multilevel(n: int, rng: np.random.Generator, hold: int = 10) -> np.ndarray:
@@ -63,7 +71,7 @@ def test_free_run_on_known_arx_system_reaches_r_0999_on_independent_record(arx_f
 
 def test_linear_part_is_exact_on_noise_free_system():
     u, y = arx_record(600, seed=3, noise=0.0)
-    model = SigmoidNARX(na=2, nb=2, n_units=0).fit(u, y)
+    model = SigmoidNARX(na=2, nb=2, hidden=0).fit(u, y)
     pred = model.predict(u, y)
     np.testing.assert_allclose(pred[2:], y[2:], rtol=0, atol=1e-10 * np.ptp(y))
     p = model.parameters_dict()
@@ -85,8 +93,8 @@ def test_one_step_with_units_stays_exact_on_noise_free_system():
 def test_sigmoid_units_capture_a_static_nonlinearity_that_arx_cannot():
     u, y = tanh_record(1000, seed=5)
     uv, yv = tanh_record(600, seed=6)
-    linear = dynamic_scores(SigmoidNARX(na=1, nb=1, n_units=0).fit(u, y), uv, yv)
-    net = dynamic_scores(SigmoidNARX(na=1, nb=1, n_units=5, n_restarts=2).fit(u, y), uv, yv)
+    linear = dynamic_scores(SigmoidNARX(na=1, nb=1, hidden=0).fit(u, y), uv, yv)
+    net = dynamic_scores(SigmoidNARX(na=1, nb=1, hidden=5, n_restarts=2).fit(u, y), uv, yv)
     assert net["free_run_MSE"] < 0.01 * linear["free_run_MSE"]
     assert net["free_run_R"] > 0.999
 
@@ -101,12 +109,12 @@ def test_parameters_reproduce_the_predictor_through_eq_8_19(arx_fit):
     for a_k, b_k, c_k in zip(p["a"], p["b"], p["c"], strict=True):
         f = f + a_k * expit(xc @ np.asarray(p["Q"]) @ np.asarray(b_k) + c_k)
     np.testing.assert_allclose(model.predict(uv, yv)[5:], f, rtol=1e-12, atol=1e-12)
-    assert len(p["regressors"]) == 9 and p["regressors"][0] == "y(t-1)"
+    assert len(p["regressors"]) == 9 and p["regressors"][0] == "y_lag1"
 
 
 def test_analytic_jacobian_matches_finite_differences():
     rng = np.random.default_rng(8)
-    model = SigmoidNARX(n_units=3)
+    model = SigmoidNARX(hidden=3)
     p = 4
     z = rng.normal(size=(50, p))
     theta = rng.normal(size=p + 3 * (p + 2) + 1)
@@ -126,7 +134,7 @@ def test_diverging_free_run_gives_nan_not_a_silent_number():
     y = np.zeros(300)
     for t in range(1, 300):  # explosive: pole at 1.02
         y[t] = 1.02 * y[t - 1] + u[t - 1]
-    model = SigmoidNARX(na=1, nb=1, n_units=0).fit(u[:150], y[:150])
+    model = SigmoidNARX(na=1, nb=1, hidden=0).fit(u[:150], y[:150])
     long_u = multilevel(3000, rng)
     sim = model.simulate(long_u, y[:1])
     bad = np.flatnonzero(np.isnan(sim))
@@ -141,8 +149,8 @@ def test_diverging_free_run_gives_nan_not_a_silent_number():
 
 def test_same_seed_same_model_and_clone_is_unfitted():
     u, y = arx_record(400, seed=10)
-    m1 = SigmoidNARX(na=2, nb=2, n_units=3, n_restarts=2, random_state=4).fit(u, y)
-    m2 = SigmoidNARX(na=2, nb=2, n_units=3, n_restarts=2, random_state=4).fit(u, y)
+    m1 = SigmoidNARX(na=2, nb=2, hidden=3, n_restarts=2, random_state=4).fit(u, y)
+    m2 = SigmoidNARX(na=2, nb=2, hidden=3, n_restarts=2, random_state=4).fit(u, y)
     assert m1.parameters_dict() == m2.parameters_dict()
     c = m1.clone()
     assert c.get_params() == m1.get_params() and not hasattr(c, "theta_")
@@ -160,12 +168,12 @@ def test_bad_input_is_refused_with_clear_errors():
     with pytest.raises(DataError, match="samples"):
         SigmoidNARX().fit(u, y[:-1])
     with pytest.raises(DataError, match="parameters"):
-        SigmoidNARX(n_units=20).fit(u, y)
-    with pytest.raises(DataError, match="n_units"):
-        SigmoidNARX(n_units=-1).fit(u, y)
+        SigmoidNARX(hidden=20).fit(u, y)
+    with pytest.raises(DataError, match="hidden"):
+        SigmoidNARX(hidden=-1).fit(u, y)
     with pytest.raises(ModelError, match="not fitted"):
         SigmoidNARX().predict(u, y)
-    model = SigmoidNARX(na=2, nb=2, n_units=0).fit(u, y)
+    model = SigmoidNARX(na=2, nb=2, hidden=0).fit(u, y)
     with pytest.raises(DataError, match="initial outputs"):
         model.simulate(u, y[:1])
 
@@ -173,8 +181,8 @@ def test_bad_input_is_refused_with_clear_errors():
 def test_order_sweep_prefers_the_true_order():
     u, y = arx_record(600, seed=12)
     uv, yv = arx_record(400, seed=13)
-    rows = sweep_orders(u, y, uv, yv, orders=[1, 2, (2, 2), 3], n_units=(2,), n_restarts=1,
-                        max_nfev=50)
+    grid = [{"na": na, "nb": nb, "hidden": 2} for na, nb in [(1, 1), (2, 1), (2, 2), (3, 2)]]
+    rows = SigmoidNARX.sweep(u, y, uv, yv, grid=grid, n_restarts=1, max_nfev=50)
     assert [(r["na"], r["nb"]) for r in rows] == [(1, 1), (2, 1), (2, 2), (3, 2)]
     by = {(r["na"], r["nb"]): r for r in rows}
     # the true structure is na = nb = 2: smaller structures cannot reach the noise floor 1e-6

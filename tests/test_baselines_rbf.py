@@ -8,11 +8,18 @@ import time
 import numpy as np
 import pytest
 
-from baselines.lagged import divergence_bound
-from baselines.narx_sigmoid import dynamic_scores
-from baselines.rbf import RBFNARX, gaussian_design, orthogonal_least_squares, sweep_structures
+from baselines.rbf import RBFNARX, gaussian_design, orthogonal_least_squares
 from gepwb.data import DataError
+from gepwb.dynamic import divergence_bound
+from gepwb.dynamic_model import evaluate
 from gepwb.errors import ModelError
+
+
+def dynamic_scores(model, u, y):
+    """Flat one-step / free-run MSE and R (None where the free run diverged) and the flag."""
+    s = evaluate(model, u, y)["scores"]
+    flat = {f"{mode}_{k}": s[mode][k] for mode in s for k in ("MSE", "R")}
+    return {**flat, "free_run_diverged": s["free_run"]["diverged"]}
 
 
 def arx_record(n: int, seed: int, noise: float = 1e-3) -> tuple[np.ndarray, np.ndarray]:
@@ -120,7 +127,7 @@ def test_output_weights_are_the_least_squares_solution(arx_fit):
 
 def test_diverging_free_run_gives_nan_not_a_silent_number():
     u, y = arx_record(300, seed=6)
-    model = RBFNARX(na=2, nb=2, max_centres=4).fit(u, y)
+    model = RBFNARX(na=2, nb=2, hidden=4).fit(u, y)
     # a Gaussian net's output is bounded by |bias| + sum |w|; blow the weights up to cross the
     # divergence bound and check that the free run stops with NaN instead of a number
     model.weights_ = model.weights_ * 1e7
@@ -132,16 +139,16 @@ def test_diverging_free_run_gives_nan_not_a_silent_number():
 
 def test_same_seed_same_model_and_bad_input():
     u, y = arx_record(400, seed=7)
-    m1 = RBFNARX(na=2, nb=2, max_centres=5, random_state=3).fit(u, y)
-    m2 = RBFNARX(na=2, nb=2, max_centres=5, random_state=3).fit(u, y)
+    m1 = RBFNARX(na=2, nb=2, hidden=5, random_state=3).fit(u, y)
+    m2 = RBFNARX(na=2, nb=2, hidden=5, random_state=3).fit(u, y)
     assert m1.parameters_dict() == m2.parameters_dict()
     assert m1.max_lag_ == 2 and not hasattr(m1.clone(), "weights_")
     with pytest.raises(ModelError, match="not fitted"):
         RBFNARX().simulate(u, y)
     with pytest.raises(DataError, match="width_factor"):
         RBFNARX(width_factor=0).fit(u, y)
-    with pytest.raises(DataError, match="max_centres"):
-        RBFNARX(max_centres=0).fit(u, y)
+    with pytest.raises(DataError, match="hidden"):
+        RBFNARX(hidden=0).fit(u, y)
     bad = u.copy()
     bad[3] = np.inf
     with pytest.raises(DataError, match="non-finite"):
@@ -155,11 +162,12 @@ def test_same_seed_same_model_and_bad_input():
 def test_structure_sweep_rows():
     u, y = arx_record(500, seed=8)
     uv, yv = arx_record(300, seed=9)
-    rows = sweep_structures(u, y, uv, yv, orders=(2, 3), units=(3, 6))
-    assert [(r["na"], r["nb"], r["n_units"]) for r in rows] == [
+    grid = [{"na": m, "nb": m, "hidden": h} for m in (2, 3) for h in (3, 6)]
+    rows = RBFNARX.sweep(u, y, uv, yv, grid=grid)
+    assert [(r["na"], r["nb"], r["hidden"]) for r in rows] == [
         (2, 2, 3), (2, 2, 6), (3, 3, 3), (3, 3, 6)]
     for r in rows:
-        assert r["n_centres"] <= r["n_units"]
+        assert r["n_centres"] <= r["hidden"]
         keys = {"train_one_step_R", "validation_free_run_MSE", "validation_free_run_diverged"}
         assert keys <= r.keys()
     # more units, same orders: the training one-step error falls (OLS adds terms)

@@ -43,5 +43,5 @@ def test_gep_narx_flags_divergence_with_nan():
 def test_gep_narx_rejects_bad_records():
     with pytest.raises(DataError, match="too short"):
         GEPNARX(na=2, nb=2, generations=2).fit(np.zeros(4), np.zeros(4))
-    with pytest.raises(DataError, match="NaN"):
+    with pytest.raises(DataError, match="non-finite"):
         GEPNARX(generations=2).fit(np.array([1.0, np.nan] * 10), np.ones(20))

@@ -163,7 +163,7 @@ def test_cli_hammerstein_run_and_sweep(tmp_path, capsys):
     ("nan", "non-finite"),
     ("short", "too short"),
     ("two_level", "distinct levels"),
-    ("option", "has no parameter for --hidden"),
+    ("option", "takes no option --hidden"),
 ])
 def test_cli_errors_exit_2_with_one_line(tmp_path, capsys, case, match):
     u, y = record(300, 1, levels=[30.0, 70.0] if case == "two_level" else None)
@@ -193,36 +193,21 @@ def test_cli_missing_model_module_breaks_only_its_command(tmp_path, capsys, monk
     assert code == 2 and "not available" in err and len(err.strip().splitlines()) == 1
 
 
-def test_model_kwargs_follow_get_params():
+def test_model_options_are_the_parameters_of_that_name():
     import argparse
 
-    args = argparse.Namespace(na=3, nb=2, nk=None, order=None, hidden=None, forgetting=0.99,
-                              p0=None, intercept=None, allow_unstable=None, max_iter=None,
-                              restarts=None, max_nfev=None, seed=5)
-    kw = baseline_dynamic.model_kwargs(HammersteinModel, args)
-    assert kw == {"na": 3, "nb": 2, "forgetting": 0.99, "random_state": 5}
-    args.hidden = 4
-    assert baseline_dynamic.model_kwargs(PersistenceModel, argparse.Namespace(
-        **{**vars(args), "hidden": None, "forgetting": None})) == {
-        "na": 3, "nb": 2, "random_state": 5}
-
-
-def test_call_sweep_passes_records_and_base_options_but_not_grids():
-    import types
-
-    seen = {}
-
-    def sweep_structures(u_train, y_train, u_val=None, y_val=None, *, orders=(2, 3),
-                         units=(7, 8), nk=1, random_state=0):
-        seen.update(n=len(u_train), val=None if u_val is None else len(u_val), units=units,
-                    nk=nk, random_state=random_state)
-        return [{"ok": 1}]
-
-    module = types.SimpleNamespace(__name__="fake", sweep_structures=sweep_structures)
-    train, val = (np.zeros(10), np.zeros(10)), (np.zeros(4), np.zeros(4))
-    rows = baseline_dynamic.call_sweep(module, {"units": 9, "nk": 2, "random_state": 3,
-                                                "max_centres": 5}, train, val)
-    assert rows == [{"ok": 1}]
-    assert seen == {"n": 10, "val": 4, "units": (7, 8), "nk": 2, "random_state": 3}
-    with pytest.raises(GepwbError, match="no sweep"):
-        baseline_dynamic.call_sweep(types.SimpleNamespace(__name__="m"), {}, train, None)
+    parser = argparse.ArgumentParser()
+    baseline_dynamic.register(parser.add_subparsers())
+    args = parser.parse_args(["hammerstein", "--data", "d.csv", "--input", "u", "--output", "y",
+                              "--na", "3", "--nb", "2", "--forgetting", "0.99", "--seed", "5",
+                              "--out", "o"])
+    params = baseline_dynamic.model_params(args)
+    assert params == {"na": 3, "nb": 2, "forgetting": 0.99, "random_state": 5}
+    model = baseline_dynamic.build(HammersteinModel, params)
+    assert (model.na, model.nb, model.forgetting, model.order) == (3, 2, 0.99, 2)
+    with pytest.raises(GepwbError, match="takes no option --hidden, --max-nfev"):
+        baseline_dynamic.build(HammersteinModel, {"hidden": 4, "max_nfev": 3})
+    args = parser.parse_args(["rbf", "--data", "d.csv", "--input", "a,b", "--output", "y",
+                              "--hidden", "7", "--out", "o"])
+    assert args.input == ["a", "b"]
+    assert baseline_dynamic.model_params(args) == {"hidden": 7, "random_state": 0}

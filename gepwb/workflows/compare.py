@@ -87,7 +87,7 @@ def default_dynamic_models(seed: int = 0) -> dict[str, Any]:
         "hammerstein": HammersteinModel(order=2, na=4, nb=3, random_state=seed),
         "narx": SigmoidNARX(na=5, nb=4, nk=1, random_state=seed),
         "ffnn": FFNNNARX(na=4, nb=4, hidden=10, random_state=seed),
-        "rbf": RBFNARX(na=4, nb=4, max_centres=10, random_state=seed),
+        "rbf": RBFNARX(na=4, nb=4, hidden=10, random_state=seed),
         "elman": ElmanNARX(na=4, nb=4, hidden=10, random_state=seed),
         "gep": GEPNARX(na=3, nb=3, nk=1, generations=1000, random_state=seed),
     }

@@ -1,8 +1,9 @@
 """Floor 3: fit, score and write the run folder of a dynamic (u -> y) baseline.
 
-One workflow for every dynamic model of the shared contract (Hammerstein, NARX sigmoidnet, FFNN,
-RBF, Elman): ``fit(u, y)``, ``predict(u, y)`` (one-step-ahead), ``simulate(u, y_init)``
-(free run, NaN from the sample where it diverged), ``max_lag_`` and ``parameters_dict()``.
+One workflow for every :class:`gepwb.dynamic_model.DynamicModel` (Hammerstein, NARX sigmoidnet,
+FFNN, RBF, Elman, GEP-NARX): ``fit(u, y)``, ``predict(u, y)`` (one-step-ahead),
+``simulate(u, y_init)`` (free run, NaN from the sample where it diverged), ``max_lag_`` and
+``parameters_dict()``; scored by :func:`gepwb.dynamic_model.evaluate`.
 
 The run folder (built in :func:`gepwb.runfolder.staged_dir`, so nothing is half-written):
 
@@ -32,32 +33,15 @@ from typing import Any
 import numpy as np
 
 from gepwb.data import DataError, atomic_write_bytes, file_sha256, write_csv, write_json
-from gepwb.errors import GepwbError, ModelError
-from gepwb.metrics import mae, mape, mse, r, rmse
+from gepwb.dynamic import as_inputs
+from gepwb.dynamic_model import evaluate, free_run_block, score_block
+from gepwb.errors import GepwbError
 from gepwb.runfolder import staged_dir, write_manifest
 
-SCORE_NAMES = ("R", "MSE", "MAE", "MAPE", "RMSE")
+__all__ = ["PREDICTION_COLUMNS", "dynamic_plot_png", "evaluate", "free_run_block",
+           "run_dynamic", "score_block", "write_sweep"]
+
 PREDICTION_COLUMNS = ["row", "split", "y_true", "y_one_step", "y_free_run"]
-
-
-def _finite_or_none(x: float) -> float | None:
-    return float(x) if math.isfinite(x) else None
-
-
-def score_block(y_true: np.ndarray, y_pred: np.ndarray) -> dict[str, float | None]:
-    """R, MSE, MAE, MAPE, RMSE of gepwb.metrics; a non-finite score becomes None."""
-    funcs = {"R": r, "MSE": mse, "MAE": mae, "MAPE": mape, "RMSE": rmse}
-    with np.errstate(all="ignore"):
-        return {k: _finite_or_none(funcs[k](y_true, y_pred)) for k in SCORE_NAMES}
-
-
-def free_run_block(y_true: np.ndarray, y_sim: np.ndarray, start: int) -> dict[str, Any]:
-    """Scores of a free run from ``start``; a run with non-finite values is flagged diverged."""
-    bad = np.flatnonzero(~np.isfinite(y_sim[start:]))
-    if bad.size:
-        return {"diverged": True, "diverged_at": int(start + bad[0]),
-                **{k: None for k in SCORE_NAMES}}
-    return {"diverged": False, **score_block(y_true[start:], y_sim[start:])}
 
 
 def _record(name: str, pair: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
@@ -65,29 +49,14 @@ def _record(name: str, pair: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray,
         u, y = pair
     except (TypeError, ValueError):
         raise GepwbError(f"{name} must be a (u, y) pair") from None
-    u = np.asarray(u, dtype=float).ravel()
+    U = as_inputs(u)
     y = np.asarray(y, dtype=float).ravel()
-    if u.shape != y.shape:
-        raise DataError(f"{name}: input has {u.size} samples but output has {y.size}")
-    for label, v in (("input", u), ("output", y)):
+    if U.shape[0] != y.shape[0]:
+        raise DataError(f"{name}: input has {U.shape[0]} samples but output has {y.size}")
+    for label, v in (("input", U), ("output", y)):
         if not np.all(np.isfinite(v)):
             raise DataError(f"{name} {label} has non-finite values")
-    return u, y
-
-
-def evaluate(model: Any, u: np.ndarray, y: np.ndarray, split: str) -> dict[str, Any]:
-    """One-step and free-run outputs and scores of a fitted model on one record."""
-    m = int(model.max_lag_)
-    if u.size <= m + 1:
-        raise DataError(f"{split} record of {u.size} samples is too short for max lag {m}")
-    y1 = np.asarray(model.predict(u, y), dtype=float)
-    ys = np.asarray(model.simulate(u, y[:m]), dtype=float)
-    if y1.shape != y.shape or ys.shape != y.shape:
-        raise ModelError(f"{type(model).__name__} returned predictions of the wrong length")
-    return {
-        "one_step": y1, "free_run": ys,
-        "scores": {"one_step": score_block(y[m:], y1[m:]), "free_run": free_run_block(y, ys, m)},
-    }
+    return (U[:, 0] if U.shape[1] == 1 else U), y
 
 
 def dynamic_plot_png(y: np.ndarray, y1: np.ndarray, ys: np.ndarray, *, title: str,
