@@ -42,6 +42,7 @@ from typing import Any
 import numpy as np
 
 from gepwb.data import write_json
+from gepwb.engine.evaluate import expressed_lengths, gene_keys, unique_rows
 from gepwb.engine.genome import GenomeSpec
 from gepwb.engine.karva import Formula, Tree
 from gepwb.engine.primitives import EPS, PRIMITIVES
@@ -261,21 +262,24 @@ def formula_interval(formula: Formula, lo: Sequence[float], hi: Sequence[float])
 # ----------------------------------------------------------------------------- a population
 
 
-def population_intervals(
+def gene_intervals(
     spec: GenomeSpec, genes: np.ndarray, consts: np.ndarray, lo: Sequence[float],
-    hi: Sequence[float], linker: str, intercept: np.ndarray | float = 0.0,
-    slope: np.ndarray | float = 1.0,
+    hi: Sequence[float],
 ) -> Interval:
-    """Output intervals of chromosomes ``genes`` (P, G, L) over a box: arrays ``(P,)``, ``(P,)``.
+    """Output intervals of genes (..., L) with their constants (..., C) over a box.
 
-    Karva layout as in :func:`gepwb.engine.evaluate.eval_genes_numpy`: positions are filled from
-    the head's end back to the root, every individual and gene at once.
+    Each distinct expressed gene (:func:`gepwb.engine.evaluate.gene_keys`) is bounded once, and
+    only its expressed positions are visited, filled from the head's end back to the root in
+    the Karva layout of :func:`gepwb.engine.evaluate.eval_genes_numpy`.
     """
-    P = genes.shape[0]
-    flat = genes.reshape(-1, spec.gene_length)
-    cflat = consts.reshape(flat.shape[0], spec.n_constants)
+    lead = genes.shape[:-1]
+    allg = genes.reshape(-1, spec.gene_length)
+    allc = consts.reshape(allg.shape[0], spec.n_constants)
+    first, inverse = unique_rows(gene_keys(spec, allg, allc))
+    flat, cflat = allg[first], allc[first]
     n = flat.shape[0]
     coding = flat[:, : spec.coding_length]
+    length = expressed_lengths(spec, coding)
     arity = spec.arity_table()[coding]
     first_child = 1 + np.cumsum(arity, axis=1) - arity
     vlo = np.zeros((n, spec.coding_length))
@@ -294,14 +298,26 @@ def population_intervals(
     with np.errstate(all="ignore"):
         for p in range(spec.head - 1, -1, -1):
             sym, c = coding[:, p], first_child[:, p]
+            live = p < length
             for s, prim in enumerate(spec.functions):
-                idx = np.flatnonzero(sym == s)
+                idx = np.flatnonzero(live & (sym == s))
                 if idx.size == 0:
                     continue
                 args = [(vlo[idx, c[idx] + k], vhi[idx, c[idx] + k]) for k in range(prim.arity)]
                 vlo[idx, p], vhi[idx, p] = apply_interval(prim.name, args)
-        glo = vlo[:, 0].reshape(P, spec.n_genes)
-        ghi = vhi[:, 0].reshape(P, spec.n_genes)
+    return vlo[inverse, 0].reshape(lead), vhi[inverse, 0].reshape(lead)
+
+
+def population_intervals(
+    spec: GenomeSpec, genes: np.ndarray, consts: np.ndarray, lo: Sequence[float],
+    hi: Sequence[float], linker: str, intercept: np.ndarray | float = 0.0,
+    slope: np.ndarray | float = 1.0,
+) -> Interval:
+    """Output intervals of chromosomes ``genes`` (P, G, L) over a box: arrays ``(P,)``, ``(P,)``
+    (gene intervals of :func:`gene_intervals`, linked, then ``intercept + slope *``)."""
+    P = genes.shape[0]
+    glo, ghi = gene_intervals(spec, genes, consts, lo, hi)
+    with np.errstate(all="ignore"):
         op = _add if linker == "add" else _mul
         out = (glo[:, 0], ghi[:, 0])
         for g in range(1, spec.n_genes):
