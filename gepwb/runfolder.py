@@ -469,3 +469,26 @@ def describe_oserror(exc: OSError) -> str:
     reason = exc.strerror or errno.errorcode.get(exc.errno or 0, "") or str(exc)
     name = f": {exc.filename}" if exc.filename else ""
     return f"{reason}{name}".replace("\n", " ")
+
+
+def try_export(failed: dict[str, str], name: str, render: Any, *args: Any, **kw: Any) -> Any:
+    """``render(*args, **kw)``, or None with the reason recorded in ``failed[name]``.
+
+    An export that fails after a long fit (a formula too deep for SymPy, ...) must not lose
+    the fit: the run folder is written without that file and :func:`raise_for_failed` says so.
+    """
+    try:
+        return render(*args, **kw)
+    except (Exception, RecursionError) as exc:  # noqa: BLE001 - reported, never swallowed
+        text = " ".join(str(exc).split())[:200]
+        failed[name] = f"{type(exc).__name__}{': ' + text if text else ''}"
+        return None
+
+
+def raise_for_failed(failed: Mapping[str, str], folder: str | os.PathLike[str]) -> None:
+    """After writing ``folder``: one-line error naming the exports that :func:`try_export`
+    could not write (``gepwb export`` can render them again from formula.json)."""
+    if failed:
+        first = next(iter(failed.values()))
+        raise GepwbError(f"wrote {folder} without {', '.join(failed)} ({first}); the fit is in "
+                         "formula.json and metrics.json")

@@ -62,6 +62,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     debug = bool(os.environ.get("GEPWB_DEBUG"))
     if args_list[:1] == ["--traceback"]:
         args_list, debug = args_list[1:], True
+    # deep formulas (a long head) are walked recursively by the exporters
+    sys.setrecursionlimit(max(sys.getrecursionlimit(), 20000))
     try:
         parser = build_parser()
         args = parser.parse_args(args_list)

@@ -134,12 +134,40 @@ def _nan_argument_value(prim: Primitive, args: Sequence[sp.Expr]) -> float:
     return results[0] if same else math.nan
 
 
+#: formulas with more expressed nodes are not handed to SymPy (it would take hours); the
+#: evaluator, formula.json, formula.py and formula.c handle any size
+MAX_SYMPY_NODES = 2000
+
+
+def tree_nodes(formula: Formula) -> int:
+    """Expressed nodes of all genes (counted without recursion)."""
+    n = 0
+    stack = list(formula.genes)
+    while stack:
+        t = stack.pop()
+        n += 1
+        if t[0] == "f":
+            stack.extend(t[2])
+    return n
+
+
+def check_sympy_size(formula: Formula) -> None:
+    """Raise :class:`GepwbError` for a formula too large for the SymPy forms."""
+    n = tree_nodes(formula)
+    if n > MAX_SYMPY_NODES:
+        raise GepwbError(f"the formula has {n} expressed nodes, more than the {MAX_SYMPY_NODES} "
+                         "the SymPy and LaTeX forms handle (formula.json, formula.py and "
+                         "formula.c hold it)")
+
+
 def gene_exprs(formula: Formula, *, exact: bool = True, real: bool = False) -> list[sp.Expr]:
     """The SymPy expression of each gene (before linking and scaling).
 
     ``real=True`` declares the symbols real (the data are), which lets SymPy simplify ``Abs``
-    (``|x|^2 = x^2``) in the readable form.
+    (``|x|^2 = x^2``) in the readable form. Formulas beyond :data:`MAX_SYMPY_NODES` expressed
+    nodes raise :class:`GepwbError`.
     """
+    check_sympy_size(formula)
     symbols = feature_symbols(formula) if real else [sp.Symbol(n) for n in formula.feature_names]
     return [_gene_expr(g, symbols, exact) for g in formula.genes]
 

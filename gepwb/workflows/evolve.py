@@ -165,7 +165,7 @@ def evolve_steady(
     folder = write_evolve_folder(out, model, command=command, parameters=parameters or {},
                                  data_file=path, target=target, features=features, y=y,
                                  y_pred=y_pred, train_idx=train_idx, test_idx=test_idx,
-                                 seconds=seconds, stage=stage)
+                                 seconds=seconds, stage=stage, X=X)
     from gepwb.workflows.steady_run import split_scores
 
     return EvolveResult(model=model, X=X, y=y, train_idx=train_idx, test_idx=test_idx,
@@ -178,24 +178,29 @@ def write_evolve_folder(out: str | os.PathLike[str], model: Any, *, command: str
                         parameters: Mapping[str, Any], data_file: str | os.PathLike[str],
                         target: str, features: Sequence[str], y: np.ndarray,
                         y_pred: np.ndarray, train_idx: np.ndarray, test_idx: np.ndarray,
-                        seconds: float, stage: Stage = _quiet_stage) -> Path:
+                        seconds: float, stage: Stage = _quiet_stage,
+                        X: np.ndarray | None = None) -> Path:
     """The run folder of a fitted ``GEPRegressor``: every export of its formula, its history,
     ``evolution.json`` (time, evaluations, runs) and the steady-state files."""
     from gepwb.export import formula_to_json, to_c, to_latex, to_python, to_sympy_string
+    from gepwb.runfolder import raise_for_failed, try_export
     from gepwb.workflows.steady_run import write_steady_run
 
     best = model.best_
+    failed: dict[str, str] = {}  # an export that fails must not lose the fit
+    tr = np.asarray(train_idx, dtype=int)
     with stage("exporting the formula (SymPy, LaTeX, Python, C)"):
-        formula_txt = to_sympy_string(best)
-        formula_tex = to_latex(best, target=target)
-        formula_py = to_python(best)
-        formula_c = to_c(best)
+        formula_txt = try_export(failed, "formula.txt", to_sympy_string, best)
+        formula_tex = try_export(failed, "formula.tex", to_latex, best, target=target,
+                                 X=None if X is None else np.asarray(X)[tr], y=y[tr])
+        formula_py = try_export(failed, "formula.py", to_python, best)
+        formula_c = try_export(failed, "formula.c", to_c, best)
     params = dict(parameters)
     params["regressor"] = {k: _jsonable(v) for k, v in model.get_params().items()
                            if k != "progress"}
     history = list(getattr(model, "history_", []) or [])
     with stage(f"writing the run folder {out}"):
-        return write_steady_run(
+        folder = write_steady_run(
             out, command=command, parameters=params, data_file=data_file, target=target,
             features=features, y=y, y_pred=y_pred, train_idx=train_idx, test_idx=test_idx,
             formula_tex=formula_tex, formula_py=formula_py, formula_txt=formula_txt,
@@ -212,3 +217,5 @@ def write_evolve_folder(out: str | os.PathLike[str], model: Any, *, command: str
             extra_text={"formula.json": formula_to_json(best)},
             title=f"GEP: {target}",
         )
+    raise_for_failed(failed, folder)
+    return folder

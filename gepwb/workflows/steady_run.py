@@ -158,7 +158,12 @@ def write_steady_run(
         if any(len(r) != len(cols) for r in rows):
             raise GepwbError("history rows do not match its columns")
 
-    with staged_dir(out_dir) as stage:
+    keep = ("metrics.json", "formula.json") if "formula.json" in extra_text else ()
+    expected = ["predictions.csv", *(n for n, t in (("formula.tex", formula_tex),
+                ("formula.py", formula_py), ("formula.txt", formula_txt), ("formula.c", formula_c))
+                if t is not None), *(["history.csv"] if history is not None else []),
+                *extra_json, "parity.png"]
+    with staged_dir(out_dir, keep=keep, expected=expected) as stage:
         write_manifest(
             stage,
             command=command,
@@ -173,6 +178,8 @@ def write_steady_run(
             },
         )
         write_json(stage / "metrics.json", metrics)
+        for name, text in extra_text.items():  # formula.json early: a later failure keeps it
+            atomic_write_text(stage / name, text)
         rows = [(int(i), "train", float(y[i]), float(y_pred[i])) for i in tr]
         rows += [(int(i), "test", float(y[i]), float(y_pred[i])) for i in te]
         rows.sort(key=lambda row: row[0])
@@ -189,8 +196,6 @@ def write_steady_run(
             write_csv(stage / "history.csv", list(history[0]), [list(r) for r in history[1]])
         for name, obj in extra_json.items():
             write_json(stage / name, obj)
-        for name, text in extra_text.items():
-            atomic_write_text(stage / name, text)
         atomic_write_bytes(
             stage / "parity.png", parity_png(y, y_pred, tr, te, target=target, title=title)
         )
