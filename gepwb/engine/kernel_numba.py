@@ -32,7 +32,7 @@ from pathlib import Path
 from types import ModuleType
 
 import numpy as np
-from numba import njit
+from numba import njit, types
 
 from gepwb.engine import fitness as _fit
 from gepwb.engine import primitives as _prims
@@ -152,17 +152,29 @@ def link(gene_out: np.ndarray, index: np.ndarray, linker: str) -> np.ndarray:
 
 
 def _source_of(fn) -> str | None:
+    if isinstance(fn, np.ufunc):
+        return f"numpy ufunc {fn.__name__}"
     try:
         return inspect.getsource(getattr(fn, "py_func", fn))
     except (OSError, TypeError):
         return None
 
 
+def _python_function(fn):
+    """A plain Python function for numba to compile (a numpy ufunc is called from one)."""
+    if isinstance(fn, np.ufunc):
+        uf = fn
+        if uf.nin == 1:
+            return lambda x: uf(x)
+        return lambda a, b: uf(a, b)
+    return getattr(fn, "py_func", fn)
+
+
 def _jitted(fn):
     """An inlinable numba dispatcher of a scalar function (a dispatcher is kept as it is)."""
     if hasattr(fn, "py_func"):
         return fn
-    return njit(inline="always", error_model="numpy")(fn)
+    return njit(inline="always", error_model="numpy")(_python_function(fn))
 
 
 _WARNED: set[str] = set()
@@ -171,7 +183,7 @@ _WARNED: set[str] = set()
 def _compiles(kind: str, name: str, fn, n_args: int) -> bool:
     """True when numba compiles ``fn`` on ``n_args`` floats (warned once otherwise)."""
     try:
-        njit(error_model="numpy")(getattr(fn, "py_func", fn)).compile(("float64",) * n_args)
+        njit(error_model="numpy")(_python_function(fn)).compile((types.float64,) * n_args)
         return True
     except Exception as exc:  # noqa: BLE001 - numba raises many kinds of typing errors
         if (kind, name) not in _WARNED:
@@ -257,17 +269,23 @@ _STAGED: dict[str, list] = {}
 _BUILT: dict[tuple[int, int], tuple[ModuleType, dict[str, int], dict[str, int]]] = {}
 
 
-def build() -> tuple[ModuleType, dict[str, int], dict[str, int]]:
-    """The kernel module for the current registries, with the op and fitness codes."""
-    key = (_prims.registry_version(), _fit.fitness_version())
-    if key in _BUILT:
-        return _BUILT[key]
+def generated_source() -> tuple[str, list, list, list]:
+    """The text of the kernel module for the current registries (nothing compiled), the
+    records it dispatches to and the sources of their functions."""
     prims, measures = _compilable_primitives(), _compilable_measures()
     fns = [p.scalar for p in prims] + [f for m in measures for f in (m.term, m.loss, m.select)]
     sources = [_source_of(f) for f in fns]
     cache = all(s is not None for s in sources)
     template = Path(__file__).with_name("kernel_template.py").read_text()
-    text = dispatch_source(prims, measures, cache) + "\n\n" + template
+    return dispatch_source(prims, measures, cache) + "\n\n" + template, prims, measures, sources
+
+
+def build() -> tuple[ModuleType, dict[str, int], dict[str, int]]:
+    """The kernel module for the current registries, with the op and fitness codes."""
+    key = (_prims.registry_version(), _fit.fitness_version())
+    if key in _BUILT:
+        return _BUILT[key]
+    text, prims, measures, sources = generated_source()
     digest = hashlib.sha256("\0".join([text, *[s or "" for s in sources]]).encode())
     name = f"gepwb_kernel_{digest.hexdigest()[:20]}"
     path = cache_dir() / f"{name}.py"
