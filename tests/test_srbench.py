@@ -98,6 +98,7 @@ def test_round_constants():
     ("Keijzer-5", 30 * X1 * X3 / (X2**2 * (X1 - 10)) + 0 * X2, True),
     ("Keijzer-14", 8 / (2 + X1**2 + X2**2 + 1e-4), False),
     ("Nguyen-12", X1**4 - X1**3 + X2**2 / 2 - X2 + sp.Symbol("w"), False),
+    ("Nguyen-12", sp.sympify("x1**4 - x1**3 + 0.5*x2**2 - x2"), True),  # plain symbols
 ])
 def test_recovery(name, expr, expected):
     p = _by_name()[name]

@@ -75,9 +75,11 @@ def recovered(problem: Problem, expr: sp.Expr, X_train: np.ndarray, X_test: np.n
               y_test: np.ndarray) -> bool:
     """Exact symbolic recovery of the problem's truth by ``expr`` (see the module docstring)."""
     rounded = round_constants(sp.sympify(expr))
-    free = rounded.free_symbols - set(problem.variables)
-    if free:
+    by_name = {v.name: v for v in problem.variables}
+    if any(s.name not in by_name for s in rounded.free_symbols):
         return False
+    # the model's symbols may carry other assumptions than the truth's: match them by name
+    rounded = rounded.xreplace({s: by_name[s.name] for s in rounded.free_symbols})
     fn = sp.lambdify(problem.variables, rounded, "numpy")
     with np.errstate(all="ignore"):
         pred = np.broadcast_to(np.asarray(fn(*X_test.T), dtype=float), y_test.shape)
