@@ -54,6 +54,19 @@ def _error(message: str) -> None:
     print(f"gepwb: error: {text[:2000]}", file=sys.stderr)
 
 
+def _terminate_cleanly() -> None:
+    """SIGTERM (``kill``, ``timeout``) unwinds like Ctrl-C, so staging folders are removed."""
+    import signal
+
+    def handler(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt
+
+    try:
+        signal.signal(signal.SIGTERM, handler)
+    except (ValueError, OSError):  # not the main thread
+        pass
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run one command. Every failure is one line on stderr: exit 2 for problems the user can
     fix (bad input, a refused output), 1 for internal errors, 130 when interrupted. Set
@@ -64,6 +77,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         args_list, debug = args_list[1:], True
     # deep formulas (a long head) are walked recursively by the exporters
     sys.setrecursionlimit(max(sys.getrecursionlimit(), 20000))
+    _terminate_cleanly()
     try:
         parser = build_parser()
         args = parser.parse_args(args_list)
