@@ -184,8 +184,7 @@ def test_numpy_and_numba_backends_evolve_the_same_run():
     kw = dict(generations=25, population=20, random_state=8, functions="+,-,*,/")
     a = GEPRegressor(eval_backend="numpy", **kw).fit(X, y)
     b = GEPRegressor(eval_backend="numba", **kw).fit(X, y)
-    # the evaluators sum in different orders (numpy pairwise, numba in sequence), so two
-    # formulas of equal loss (a + b, b + a) may swap places; the run's path is the same
-    assert [h["train_loss"] for h in a.history_] == pytest.approx(
-        [h["train_loss"] for h in b.history_], rel=1e-12)
-    np.testing.assert_allclose(a.predict(X), b.predict(X), rtol=1e-9)
+    # both evaluators sum left to right with the same formulas: the same run, to the bit
+    assert [h["train_loss"] for h in a.history_] == [h["train_loss"] for h in b.history_]
+    assert a.best_ == b.best_
+    np.testing.assert_array_equal(a.predict(X), b.predict(X))
