@@ -267,7 +267,8 @@ def load_run(folder: str | os.PathLike[str]) -> RunModel:
     if target is not None:
         check_feature_name(target, "target name")
     features = manifest.get("features")
-    if narx is None and isinstance(features, list) and list(features) != formula.feature_names:
+    if narx is None and isinstance(features, list) \
+            and list(features) != list(formula.feature_names):
         raise GepwbError(f"{p}: manifest.json and formula.json name different features")
     if narx is not None:
         target = narx["output"]

@@ -71,7 +71,7 @@ def test_summary_lines_match_the_run_folder(text_run) -> None:
     cwd, res = text_run
     lines = res.stdout.strip().splitlines()
     assert lines[0].startswith("gepwb evolve: torque_nm from spark_advance_deg")
-    fields = {ln.split()[0]: ln.split(None, 1)[1] for ln in lines[1:]}
+    fields = dict(ln.strip().split(": ", 1) for ln in lines[1:])
     assert list(fields) == ["formula", "size", "train", "test", "runs", "time", "folder"]
     metrics = json.loads((cwd / "r" / "metrics.json").read_text())
     for split, n in (("train", 63), ("test", 18)):
@@ -87,8 +87,8 @@ def test_summary_lines_match_the_run_folder(text_run) -> None:
 
 def test_printed_formula_reproduces_the_predictions(text_run) -> None:
     cwd, res = text_run
-    line = next(ln for ln in res.stdout.splitlines() if ln.strip().startswith("formula"))
-    lhs, rhs = line.split(None, 1)[1].split(" = ", 1)
+    line = next(ln for ln in res.stdout.splitlines() if ln.strip().startswith("formula: "))
+    lhs, rhs = line.strip().split(": ", 1)[1].split(" = ", 1)
     assert lhs == "torque_nm"
     expr = sp.sympify(rhs, locals={f: sp.Symbol(f) for f in FEATURES})
     cols = steady_columns()

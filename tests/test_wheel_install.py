@@ -76,9 +76,9 @@ def test_wheel_evolve_from_an_empty_folder(installed: Path, tmp_path: Path) -> N
                 "torque_nm", "--features", "spark_advance_deg,throttle_pct,speed_rpm",
                 "--test-size", "18", "--generations", "50", "--out", "r"], cwd=tmp_path)
     assert res.returncode == 0, res.stderr[-2000:]
-    lines = {ln.split()[0]: ln for ln in res.stdout.splitlines()[1:]}
-    assert lines["formula"].split(None, 1)[1].startswith("torque_nm = ")
-    assert lines["test"].split()[1] == "R" and float(lines["test"].split()[2]) > 0.5
+    lines = dict(ln.strip().split(": ", 1) for ln in res.stdout.splitlines()[1:])
+    assert lines["formula"].startswith("torque_nm = ")
+    assert lines["test"].split()[0] == "R" and float(lines["test"].split()[1]) > 0.5
     assert (tmp_path / "r" / "formula.json").is_file()
     assert "Warning" not in res.stderr and "Traceback" not in res.stderr
     res = _run([str(installed / "gepwb"), "datasets"], cwd=tmp_path)

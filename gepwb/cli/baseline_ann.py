@@ -72,13 +72,13 @@ def run(args: argparse.Namespace) -> int:
     from gepwb.workflows.ann_run import fit_ann
 
     console = Console.from_args(args)
-    with console.warnings(), console.stage("training the network (Levenberg-Marquardt)"):
+    with console.warnings():
         res = fit_ann(data=args.data, target=args.target, features=args.features,
                       out=args.out, hidden=args.hidden, hidden_trial=args.hidden_trial,
                       normalisation=args.normalisation, restarts=args.restarts,
                       max_nfev=args.max_nfev, weight_decay=args.weight_decay,
                       test_size=args.test_size, test_frac=args.test_frac, seed=args.seed,
-                      split_seed=args.split_seed)
+                      split_seed=args.split_seed, stage=console.stage)
     train, test = res.metrics["train"], res.metrics["test"]
     payload = {"command": "baseline ann", "target": args.target, "features": args.features,
                "model": res.title.split(":")[0], "hidden": int(res.model.hidden_),

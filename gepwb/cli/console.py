@@ -42,6 +42,12 @@ def numba_cache_missing() -> bool:
     return not any(any(p.rglob("*.nbi")) for p in places if p.is_dir())
 
 
+def compile_note(console: Console, evaluator: str) -> None:
+    """Say that numba compiles the evaluator, when it will (the first run after install)."""
+    if evaluator != "numpy" and numba_cache_missing():
+        console.note("compiling the evaluator with numba (first run only; cached afterwards)")
+
+
 class RunBar:
     """A tqdm bar over ``n_runs * generations`` generations, updated per run and generation."""
 
@@ -136,12 +142,21 @@ class Console:
             bar.close()
 
     @contextlib.contextmanager
-    def stage(self, text: str) -> Iterator[None]:
-        """``gepwb: TEXT ...`` before a slow step; ``done (s)`` after it with ``--verbose``."""
+    def stage(self, text: str, delay: float = 0.3) -> Iterator[None]:
+        """``gepwb: TEXT ...`` on stderr when the step is still running after ``delay`` s (a
+        quick step, or one that fails at once, says nothing); ``--verbose`` adds its time."""
+        import threading
+
         self.close_bar()
         t0 = time.perf_counter()
-        self.say(f"{text} ...")
-        yield
+        timer = threading.Timer(delay, self.say, args=(f"{text} ...",))
+        timer.daemon = True
+        if not self.quiet:
+            timer.start()
+        try:
+            yield
+        finally:
+            timer.cancel()
         self.detail(f"{text}: done in {time.perf_counter() - t0:.2f} s")
 
     @contextlib.contextmanager

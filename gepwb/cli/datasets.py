@@ -38,9 +38,13 @@ def run(args: argparse.Namespace) -> int:
     payload = {"command": "datasets", "folder": str(items[0].path.parent),
                "datasets": [{"name": d.name, "rows": d.n_rows, "protocol": d.protocol,
                              "columns": list(d.columns), "path": str(d.path)} for d in items]}
+    if args.json:
+        emit("", [], payload, True)
+        return 0
     width = max(len(d.name) for d in items)
-    lines = [(d.name.ljust(width), f"{d.n_rows:5d} rows  {d.protocol or '-':13s} "
-              f"{', '.join(d.columns)}") for d in items]
-    emit(f"gepwb datasets: {len(items)} bundled in {items[0].path.parent}", lines, payload,
-         args.json)
+    print(f"gepwb datasets: {len(items)} bundled in {items[0].path.parent} "
+          "(use the name with --data)")
+    for d in items:
+        print(f"  {d.name.ljust(width)}  {d.n_rows:5d} rows  {d.protocol or '-':13s} "
+              f"{', '.join(d.columns)}")
     return 0

@@ -18,7 +18,7 @@ import argparse
 import shlex
 
 from gepwb.cli.common import add_split_args, csv_list
-from gepwb.cli.console import Console, numba_cache_missing
+from gepwb.cli.console import Console, compile_note
 from gepwb.cli.options import (
     Formatter,
     add_engine_args,
@@ -75,8 +75,6 @@ def run(args: argparse.Namespace) -> int:
     from gepwb.workflows.evolve import evolve_steady
 
     console = Console.from_args(args)
-    if args.evaluator != "numpy" and numba_cache_missing():
-        console.note("compiling the evaluator with numba (first run only; cached afterwards)")
     bar = console.run_bar(args.runs, args.generations)
     parameters = {k: v for k, v in vars(args).items()
                   if k not in ("func", "command") and v is not None}
@@ -88,7 +86,8 @@ def run(args: argparse.Namespace) -> int:
                 engine=engine_kwargs(args, args.functions), test_size=args.test_size,
                 test_frac=args.test_frac, split_seed=split_seed(args),
                 scheduler=args.scheduler, command=command_line(args), parameters=parameters,
-                progress=bar.legacy, stage=console.stage,
+                progress=bar.legacy,
+                on_start=lambda: compile_note(console, args.evaluator), stage=console.stage,
             )
     finally:
         console.close_bar()
@@ -100,7 +99,8 @@ def print_summary(args: argparse.Namespace, result, console: Console) -> None:
     """The summary lines of a finished evolve (or its JSON object with ``--json``)."""
     model = result.model
     with console.stage("simplifying the formula for the summary"):
-        text, size, digits = readable_formula(model.best_, result.X[result.train_idx])
+        text, size, digits = readable_formula(model.best_, result.X[result.train_idx],
+                                              result.y[result.train_idx])
     train, test = result.metrics["train"], result.metrics["test"]
     runs = result.runs
     best = int(getattr(model, "best_run_", 0))
@@ -129,7 +129,8 @@ def print_summary(args: argparse.Namespace, result, console: Console) -> None:
                 if len(runs) > 1 else f"1 run (loss {num(losses[0] if losses else None)})")
     lines = [
         ("formula", f"{args.target} = {formula_line(text, str(result.folder))}"),
-        ("size", f"{size} nodes (constants to {digits} significant digits)"),
+        ("size", f"{size} nodes" + (f" (constants to {digits} significant digits)" if digits
+                                    else " (exact constants)")),
         ("train", score_text(train, int(result.train_idx.size))),
         ("test", score_text(test, int(result.test_idx.size)) if test else "no test rows"),
         ("runs", run_text),

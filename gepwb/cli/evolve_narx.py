@@ -13,7 +13,8 @@ from __future__ import annotations
 import argparse
 import shlex
 
-from gepwb.cli.console import Console, numba_cache_missing
+from gepwb.cli.common import nonneg_int
+from gepwb.cli.console import Console, compile_note
 from gepwb.cli.options import (
     Formatter,
     add_engine_args,
@@ -39,9 +40,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="independent validation record, CSV or bundled name (e.g. square_wave)")
     g.add_argument("--input", required=True, help="input column u, e.g. throttle_pct")
     g.add_argument("--output", required=True, help="output column y, e.g. torque_nm")
-    g.add_argument("--na", type=int, default=2, help="past outputs y(t-1..t-na)")
-    g.add_argument("--nb", type=int, default=2, help="input terms u(t-nk..t-nk-nb+1)")
-    g.add_argument("--nk", type=int, default=1, help="input delay in samples")
+    g.add_argument("--na", type=nonneg_int, default=2, help="past outputs y(t-1..t-na)")
+    g.add_argument("--nb", type=nonneg_int, default=2, help="input terms u(t-nk..t-nk-nb+1)")
+    g.add_argument("--nk", type=nonneg_int, default=1, help="input delay in samples")
     add_engine_args(p, generations=1000, runs=2, functions="+,-,*,/,sq,tanh")
     add_output_args(p)
     p.add_argument("--out", required=True, help="run folder to write")
@@ -61,8 +62,6 @@ def run(args: argparse.Namespace) -> int:
     from gepwb.workflows.evolve_narx import evolve_narx
 
     console = Console.from_args(args)
-    if args.evaluator != "numpy" and numba_cache_missing():
-        console.note("compiling the evaluator with numba (first run only; cached afterwards)")
     bar = console.run_bar(args.runs, args.generations)
     try:
         with console.warnings():
@@ -72,11 +71,13 @@ def run(args: argparse.Namespace) -> int:
                 orders={"na": args.na, "nb": args.nb, "nk": args.nk},
                 engine=engine_kwargs(args, args.functions), scheduler=args.scheduler,
                 command=command_line(args), progress=bar.legacy,
+                on_start=lambda: compile_note(console, args.evaluator),
             )
     finally:
         console.close_bar()
     with console.stage("simplifying the formula for the summary"):
-        text, size, digits = readable_formula(result.model.formula_)
+        text, size, digits = readable_formula(result.model.formula_,
+                                              *(result.train_rows or (None, None)))
     model = result.model
     losses = [r.get("loss") for r in getattr(model, "runs_", [])]
     best = int(min(range(len(losses)), key=lambda i: (losses[i] is None, losses[i] or 0.0))
@@ -93,7 +94,8 @@ def run(args: argparse.Namespace) -> int:
         "folder": str(result.folder),
     }
     lines = [("formula", f"{args.output}(t) = {formula_line(text, str(result.folder))}"),
-             ("size", f"{size} nodes (constants to {digits} significant digits)")]
+             ("size", f"{size} nodes" + (f" (constants to {digits} significant digits)"
+                                         if digits else " (exact constants)"))]
     for split, block in result.metrics.items():
         lines.append((f"{split} one-step", score_text(block["one_step"])))
         lines.append((f"{split} free run", score_text(block["free_run"])))

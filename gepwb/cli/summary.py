@@ -2,11 +2,12 @@
 
 A summary is an ordered mapping (the JSON object of ``--json``) plus the lines shown to a
 person. :func:`emit` prints one or the other on stdout; :func:`score_text` formats a block of
-scores the same way for every command (steady-state, dynamic, baselines, GEP).
+scores the same way for every command (steady-state, dynamic, baselines, GEP), so a baseline
+command can call them too.
 
-:func:`readable_formula` is the formula as a person reads it: SymPy's plain form with each
-constant rounded to the fewest significant digits (at least 4) whose predictions stay within
-1e-5 of the formula's own range on the data, so that the printed formula is faithful.
+:func:`readable_formula` is the formula as a person reads it, the form of ``formula.tex``:
+plain, numbers folded, each constant rounded to the fewest significant digits (at least 6)
+whose predictions stay within 1e-6 of the target's range on the training rows.
 """
 
 from __future__ import annotations
@@ -37,14 +38,13 @@ def _clean(obj: Any) -> Any:
 
 def emit(title: str, lines: Sequence[tuple[str, str]], payload: Mapping[str, Any],
          as_json: bool) -> None:
-    """Print the summary: ``payload`` as one JSON object, or ``title`` and aligned lines."""
+    """Print the summary: ``payload`` as one JSON object, or ``title`` and ``key: text`` lines."""
     if as_json:
         print(json.dumps(_clean(payload), allow_nan=False))
         return
     print(title)
-    width = max((len(k) for k, _ in lines), default=0)
     for key, text in lines:
-        print(f"  {key.ljust(width)}  {text}")
+        print(f"  {key}: {text}")
 
 
 def num(x: float | None, digits: int = 5) -> str:
@@ -85,61 +85,39 @@ def seconds_text(seconds: float) -> str:
 # ----------------------------------------------------------------------------- the formula
 
 
-def _round_floats(expr: Any, digits: int) -> Any:
-    import sympy as sp
+def tree_size(formula: Any) -> int:
+    """Nodes of the expressed gene trees (functions, variables, constants), linker excluded."""
 
-    return expr.xreplace({f: sp.Float(f"{float(f):.{digits}g}", 15) for f in expr.atoms(sp.Float)})
+    def count(t: Any) -> int:
+        kids = t[2] if len(t) > 2 and isinstance(t[2], (list, tuple)) else ()
+        return 1 + sum(count(c) for c in kids)
+
+    return sum(count(g) for g in formula.genes)
 
 
-def readable_formula(formula: Any, X: np.ndarray | None = None, *, min_digits: int = 4,
-                     rtol: float = 1e-5) -> tuple[str, int, int]:
-    """``(text, size, digits)``: the plain SymPy form with constants rounded faithfully.
+def readable_formula(formula: Any, X: np.ndarray | None = None, y: np.ndarray | None = None,
+                     *, digits: int = 6, tol: float = 1e-6) -> tuple[str, int, int | None]:
+    """``(text, size, digits)``: the formula as ``formula.tex`` prints it, in plain text.
 
-    ``size`` counts the nodes of the plain expression tree; ``digits`` is the number of
-    significant digits kept. Without data rows ``X`` the constants keep ``min_digits`` + 2.
+    With the training rows ``X`` (and ``y``) the form is the one of
+    :func:`gepwb.export.faithful.faithful_expression`: numbers folded, constants rounded to the
+    fewest digits (at least ``digits``) that keep the predictions within ``tol`` times the
+    target's range. Without rows, or for a formula too large to simplify, the exact formula
+    (``formula.txt``) is given and ``digits`` is None. ``size`` counts the expressed nodes.
     """
-    import sympy as sp
+    from gepwb.export import to_sympy_string
+    from gepwb.export.faithful import faithful_expression
 
-    from gepwb.export import to_sympy
-
-    expr = to_sympy(formula, exact=False)
-    size = sum(1 for _ in sp.preorder_traversal(expr))
-    names = list(formula.feature_names)
-    symbols = [sp.Symbol(n) for n in names]
-    if X is None or not expr.atoms(sp.Float):
-        digits = min_digits + 2
-        return _text(_round_floats(expr, digits)), size, digits
-    cols = [np.asarray(X[:, i], dtype=float) for i in range(X.shape[1])]
-
-    def values(e: Any) -> np.ndarray:
-        fn = sp.lambdify(symbols, e, "numpy")
-        with np.errstate(all="ignore"):
-            return np.broadcast_to(np.asarray(fn(*cols), dtype=float), (X.shape[0],))
-
-    try:
-        ref = values(expr)
-    except Exception:  # noqa: BLE001 - a form numpy cannot evaluate: keep full digits
-        return _text(expr), size, 17
-    finite = np.isfinite(ref)
-    scale = float(np.ptp(ref[finite])) if finite.any() else 0.0
-    scale = scale or float(np.max(np.abs(ref[finite]), initial=1.0)) or 1.0
-    for digits in range(min_digits, 17):
-        rounded = _round_floats(expr, digits)
-        got = values(rounded)
-        same = np.isfinite(got) == finite
-        if same.all() and np.all(np.abs(got[finite] - ref[finite]) <= rtol * scale):
-            return _text(rounded), size, digits
-    return _text(expr), size, 17
+    size = tree_size(formula)
+    form = None if X is None else faithful_expression(formula, X, y=y, digits=digits, tol=tol)
+    if form is None:
+        return to_sympy_string(formula), size, None
+    return _text(form.expr), size, form.digits
 
 
 def _text(expr: Any) -> str:
-    import sympy as sp
-
-    class Short(sp.printing.str.StrPrinter):
-        def _print_Float(self, e: Any) -> str:
-            return f"{float(e):.15g}"
-
-    return Short().doprint(expr)
+    """SymPy's ``str`` form; a rounded Float prints the digits it was rounded to."""
+    return str(expr)
 
 
 def formula_line(text: str, folder: str | None = None) -> str:

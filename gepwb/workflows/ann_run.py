@@ -9,10 +9,11 @@ closed form reproduces the network and writes the steady-state run folder with t
 
 from __future__ import annotations
 
+import contextlib
 import keyword
 import os
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -20,8 +21,8 @@ from typing import Any
 import numpy as np
 
 from gepwb.bundled import resolve_data
-from gepwb.data import read_csv, split_indices
 from gepwb.errors import GepwbError, ModelError
+from gepwb.workflows.evolve import read_columns, split_rows
 from gepwb.workflows.steady_run import split_scores, write_steady_run
 
 THESIS_HIDDEN = {"torque": 13, "bsfc": 15}  # §8.2.1.2: 3-13-1 for T, 3-15-1 for BSFC
@@ -57,7 +58,9 @@ def fit_ann(*, data: str | os.PathLike[str], target: str, features: Sequence[str
             hidden_trial: range | None = None, normalisation: str = "thesis",
             restarts: int = 5, max_nfev: int = 3000, weight_decay: float = 1e-6,
             test_size: int | None = None, test_frac: float | None = None, seed: int = 0,
-            split_seed: int | None = None, command: str = "gepwb baseline ann") -> AnnResult:
+            split_seed: int | None = None, command: str = "gepwb baseline ann",
+            stage: Callable[[str], contextlib.AbstractContextManager] | None = None
+            ) -> AnnResult:
     """Fit the steady-state ANN of ``target`` on ``features`` and write its run folder."""
     from baselines import ann_export
     from baselines.ann import SteadyANN
@@ -71,17 +74,19 @@ def fit_ann(*, data: str | os.PathLike[str], target: str, features: Sequence[str
     if bad:
         raise GepwbError(f"feature names must be Python identifiers for the formula: {bad}")
     path = resolve_data(data)
-    ds = read_csv(path, require=[*features, target])
+    ds = read_columns(path, [*features, target])
     X, y = ds.matrix(features), ds.column(target)
     split = seed if split_seed is None else split_seed
-    train, test = split_indices(ds.n_rows, test_size=test_size, test_frac=test_frac, seed=split)
+    train, test = split_rows(ds.n_rows, test_size, test_frac, split)
     check_normalisation(normalisation, target, y[train])
     model = SteadyANN(hidden=hidden if hidden is not None else default_hidden(target),
                       normalisation=normalisation, n_restarts=restarts, max_nfev=max_nfev,
                       hidden_trial=hidden_trial, weight_decay=weight_decay, random_state=seed)
     t0 = time.perf_counter()
     try:
-        model.fit(X[train], y[train])
+        with (stage or (lambda _: contextlib.nullcontext()))(
+                "training the network (Levenberg-Marquardt)"):
+            model.fit(X[train], y[train])
     except ModelError as exc:
         hint = ("; try --normalisation minmax" if "normalis" in str(exc)
                 and normalisation != "minmax" else "")

@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from gepwb.bundled import resolve_data
-from gepwb.data import DataError, read_csv, split_indices
+from gepwb.data import DataError, Dataset, read_csv, read_table, split_indices
 from gepwb.errors import GepwbError
 
 Stage = Callable[[str], contextlib.AbstractContextManager]
@@ -66,6 +66,36 @@ def check_columns(target: str, features: Sequence[str]) -> None:
 
     check_python_names(features)
     check_c_names(features)
+
+
+def read_columns(path: str | os.PathLike[str], names: Sequence[str]) -> Dataset:
+    """:func:`gepwb.data.read_csv` requiring ``names``; a missing column that is a near miss of
+    one in the header is named (``did you mean``), so a typo is fixed at once."""
+    import difflib
+
+    try:
+        return read_csv(path, require=list(names))
+    except DataError as exc:
+        missing = next((n for n in names if str(exc).startswith(f"column '{n}' not found")), None)
+        if missing is None:
+            raise
+        header = read_table(Path(path))[0]
+        close = difflib.get_close_matches(missing, header, n=1, cutoff=0.6)
+        if not close:
+            raise
+        raise DataError(f"column '{missing}' not found in {path}; did you mean '{close[0]}'? "
+                        f"(columns: {', '.join(header)})") from None
+
+
+def split_rows(n_rows: int, test_size: int | None, test_frac: float | None,
+               seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`gepwb.data.split_indices`, its "too few rows" naming the options to change."""
+    try:
+        return split_indices(n_rows, test_size=test_size, test_frac=test_frac, seed=seed)
+    except DataError as exc:
+        if "too few rows" in str(exc) and (test_size or test_frac):
+            raise DataError(f"{exc}; hold out fewer rows (--test-size / --test-frac)") from None
+        raise
 
 
 def check_target(target: str, y: np.ndarray, where: str) -> None:
@@ -134,24 +164,27 @@ def evolve_steady(
     parameters: Mapping[str, Any] | None = None,
     progress: Callable[..., None] | None = None,
     stage: Stage = _quiet_stage,
+    on_start: Callable[[], None] | None = None,
 ) -> EvolveResult:
     """Evolve ``target`` from ``features`` of the CSV (or bundled dataset) ``data``; write
-    the run folder ``out``. ``engine`` holds the ``GEPRegressor`` parameters."""
+    the run folder ``out``. ``engine`` holds the ``GEPRegressor`` parameters; ``on_start`` is
+    called once every input is checked, just before the evolution."""
     engine = dict(engine)
     engine["functions"] = resolve_functions(engine.get("functions", "add,sub,mul,div"))
     features = list(features)
     check_columns(target, features)
     path = resolve_data(data)
-    ds = read_csv(path, require=[target, *features])
+    ds = read_columns(path, [target, *features])
     X, y = ds.matrix(features), ds.column(target)
     check_target(target, y, f"in {path}")
-    train_idx, test_idx = split_indices(ds.n_rows, test_size=test_size, test_frac=test_frac,
-                                        seed=split_seed)
+    train_idx, test_idx = split_rows(ds.n_rows, test_size, test_frac, split_seed)
     check_target(target, y[train_idx], "on the training rows")
 
     from gepwb.engine.regressor import GEPRegressor
 
     model = GEPRegressor(**engine, progress=progress or False)
+    if on_start is not None:
+        on_start()
     t0 = time.perf_counter()
     try:
         with dask_client(engine.get("backend"), scheduler, int(engine.get("n_jobs", 1))):

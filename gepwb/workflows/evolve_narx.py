@@ -18,8 +18,7 @@ from typing import Any
 import numpy as np
 
 from gepwb.bundled import resolve_data
-from gepwb.data import read_csv
-from gepwb.workflows.evolve import dask_client, resolve_functions
+from gepwb.workflows.evolve import dask_client, read_columns, resolve_functions
 
 
 @dataclass
@@ -31,13 +30,23 @@ class NarxResult:
     seconds: float
     folder: Path
     data_files: dict[str, Path]
+    train_rows: tuple[np.ndarray, np.ndarray] | None = None  # regressor table, targets
+
+
+def regressor_rows(model: Any, u: np.ndarray, y: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray] | None:
+    """The fitted model's regressor table on a record (what the formula reads), or None."""
+    from gepwb.dynamic import regressors
+
+    lags = getattr(model, "lags_", None)
+    return None if lags is None else regressors(u, y, lags)
 
 
 def read_record(data: str | os.PathLike[str], u_col: str, y_col: str
                 ) -> tuple[Path, tuple[np.ndarray, np.ndarray]]:
     """The file ``data`` names (a path or a bundled name) and its input and output columns."""
     path = resolve_data(data)
-    ds = read_csv(path, require=[u_col, y_col])
+    ds = read_columns(path, [u_col, y_col])
     return path, (ds.column(u_col).copy(), ds.column(y_col).copy())
 
 
@@ -53,6 +62,7 @@ def evolve_narx(
     scheduler: str | None = None,
     command: str = "gepwb evolve-narx",
     progress: Callable[..., None] | None = None,
+    on_start: Callable[[], None] | None = None,
 ) -> NarxResult:
     """Evolve y(t) = f(y(t-1..na), u(t-nk..t-nk-nb+1)) on ``data``; write the run folder."""
     from gepwb.engine.narx import GEPNARX
@@ -68,10 +78,12 @@ def evolve_narx(
     model = GEPNARX(**dict(orders), **engine, progress=progress or False)
     params = {"input": input_col, "output": output_col,
               **{k: v for k, v in model.get_params().items() if k != "progress"}}
+    if on_start is not None:
+        on_start()
     t0 = time.perf_counter()
     with dask_client(engine.get("backend"), scheduler, int(engine.get("n_jobs", 1))):
         result = run_dynamic(model, train, validation, out, command=command, parameters=params,
                              data_files=files, output_name=output_col)
     return NarxResult(model=model, metrics=result["metrics"],
                       seconds=time.perf_counter() - t0, folder=Path(result["out_dir"]),
-                      data_files=files)
+                      data_files=files, train_rows=regressor_rows(model, *train))
