@@ -115,3 +115,24 @@ def test_bad_input():
         to_torch(formula)(torch.zeros((3, 2), dtype=torch.float64))
     with pytest.raises(GepwbError):
         to_torch(Formula((("f", "mystery", (("x", 0),)),), "add", ("a",)))
+
+
+def test_regressor_to_torch_matches_predict_and_finite_differences():
+    from gepwb.engine.regressor import GEPRegressor
+
+    rng = np.random.default_rng(5)
+    X = rng.uniform(0.5, 2.0, size=(60, 2))
+    y = X[:, 0] ** 2 / X[:, 1] + 0.3 * X[:, 1]
+    model = GEPRegressor(generations=30, functions="+,-,*,/,sqrt", random_state=1).fit(X, y)
+    module = model.to_torch()
+    Xt = torch.tensor(X, requires_grad=True)
+    out = module(Xt)
+    np.testing.assert_allclose(out.detach().numpy(), model.predict(X), rtol=1e-12, atol=1e-12)
+    out.sum().backward()
+    h = 1e-6
+    for j in range(2):
+        up, down = X.copy(), X.copy()
+        up[:, j] += h
+        down[:, j] -= h
+        fd = (model.predict(up) - model.predict(down)) / (2 * h)
+        np.testing.assert_allclose(Xt.grad.numpy()[:, j], fd, rtol=1e-5, atol=1e-6)

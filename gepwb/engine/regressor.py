@@ -269,3 +269,9 @@ class GEPRegressor(ParamsMixin):
         from gepwb.export import to_c
 
         return to_c(self._check_fitted(), name=name)
+
+    def to_torch(self):
+        """The formula as a float64, differentiable ``torch.nn.Module`` (export.torch_export)."""
+        from gepwb.export.torch_export import to_torch
+
+        return to_torch(self._check_fitted())
