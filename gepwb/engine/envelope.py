@@ -15,15 +15,15 @@ Verdict (:func:`check_envelope`), with the band ``[min(y) - range(y), max(y) + r
 the training target:
 
 - ``"certified"``: the output interval is finite and inside the band; every value the formula
-  takes in the box lies in the reported bounds (bounds are widened by one ulp per operation,
-  enough for correctly rounded arithmetic and libm functions within one ulp);
+  takes in the box lies in the reported bounds (the records' interval functions,
+  :mod:`gepwb.engine.intervals`, widen every bound outward by one ulp);
 - otherwise a dense sample (a scrambled Sobol' sequence of ``2**15`` points plus the box's
   corners and centre, :mod:`scipy.stats.qmc`) of the evaluator's own output decides:
   ``"sampled"`` when every sample is finite and inside the band, else ``"failed"``.
 
-A primitive without an interval function (a user's) makes the interval unknown, so sampling
-decides. Interval functions are taken from the primitive records (``Primitive.interval``) where
-they have one, else from this module's table :data:`INTERVALS`.
+Interval functions are the primitive records' (``Primitive.interval``, one ``(lo, hi)`` pair of
+floats per argument), applied element by element; a primitive without one (a user's) makes the
+interval unknown, so sampling decides.
 
 The same interval evaluation runs on a whole population of Karva chromosomes at once
 (:func:`population_intervals`), so evolution can give no fitness to an individual whose output
@@ -54,109 +54,11 @@ ENVELOPE_FORMAT = "gepwb.envelope"
 N_SAMPLES_LOG2 = 15  # 32,768 Sobol' points, plus the corners and the centre
 
 
-def _out(lo: np.ndarray, hi: np.ndarray) -> Interval:
-    """Widen by one ulp outward; NaN anywhere -> the whole line."""
-    lo, hi = np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
-    bad = np.isnan(lo) | np.isnan(hi)
-    lo = np.where(bad, -np.inf, np.nextafter(lo, -np.inf))
-    hi = np.where(bad, np.inf, np.nextafter(hi, np.inf))
-    return lo, hi
-
-
-def _add(a: Interval, b: Interval) -> Interval:
-    return _out(a[0] + b[0], a[1] + b[1])
-
-
-def _sub(a: Interval, b: Interval) -> Interval:
-    return _out(a[0] - b[1], a[1] - b[0])
-
-
-def _mul(a: Interval, b: Interval) -> Interval:
-    p = np.stack([a[0] * b[0], a[0] * b[1], a[1] * b[0], a[1] * b[1]])
-    return _out(p.min(axis=0), p.max(axis=0))
-
-
-def _recip(b: Interval) -> Interval:
-    """1 / b, unbounded where b contains 0."""
-    lo, hi = b
-    away = (lo > 0) | (hi < 0)
-    safe_lo, safe_hi = np.where(away, lo, 1.0), np.where(away, hi, 1.0)
-    return _out(np.where(away, 1.0 / safe_hi, -np.inf), np.where(away, 1.0 / safe_lo, np.inf))
-
-
-def _div(a: Interval, b: Interval) -> Interval:
-    return _mul(a, _recip(b))
-
-
 def _abs(a: Interval) -> Interval:
     lo, hi = a
     m = np.where((lo <= 0) & (hi >= 0), 0.0, np.minimum(np.abs(lo), np.abs(hi)))
     return m, np.maximum(np.abs(lo), np.abs(hi))
 
-
-def _log_of_abs(a: Interval, log: Callable[[np.ndarray], np.ndarray]) -> Interval:
-    m, big = _abs(a)
-    return _out(np.where(m > 0, log(np.where(m > 0, m, 1.0)), -np.inf), log(big))
-
-
-def _exp(a: Interval) -> Interval:
-    return _out(np.exp(a[0]), np.exp(a[1]))
-
-
-def _pow(a: Interval, b: Interval) -> Interval:
-    """|a|^b = exp(b ln|a|) (numpy's 0^0 = 1 is left to the sampling check)."""
-    return _exp(_mul(b, _log_of_abs(a, np.log)))
-
-
-def _sq(a: Interval) -> Interval:
-    m, big = _abs(a)
-    return _out(m * m, big * big)
-
-
-def _sqrt(a: Interval) -> Interval:
-    m, big = _abs(a)
-    return _out(np.sqrt(m), np.sqrt(big))
-
-
-def _cube(a: Interval) -> Interval:
-    return _out(a[0] ** 3, a[1] ** 3)
-
-
-def _periodic(a: Interval, fn: Callable, peak: float) -> Interval:
-    """Bounds of sin or cos: ends, plus +1 / -1 where a peak / trough lies inside.
-
-    An argument reaching +-inf gives the whole line (sin(inf) is NaN)."""
-    lo, hi = a
-    finite = np.isfinite(lo) & np.isfinite(hi)
-    lo_s, hi_s = np.where(finite, lo, 0.0), np.where(finite, hi, 0.0)
-    two_pi = 2.0 * math.pi
-
-    def contains(x0: float) -> np.ndarray:
-        k = np.ceil((lo_s - x0) / two_pi)
-        return x0 + k * two_pi <= hi_s
-
-    wide = ~finite | (hi_s - lo_s >= two_pi)
-    ends = np.stack([fn(lo_s), fn(hi_s)])
-    top = np.where(wide | contains(peak), 1.0, ends.max(axis=0))
-    bottom = np.where(wide | contains(peak + math.pi), -1.0, ends.min(axis=0))
-    lo_out, hi_out = _out(np.maximum(bottom, -1.0), np.minimum(top, 1.0))
-    return np.where(finite, lo_out, -np.inf), np.where(finite, hi_out, np.inf)
-
-
-def _monotone(fn: Callable[[np.ndarray], np.ndarray]) -> IntervalFn:
-    return lambda a: _out(fn(a[0]), fn(a[1]))
-
-
-#: fallback interval functions (plain semantics) for primitives whose record has none
-INTERVALS: dict[str, IntervalFn] = {
-    "add": _add, "sub": _sub, "mul": _mul, "div": _div, "pow": _pow, "exp": _exp,
-    "ln": lambda a: _log_of_abs(a, np.log), "log10": lambda a: _log_of_abs(a, np.log10),
-    "sqrt": _sqrt,
-    "sq": _sq, "cube": _cube, "inv": _recip,
-    "sin": lambda a: _periodic(a, np.sin, math.pi / 2),
-    "cos": lambda a: _periodic(a, np.cos, 0.0),
-    "tanh": _monotone(np.tanh),
-}
 
 #: primitives whose protection can trigger, and the argument that triggers it
 _PROTECTED_ARG = {"div": 1, "inv": 0, "ln": 0, "log10": 0}
@@ -185,10 +87,11 @@ def _elementwise(fn: Callable[..., tuple[float, float]]) -> IntervalFn:
 
 
 def interval_function(name: str) -> IntervalFn | None:
-    """The interval function of a primitive: its record's, else the table's, else None."""
+    """The interval function of a primitive's record (``Primitive.interval``) on arrays, or
+    None for a primitive without one (a user's, say)."""
     prim = PRIMITIVES.get(name)
     fn = getattr(prim, "interval", None) if prim is not None else None
-    return _elementwise(fn) if fn is not None else INTERVALS.get(name)
+    return _elementwise(fn) if fn is not None else None
 
 
 def apply_interval(name: str, args: Sequence[Interval]) -> Interval:
@@ -237,6 +140,16 @@ def _tree_interval(t: Tree, box: Interval, walk: _Walk) -> Interval:
     return apply_interval(t[1], args)
 
 
+def _link_and_scale(genes: list[Interval], linker: str, intercept: np.ndarray,
+                    slope: np.ndarray) -> Interval:
+    """``intercept + slope * link(genes)`` on intervals, by the add and mul records."""
+    out = genes[0]
+    for g in genes[1:]:
+        out = apply_interval(linker, [out, g])
+    scaled = apply_interval("mul", [(slope, slope), out])
+    return apply_interval("add", [(intercept, intercept), scaled])
+
+
 def formula_interval(formula: Formula, lo: Sequence[float], hi: Sequence[float]) -> dict:
     """Output interval of ``formula`` over the box ``[lo, hi]`` (one pair per feature).
 
@@ -247,14 +160,8 @@ def formula_interval(formula: Formula, lo: Sequence[float], hi: Sequence[float])
     box = (np.asarray(lo, dtype=float), np.asarray(hi, dtype=float))
     walk = _Walk()
     genes = [_tree_interval(g, box, walk) for g in formula.genes]
-    linked = genes[0]
-    op = _add if formula.linker == "add" else _mul
-    with np.errstate(all="ignore"):
-        for g in genes[1:]:
-            linked = op(linked, g)
-        c = (np.array(formula.intercept),) * 2
-        s = (np.array(formula.slope),) * 2
-        out = _add(c, _mul(s, linked))
+    out = _link_and_scale(genes, formula.linker, np.array(formula.intercept),
+                          np.array(formula.slope))
     return {"bounds": (float(out[0]), float(out[1])), "unknown": sorted(walk.unknown),
             "protections_inactive": walk.protections_inactive}
 
@@ -317,14 +224,9 @@ def population_intervals(
     (gene intervals of :func:`gene_intervals`, linked, then ``intercept + slope *``)."""
     P = genes.shape[0]
     glo, ghi = gene_intervals(spec, genes, consts, lo, hi)
-    with np.errstate(all="ignore"):
-        op = _add if linker == "add" else _mul
-        out = (glo[:, 0], ghi[:, 0])
-        for g in range(1, spec.n_genes):
-            out = op(out, (glo[:, g], ghi[:, g]))
-        a = np.broadcast_to(np.asarray(intercept, dtype=float), (P,))
-        b = np.broadcast_to(np.asarray(slope, dtype=float), (P,))
-        return _add((a, a), _mul((b, b), out))
+    a = np.broadcast_to(np.asarray(intercept, dtype=float), (P,))
+    b = np.broadcast_to(np.asarray(slope, dtype=float), (P,))
+    return _link_and_scale([(glo[:, g], ghi[:, g]) for g in range(spec.n_genes)], linker, a, b)
 
 
 def target_band(y: np.ndarray) -> tuple[float, float]:
