@@ -119,6 +119,14 @@ def test_run_suite_with_the_truth_solves_and_recovers_everything():
     def constant(problem, data, seed, params):
         return score_model(problem, lambda X: np.zeros(len(X)), sp.Integer(0), data, 0.0)
 
+    def formless(problem, data, seed, params):
+        fn = sp.lambdify(problem.variables, problem.truth, "numpy")
+        return score_model(problem, lambda X: fn(*X.T), None, data, 0.0)
+
+    res = run_suite("nguyen", ["2"], seeds=1, fit=formless)
+    assert res["solved"] == 1 and res["recovered"] == 0
+    assert res["problems"][0]["runs"][0]["formula"] == ""
+
     res = run_suite("keijzer", ["12"], seeds=1, fit=constant)
     assert res["solved"] == 0 and res["problems"][0]["median_test_r2"] < 0.1
     with pytest.raises(ValueError):

@@ -95,14 +95,16 @@ def recovered(problem: Problem, expr: sp.Expr, X_train: np.ndarray, X_test: np.n
 
 def score_model(problem: Problem, predict: Callable[[np.ndarray], np.ndarray], expr: Any,
                 data: tuple[np.ndarray, ...], seconds: float) -> dict[str, Any]:
-    """Test R^2, solved, recovered and time of one fitted model on one problem's data."""
+    """Test R^2, solved, recovered and time of one fitted model on one problem's data
+    (``expr`` None: no symbolic form, so not recovered)."""
     X_train, _, X_test, y_test = data
     with np.errstate(all="ignore"):
         r2 = _r2(y_test, np.asarray(predict(X_test), dtype=float).ravel())
     solved = bool(np.isfinite(r2) and r2 > SOLVED_R2)
-    rec = bool(solved and recovered(problem, expr, X_train, X_test, y_test))
+    rec = bool(solved and expr is not None
+               and recovered(problem, expr, X_train, X_test, y_test))
     return {"test_r2": float(r2), "solved": solved, "recovered": rec,
-            "seconds": float(seconds), "formula": str(expr)}
+            "seconds": float(seconds), "formula": "" if expr is None else str(expr)}
 
 
 def fit_gep(problem: Problem, data: tuple[np.ndarray, ...], seed: int,
@@ -118,13 +120,20 @@ def fit_gep(problem: Problem, data: tuple[np.ndarray, ...], seed: int,
     t0 = time.perf_counter()
     model.fit(X_train, y_train, feature_names=problem.feature_names)
     seconds = time.perf_counter() - t0
-    try:
-        expr = model.sympy(exact=False)
-    except ZeroDivisionError:  # a constant divided by a constant 0: keep the protection
-        expr = model.sympy(exact=True)
-    res = score_model(problem, model.predict, expr, data, seconds)
+    res = score_model(problem, model.predict, _model_expr(model), data, seconds)
     res["n_evaluations"] = int(model.n_evaluations_)
     return res
+
+
+def _model_expr(model: Any) -> sp.Expr | None:
+    """The plain SymPy form, else the exact one, else None (a SymPy form can fail to build,
+    e.g. on a constant divided by a constant 0)."""
+    for exact in (False, True):
+        try:
+            return model.sympy(exact=exact)
+        except (ZeroDivisionError, ValueError, TypeError):
+            continue
+    return None
 
 
 def run_suite(
