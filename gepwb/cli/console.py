@@ -23,6 +23,8 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any, TextIO
 
+_GEPWB_DIR = str(Path(__file__).resolve().parents[1])
+
 
 def numba_cache_missing() -> bool:
     """True when the compiled evaluator is used and numba has no cached build of it yet."""
@@ -168,15 +170,20 @@ class Console:
         self.report_warnings(caught)
 
     def report_warnings(self, caught: list[warnings.WarningMessage]) -> None:
+        """One note per library; numpy's floating-point warnings raised inside gepwb (a
+        candidate formula that overflows or divides by zero, which the fitness then ranks
+        last) are expected and shown only with ``--verbose``."""
         groups: dict[str, list[warnings.WarningMessage]] = {}
         for w in caught:
             groups.setdefault(_source(w), []).append(w)
         for source, items in groups.items():
             first = str(items[0].message).splitlines()[0] if str(items[0].message) else ""
-            more = f" and {len(items) - 1} more" if len(items) > 1 else ""
-            self.note(f"{source} reported '{first}'{more}; results are written as computed "
-                      "(non-finite candidates lose)" if source.startswith("numpy") else
-                      f"{source} reported '{first}'{more}")
+            more = f" (and {len(items) - 1} more)" if len(items) > 1 else ""
+            if source == "gepwb arithmetic":
+                self.detail(f"note: numpy reported '{first}'{more} while evaluating candidate "
+                            "or rounded formulas; non-finite values are ranked last")
+            else:
+                self.note(f"{source} reported '{first}'{more}")
             if self.verbose:
                 for w in items:
                     self.say(f"  {w.category.__name__} at {w.filename}:{w.lineno}: {w.message}")
@@ -188,8 +195,10 @@ def _source(w: warnings.WarningMessage) -> str:
     path = str(w.filename)
     if "numba" in name.lower() or f"{os.sep}numba{os.sep}" in path:
         return "numba (the compiler of the evaluator)"
-    if issubclass(w.category, RuntimeWarning) or f"{os.sep}numpy{os.sep}" in path:
-        return "numpy arithmetic"
+    if issubclass(w.category, RuntimeWarning) and path.startswith(_GEPWB_DIR):
+        return "gepwb arithmetic"
+    if f"{os.sep}numpy{os.sep}" in path:
+        return "numpy"
     for lib in ("torch", "scipy", "sympy", "joblib", "matplotlib", "deap", "sklearn"):
         if f"{os.sep}{lib}{os.sep}" in path:
             return lib

@@ -86,12 +86,12 @@ def run(args: argparse.Namespace) -> int:
                 engine=engine_kwargs(args, args.functions), test_size=args.test_size,
                 test_frac=args.test_frac, split_seed=split_seed(args),
                 scheduler=args.scheduler, command=command_line(args), parameters=parameters,
-                progress=bar.legacy,
+                on_generation=bar.on_generation,
                 on_start=lambda: compile_note(console, args.evaluator), stage=console.stage,
             )
+            print_summary(args, result, console)
     finally:
         console.close_bar()
-    print_summary(args, result, console)
     return 0
 
 

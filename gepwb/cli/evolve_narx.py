@@ -70,14 +70,14 @@ def run(args: argparse.Namespace) -> int:
                 output_col=args.output, out=args.out,
                 orders={"na": args.na, "nb": args.nb, "nk": args.nk},
                 engine=engine_kwargs(args, args.functions), scheduler=args.scheduler,
-                command=command_line(args), progress=bar.legacy,
+                command=command_line(args), on_generation=bar.on_generation,
                 on_start=lambda: compile_note(console, args.evaluator),
             )
+            with console.stage("simplifying the formula for the summary"):
+                text, size, digits = readable_formula(result.model.formula_,
+                                                      *(result.train_rows or (None, None)))
     finally:
         console.close_bar()
-    with console.stage("simplifying the formula for the summary"):
-        text, size, digits = readable_formula(result.model.formula_,
-                                              *(result.train_rows or (None, None)))
     model = result.model
     losses = [r.get("loss") for r in getattr(model, "runs_", [])]
     best = int(min(range(len(losses)), key=lambda i: (losses[i] is None, losses[i] or 0.0))

@@ -5,7 +5,7 @@
 fits a :class:`gepwb.engine.regressor.GEPRegressor` with the given engine parameters, renders
 the formula once in every export form and writes the steady-state run folder all-or-nothing
 (:func:`gepwb.workflows.steady_run.write_steady_run`). It prints nothing: the caller passes a
-``stage`` context factory and a ``progress`` callable, and gets an :class:`EvolveResult`.
+``stage`` context factory and an ``on_generation`` hook, and gets an :class:`EvolveResult`.
 
 The split uses ``split_seed`` (the CLI's ``--split-seed``, by default ``--seed``) and the
 evolution uses the engine's ``random_state``, so the split can stay fixed while the evolution
@@ -162,13 +162,14 @@ def evolve_steady(
     scheduler: str | None = None,
     command: str = "gepwb evolve",
     parameters: Mapping[str, Any] | None = None,
-    progress: Callable[..., None] | None = None,
+    on_generation: Callable[[int, int, float], None] | None = None,
     stage: Stage = _quiet_stage,
     on_start: Callable[[], None] | None = None,
 ) -> EvolveResult:
     """Evolve ``target`` from ``features`` of the CSV (or bundled dataset) ``data``; write
     the run folder ``out``. ``engine`` holds the ``GEPRegressor`` parameters; ``on_start`` is
-    called once every input is checked, just before the evolution."""
+    called once every input is checked, just before the evolution; ``on_generation(run,
+    generation, best_loss)`` is the engine's progress hook."""
     engine = dict(engine)
     engine["functions"] = resolve_functions(engine.get("functions", "add,sub,mul,div"))
     features = list(features)
@@ -182,7 +183,7 @@ def evolve_steady(
 
     from gepwb.engine.regressor import GEPRegressor
 
-    model = GEPRegressor(**engine, progress=progress or False)
+    model = GEPRegressor(**engine, on_generation=on_generation)
     if on_start is not None:
         on_start()
     t0 = time.perf_counter()
@@ -230,7 +231,7 @@ def write_evolve_folder(out: str | os.PathLike[str], model: Any, *, command: str
         formula_c = try_export(failed, "formula.c", to_c, best)
     params = dict(parameters)
     params["regressor"] = {k: _jsonable(v) for k, v in model.get_params().items()
-                           if k != "progress"}
+                           if k not in ("progress", "on_generation")}
     history = list(getattr(model, "history_", []) or [])
     with stage(f"writing the run folder {out}"):
         folder = write_steady_run(

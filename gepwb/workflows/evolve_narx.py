@@ -61,7 +61,7 @@ def evolve_narx(
     validate: str | os.PathLike[str] | None = None,
     scheduler: str | None = None,
     command: str = "gepwb evolve-narx",
-    progress: Callable[..., None] | None = None,
+    on_generation: Callable[[int, int, float], None] | None = None,
     on_start: Callable[[], None] | None = None,
 ) -> NarxResult:
     """Evolve y(t) = f(y(t-1..na), u(t-nk..t-nk-nb+1)) on ``data``; write the run folder."""
@@ -75,9 +75,10 @@ def evolve_narx(
     validation = None
     if validate is not None:
         files["validation"], validation = read_record(validate, input_col, output_col)
-    model = GEPNARX(**dict(orders), **engine, progress=progress or False)
+    model = GEPNARX(**dict(orders), **engine, on_generation=on_generation)
     params = {"input": input_col, "output": output_col,
-              **{k: v for k, v in model.get_params().items() if k != "progress"}}
+              **{k: v for k, v in model.get_params().items()
+                 if k not in ("progress", "on_generation")}}
     if on_start is not None:
         on_start()
     t0 = time.perf_counter()
