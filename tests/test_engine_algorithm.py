@@ -188,3 +188,50 @@ def test_numpy_and_numba_backends_evolve_the_same_run():
     assert [h["train_loss"] for h in a.history_] == [h["train_loss"] for h in b.history_]
     assert a.best_ == b.best_
     np.testing.assert_array_equal(a.predict(X), b.predict(X))
+
+
+def test_on_generation_reports_every_generation_and_changes_nothing():
+    X, y = _problem()
+    kw = dict(generations=12, population=16, n_runs=2, random_state=2)
+    calls = []
+    hooked = GEPRegressor(on_generation=lambda *a: calls.append(a), **kw).fit(X, y)
+    plain = GEPRegressor(**kw).fit(X, y)
+    assert hooked.best_ == plain.best_ and hooked.runs_ == plain.runs_
+    assert [(r, g) for r, g, _ in calls] == [(r, g) for r in range(2) for g in range(13)]
+    best_run = [loss for r, _, loss in calls if r == hooked.best_run_]
+    assert best_run == [h["train_loss"] for h in hooked.history_]
+    parallel = []
+    GEPRegressor(n_jobs=2, on_generation=lambda *a: parallel.append(a), **kw).fit(X, y)
+    assert [(r, g) for r, g, _ in parallel] == [(0, 12), (1, 12)]  # once per finished run
+
+
+def test_the_loop_uses_the_toolbox_and_fills_the_hall_of_fame_each_generation(monkeypatch):
+    from deap import tools
+
+    from gepwb.engine import algorithm
+
+    spec, cfg, data = ferreira_setup(generations=7)
+    counts = {"select": 0, "vary": 0, "evaluate": 0, "hof": 0}
+    real_build, real_update = algorithm.build_toolbox, tools.HallOfFame.update
+
+    def counting_toolbox(*args, **kwargs):
+        tb = real_build(*args, **kwargs)
+        for name in ("select", "vary", "evaluate"):
+            fn = getattr(tb, name)
+
+            def wrapped(*a, _fn=fn, _name=name, **k):
+                counts[_name] += 1
+                return _fn(*a, **k)
+
+            tb.register(name, wrapped)
+        return tb
+
+    def counting_update(self, population):
+        counts["hof"] += 1
+        return real_update(self, population)
+
+    monkeypatch.setattr(algorithm, "build_toolbox", counting_toolbox)
+    monkeypatch.setattr(tools.HallOfFame, "update", counting_update)
+    r = run_gep(spec, cfg, data, seed=3)
+    assert counts == {"select": 7, "vary": 7, "evaluate": 8, "hof": 8}
+    assert r.history == [dict(row) for row in r.logbook] and len(r.history) == 8

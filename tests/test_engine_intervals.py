@@ -1,0 +1,58 @@
+"""Interval bounds of the built-in primitives hold every output of the protected numpy form,
+and are tight where the answer is known by hand."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from gepwb.engine import intervals as iv
+from gepwb.engine.primitives import EPS, PRIMITIVES, primitive
+
+BOXES = [(-3.0, 2.0), (0.5, 4.0), (-1e-11, 1e-11), (-7.0, -0.2), (0.0, 0.0), (1e-12, 3.0),
+         (-40.0, 40.0), (-0.5, 0.5), (2.0, 2.0), (-1e3, 1e3)]
+
+
+def test_the_protection_threshold_is_the_primitives():
+    assert iv.EPS == EPS
+
+
+@pytest.mark.parametrize("name", sorted(PRIMITIVES))
+def test_every_sampled_output_lies_in_the_interval(name):
+    prim = primitive(name)
+    rng = np.random.default_rng(11)
+    for k in range(60):
+        boxes = [BOXES[(k + 3 * j) % len(BOXES)] for j in range(prim.arity)]
+        samples = [np.concatenate([[lo, hi], rng.uniform(lo, hi, 400)]) for lo, hi in boxes]
+        if prim.arity == 2:  # every pair of the two samples
+            samples = [np.repeat(samples[0], 402), np.tile(samples[1], 402)]
+        with np.errstate(all="ignore"):
+            out = prim.numpy(*samples)
+        lo, hi = prim.interval(*boxes)
+        assert lo <= hi
+        finite = np.isfinite(out)
+        assert np.all((out[finite] >= lo) & (out[finite] <= hi)), (name, boxes, lo, hi)
+        if not finite.all():  # an inf output needs an unbounded side
+            assert not (math.isfinite(lo) and math.isfinite(hi)), (name, boxes)
+
+
+def test_hand_worked_bounds():
+    def near(got, want):
+        return got[0] == pytest.approx(want[0], abs=1e-12) and got[1] == pytest.approx(
+            want[1], abs=1e-12)
+
+    assert near(iv.mul((-2, 3), (-1, 4)), (-8, 12))
+    assert near(iv.sub((1, 2), (0, 5)), (-4, 2))
+    assert iv.div((1, 2), (-1, 1)) == iv.UNBOUNDED  # the divisor reaches 0
+    assert near(iv.div((1, 2), (4, 8)), (0.125, 0.5))
+    assert near(iv.sq((-3, 2)), (0, 9)) and near(iv.cube((-2, 1)), (-8, 1))
+    assert near(iv.sqrt((-4, 1)), (0, 2))
+    assert near(iv.sin((0, math.pi)), (0, 1)) and near(iv.cos((0, math.pi)), (-1, 1))
+    assert near(iv.sin((0.1, 0.2)), (math.sin(0.1), math.sin(0.2)))
+    assert iv.exp((0, 1000))[1] == math.inf  # overflow: no finite upper bound
+    assert near(iv.ln((-math.e, 1)), (math.log(EPS), 1))  # |x| <= EPS gives 0, inside
+    assert iv.pow_((0, 2), (-1, 1)) == iv.UNBOUNDED
+    assert near(iv.pow_((2, 4), (0.5, 2)), (math.sqrt(2), 16))
+    assert iv.add((math.nan, 1), (0, 1)) == iv.UNBOUNDED
