@@ -30,10 +30,21 @@ COMMAND_MODULES: tuple[str, ...] = (
 )
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse whose errors are one line ``gepwb: error: ...`` with exit code 2, like every
+    other bad input (``--help`` still prints the full usage)."""
+
+    def error(self, message: str):  # type: ignore[override]
+        command = self.prog.split(" ", 1)[1] if " " in self.prog else ""
+        where = f"{command}: " if command else ""
+        _error(f"{where}{message} (see {self.prog} --help)")
+        sys.exit(2)
+
+
 def build_parser() -> argparse.ArgumentParser:
     from gepwb import __version__
 
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="gepwb",
         description="Gene Expression Programming workbench for engine modelling and "
         "system identification.",
