@@ -116,7 +116,10 @@ def rows_of(report: dict, part: str) -> list[dict]:
 @pytest.mark.slow
 def test_report_small_budget(tmp_path):
     out = tmp_path / "report"
-    proc = run_gepwb("report", "--generations", "20", "--runs", "1", "--seed", "0",
+    proc = run_gepwb("report", "--steady", str(DATA / "steady_state_81.csv"),
+                     "--train", str(DATA / "prbs_2000.csv"),
+                     "--validate", str(DATA / "square_wave.csv"),
+                     "--generations", "20", "--runs", "1", "--seed", "0",
                      "--out", str(out), cwd=tmp_path)
     ok(proc)
     assert (out / "report.md").is_file() and (out / "report.md").stat().st_size > 200
