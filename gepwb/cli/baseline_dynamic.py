@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import time
 from typing import Any
 
 from gepwb.cli.common import csv_list, positive_int
@@ -71,6 +72,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                        help="also run the model's order / size sweep and write sweep.csv")
         p.add_argument("--seed", type=int, default=0,
                        help="random seed, the model's random_state (default: 0)")
+        p.add_argument("--json", action="store_true",
+                       help="print the summary as one JSON object on stdout")
         p.add_argument("--out", required=True, help="run folder to write")
         p.set_defaults(func=_command(name),
                        **{_MODEL_OPTIONS: tuple(a.dest for a in m._group_actions)})
@@ -122,8 +125,13 @@ def _read(path: str, u_cols: str | list[str], y_col: str):
 
 
 def run_model(name: str, args: argparse.Namespace) -> int:
+    from gepwb.bundled import resolve_data
     from gepwb.workflows.dynamic_run import run_dynamic
 
+    t0 = time.perf_counter()
+    args.data = str(resolve_data(args.data))  # a CSV or a bundled dataset's name
+    if args.validate:
+        args.validate = str(resolve_data(args.validate))
     cls = _load(name)
     params = model_params(args)
     model = build(cls, params)
@@ -140,17 +148,13 @@ def run_model(name: str, args: argparse.Namespace) -> int:
                     "seed": int(args.seed), "sweep": bool(args.sweep), **model.get_params()},
         data_files=data_files, sweep_rows=sweep_rows, output_name=args.output,
     )
-    for split, block in result["metrics"].items():
-        for mode in ("one_step", "free_run"):
-            s = block[mode]
-            if s.get("diverged"):
-                print(f"{split:10s} {mode:8s} diverged at sample {s['diverged_at']}")
-            else:
-                print(f"{split:10s} {mode:8s} R={_fmt(s['R'])} MSE={_fmt(s['MSE'])} "
-                      f"RMSE={_fmt(s['RMSE'])} MAPE={_fmt(s['MAPE'])}")
-    print(f"wrote {args.out}")
+    from gepwb.cli.summary import dynamic_lines, dynamic_payload, emit, seconds_text
+
+    seconds = time.perf_counter() - t0
+    emit(f"gepwb baseline {name}: {args.output} from {', '.join(args.input)}",
+         [*dynamic_lines(result["metrics"]), ("time", seconds_text(seconds)),
+          ("folder", str(args.out))],
+         {"command": f"baseline {name}", "model": cls.__name__,
+          **dynamic_payload(result["metrics"]), "seconds": seconds, "folder": str(args.out)},
+         bool(getattr(args, "json", False)))
     return 0
-
-
-def _fmt(x: float | None) -> str:
-    return "n/a" if x is None else f"{x:.6g}"

@@ -22,7 +22,14 @@ from gepwb.cli.options import (
     engine_flags,
     engine_kwargs,
 )
-from gepwb.cli.summary import emit, formula_line, num, pick, readable_formula, score_text
+from gepwb.cli.summary import (
+    dynamic_lines,
+    dynamic_payload,
+    emit,
+    formula_line,
+    num,
+    readable_formula,
+)
 from gepwb.cli.summary import seconds_text as secs
 
 
@@ -87,8 +94,7 @@ def run(args: argparse.Namespace) -> int:
         "command": "evolve-narx", "input": args.input, "output": args.output,
         "orders": {"na": args.na, "nb": args.nb, "nk": args.nk},
         "formula": text, "formula_digits": digits, "size": size,
-        **{split: {mode: pick(block[mode]) for mode in ("one_step", "free_run")}
-           for split, block in result.metrics.items()},
+        **dynamic_payload(result.metrics),
         "seconds": result.seconds, "evaluations": evaluations, "best_run": best,
         "runs": len(losses) or args.runs, "run_losses": losses, "seed": args.seed,
         "folder": str(result.folder),
@@ -96,9 +102,7 @@ def run(args: argparse.Namespace) -> int:
     lines = [("formula", f"{args.output}(t) = {formula_line(text, str(result.folder))}"),
              ("size", f"{size} nodes" + (f" (constants to {digits} significant digits)"
                                          if digits else " (exact constants)"))]
-    for split, block in result.metrics.items():
-        lines.append((f"{split} one-step", score_text(block["one_step"])))
-        lines.append((f"{split} free run", score_text(block["free_run"])))
+    lines += dynamic_lines(result.metrics)
     lines += [("runs", f"best of {len(losses)}: run {best} (loss {num(losses[best])})"
                if len(losses) > 1 else f"1 run (loss {num(losses[0] if losses else None)})"),
               ("time", f"{secs(result.seconds)}, {evaluations:,} evaluations"),

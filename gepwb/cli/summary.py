@@ -75,6 +75,19 @@ def pick(scores: Mapping[str, Any] | None, keys: Sequence[str] = ("R", "RMSE", "
     return out
 
 
+def dynamic_lines(metrics: Mapping[str, Mapping[str, Any]]) -> list[tuple[str, str]]:
+    """``train one_step: R .. RMSE ..`` lines of a dynamic run's ``metrics.json`` (one-step and
+    free run always on separate lines, never mixed up)."""
+    return [(f"{split} {mode}", score_text(block.get(mode)))
+            for split, block in metrics.items() for mode in ("one_step", "free_run")]
+
+
+def dynamic_payload(metrics: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
+    """``{split: {"one_step": scores, "free_run": scores}}`` for a JSON summary."""
+    return {split: {mode: pick(block.get(mode)) for mode in ("one_step", "free_run")}
+            for split, block in metrics.items()}
+
+
 def seconds_text(seconds: float) -> str:
     if seconds < 60:
         return f"{seconds:.2f} s"
