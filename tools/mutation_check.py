@@ -38,6 +38,7 @@ OPS = "gepwb/engine/operators.py"
 METRICS = "gepwb/metrics.py"
 SELECTION = "gepwb/engine/selection.py"
 KARVA = "gepwb/engine/karva.py"
+EVALUATE = "gepwb/engine/evaluate.py"
 
 OP_TESTS = ("tests/test_operators_scripted.py", "tests/test_operator_distributions.py",
             "tests/test_engine_operators.py")
@@ -91,6 +92,15 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation("karva_reversed_children", "the Karva decoder reverses a function's children",
              KARVA, "tuple(build(c0 + k) for k in range(prim.arity))",
              "tuple(build(c0 + k) for k in reversed(range(prim.arity)))", KARVA_TESTS, True),
+    # the same two bugs in the numpy evaluator's own Karva reading (the tests run on it by
+    # default, see --numba)
+    Mutation("numpy_eval_ignores_dc", "the numpy evaluator ignores the Dc domain", EVALUATE,
+             "values[gi, pi] = consts[gi, dc[gi, r]][:, None]",
+             "values[gi, pi] = consts[gi, 0][:, None]", KARVA_TESTS),
+    Mutation("numpy_eval_reversed_children", "the numpy evaluator reverses a function's children",
+             EVALUATE, "args = [values[idx, c[idx] + k] for k in range(prim.arity)]",
+             "args = [values[idx, c[idx] + k] for k in reversed(range(prim.arity))]",
+             KARVA_TESTS),
     # ------------------------------------------------------------------ more operators
     Mutation("tail_any_symbol", "point mutation in the tail may draw a function", OPS,
              "            genes[i, g, p] = n_func + _int(u, pos, n_sym - n_func)\n",
