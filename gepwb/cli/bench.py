@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from gepwb.cli.common import positive_int
+from gepwb.cli.options import Formatter
 from gepwb.data import write_json
 
 
@@ -26,9 +27,10 @@ def _throughput(args: argparse.Namespace) -> int:
 
     data = names = None
     if args.data:
+        from gepwb.bundled import resolve_data
         from gepwb.data import read_csv
 
-        ds = read_csv(args.data, require=[args.target, *args.features])
+        ds = read_csv(resolve_data(args.data), require=[args.target, *args.features])
         X, y = ds.matrix(args.features)[: args.rows], ds.column(args.target)[: args.rows]
         data, names = (X, y), args.features
     res = throughput(rows=args.rows, population=args.population, generations=args.generations,
@@ -44,9 +46,10 @@ def _throughput(args: argparse.Namespace) -> int:
 
 
 def _map(args: argparse.Namespace) -> int:
+    from gepwb.bundled import resolve_data
     from gepwb.workflows.bench import map_comparison
 
-    res = map_comparison(args.data, args.target, args.features, args.seeds,
+    res = map_comparison(str(resolve_data(args.data)), args.target, args.features, args.seeds,
                          generations=args.generations, population=args.population,
                          head=args.head, genes=args.genes, functions=args.functions,
                          n_runs=args.runs, n_jobs=args.jobs)
@@ -85,55 +88,67 @@ def _srbench(args: argparse.Namespace) -> int:
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("bench", help="benchmarks (Ferreira's symbolic regression, throughput)")
+    p = sub.add_parser("bench", help="benchmarks (Ferreira's symbolic regression, throughput)",
+                       formatter_class=Formatter)
     inner = p.add_subparsers(dest="bench", metavar="BENCH", required=True)
-    f = inner.add_parser("ferreira", help="Ferreira (2001) symbolic regression a^4+a^3+a^2+a")
-    f.add_argument("--runs", type=positive_int, default=100)
-    f.add_argument("--jobs", type=positive_int, default=1)
-    f.add_argument("--seed", type=int, default=2001)
+    f = inner.add_parser("ferreira", help="Ferreira (2001) symbolic regression a^4+a^3+a^2+a",
+                         formatter_class=Formatter)
+    f.add_argument("--runs", type=positive_int, default=100, help="independent runs")
+    f.add_argument("--jobs", type=positive_int, default=1,
+                   help="workers for the independent runs (parallelises across --runs)")
+    f.add_argument("--seed", type=int, default=2001, help="seed the run seeds are spawned from")
     f.add_argument("--json", default=None, help="write the result as JSON to this file")
     f.add_argument("--simplify", action="store_true",
                    help="simplify each formula with SymPy (slow on some formulas)")
     f.set_defaults(func=_ferreira)
-    t = inner.add_parser("throughput", help="one long run: P x G individual-generations")
-    t.add_argument("--rows", type=positive_int, default=63)
-    t.add_argument("--population", type=positive_int, default=50)
-    t.add_argument("--generations", type=positive_int, default=20000)
-    t.add_argument("--runs", type=positive_int, default=1)
-    t.add_argument("--jobs", type=positive_int, default=1)
-    t.add_argument("--seed", type=int, default=0)
-    t.add_argument("--data", default=None, help="CSV to take the rows from")
-    t.add_argument("--target", default="torque_nm")
+    t = inner.add_parser("throughput", help="one long run: P x G individual-generations",
+                         formatter_class=Formatter)
+    t.add_argument("--rows", type=positive_int, default=63, help="fitness cases")
+    t.add_argument("--population", type=positive_int, default=50, help="chromosomes")
+    t.add_argument("--generations", type=positive_int, default=20000, help="generations per run")
+    t.add_argument("--runs", type=positive_int, default=1, help="independent runs")
+    t.add_argument("--jobs", type=positive_int, default=1,
+                   help="workers for the independent runs (parallelises across --runs)")
+    t.add_argument("--seed", type=int, default=0, help="random seed")
+    t.add_argument("--data", default=None,
+                   help="CSV or bundled dataset to take the rows from (default: random rows)")
+    t.add_argument("--target", default="torque_nm", help="column to model (with --data)")
     t.add_argument("--features", type=lambda s: s.split(","),
-                   default=["spark_advance_deg", "throttle_pct", "speed_rpm"])
-    t.add_argument("--json", default=None)
+                   default=["spark_advance_deg", "throttle_pct", "speed_rpm"],
+                   help="input columns (with --data)")
+    t.add_argument("--json", default=None, metavar="FILE", help="also write the result to FILE")
     t.set_defaults(func=_throughput)
     m = inner.add_parser("map", help="median test R2 over seeded 80/20 splits of an engine map "
-                         "(the splits of sklearn's train_test_split, as shared/tools uses)")
-    m.add_argument("--data", required=True)
-    m.add_argument("--target", required=True)
-    m.add_argument("--features", required=True, type=lambda s: s.split(","))
-    m.add_argument("--seeds", type=positive_int, default=5)
-    m.add_argument("--generations", type=positive_int, default=1000)
+                         "(the splits of sklearn's train_test_split, as shared/tools uses)",
+                         formatter_class=Formatter)
+    m.add_argument("--data", required=True, help="engine map: a CSV or a bundled dataset name")
+    m.add_argument("--target", required=True, help="column to model")
+    m.add_argument("--features", required=True, type=lambda s: s.split(","),
+                   help="input columns, A,B,C")
+    m.add_argument("--seeds", type=positive_int, default=5, help="seeded splits (one fit each)")
+    m.add_argument("--generations", type=positive_int, default=1000, help="generations per run")
     # defaults: 50 x 1000 x 2 runs = 100,000 evaluations, pyoperon's budget in shared/tools
-    m.add_argument("--population", type=positive_int, default=50)
-    m.add_argument("--head", type=positive_int, default=8)
-    m.add_argument("--genes", type=positive_int, default=4)
-    m.add_argument("--functions", default="+,-,*,/,sqrt,sq,exp,ln")
-    m.add_argument("--runs", type=positive_int, default=2)
-    m.add_argument("--jobs", type=positive_int, default=1)
-    m.add_argument("--json", default=None)
+    m.add_argument("--population", type=positive_int, default=50, help="chromosomes")
+    m.add_argument("--head", type=positive_int, default=8, help="head length")
+    m.add_argument("--genes", type=positive_int, default=4, help="genes per chromosome")
+    m.add_argument("--functions", default="+,-,*,/,sqrt,sq,exp,ln", help="function set")
+    m.add_argument("--runs", type=positive_int, default=2, help="independent runs per fit")
+    m.add_argument("--jobs", type=positive_int, default=1,
+                   help="workers for the independent runs (parallelises across --runs)")
+    m.add_argument("--json", default=None, metavar="FILE", help="also write the result to FILE")
     m.set_defaults(func=_map)
     s = inner.add_parser("srbench", help="Nguyen or Keijzer suite: solution rate (test R2 > "
-                         "0.999), exact symbolic recovery, time per problem")
-    s.add_argument("--suite", required=True, choices=("nguyen", "keijzer"))
+                         "0.999), exact symbolic recovery, time per problem",
+                         formatter_class=Formatter)
+    s.add_argument("--suite", required=True, choices=("nguyen", "keijzer"),
+                   help="the problem suite")
     s.add_argument("--problems", type=lambda t: t.split(","), default=None,
                    help="comma-separated names or numbers (default: the whole suite)")
-    s.add_argument("--seeds", type=positive_int, default=1)
+    s.add_argument("--seeds", type=positive_int, default=1, help="runs per problem")
     s.add_argument("--generations", type=positive_int, default=None,
                    help="default: GEPRegressor's")
     s.add_argument("--population", type=positive_int, default=None,
                    help="default: GEPRegressor's")
     s.add_argument("--functions", default=None, help="default: GEPRegressor's")
-    s.add_argument("--json", default=None)
+    s.add_argument("--json", default=None, metavar="FILE", help="also write the result to FILE")
     s.set_defaults(func=_srbench)
