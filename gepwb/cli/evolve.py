@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import shlex
+import time
 
 from gepwb.cli.common import add_split_args, csv_list
 from gepwb.cli.console import Console, compile_note
@@ -75,6 +76,7 @@ def run(args: argparse.Namespace) -> int:
     from gepwb.workflows.evolve import evolve_steady
 
     console = Console.from_args(args)
+    started = time.perf_counter()
     bar = console.run_bar(args.runs, args.generations)
     parameters = {k: v for k, v in vars(args).items()
                   if k not in ("func", "command") and v is not None}
@@ -89,13 +91,14 @@ def run(args: argparse.Namespace) -> int:
                 on_generation=bar.on_generation,
                 on_start=lambda: compile_note(console, args.evaluator), stage=console.stage,
             )
-            print_summary(args, result, console)
+            print_summary(args, result, console, started)
     finally:
         console.close_bar()
     return 0
 
 
-def print_summary(args: argparse.Namespace, result, console: Console) -> None:
+def print_summary(args: argparse.Namespace, result, console: Console,
+                  started: float | None = None) -> None:
     """The summary lines of a finished evolve (or its JSON object with ``--json``)."""
     model = result.model
     with console.stage("simplifying the formula for the summary"):
@@ -106,6 +109,7 @@ def print_summary(args: argparse.Namespace, result, console: Console) -> None:
     best = int(getattr(model, "best_run_", 0))
     evaluations = int(getattr(model, "n_evaluations_", 0))
     losses = [r.get("loss") for r in runs]
+    wall = result.seconds if started is None else time.perf_counter() - started
     payload = {
         "command": "evolve",
         "target": args.target,
@@ -116,6 +120,7 @@ def print_summary(args: argparse.Namespace, result, console: Console) -> None:
         "train": {**pick(train), "n": int(result.train_idx.size)},
         "test": {**pick(test), "n": int(result.test_idx.size)} if test else None,
         "seconds": result.seconds,
+        "wall_seconds": wall,
         "evaluations": evaluations,
         "best_run": best,
         "runs": len(runs) or args.runs,
@@ -134,7 +139,8 @@ def print_summary(args: argparse.Namespace, result, console: Console) -> None:
         ("train", score_text(train, int(result.train_idx.size))),
         ("test", score_text(test, int(result.test_idx.size)) if test else "no test rows"),
         ("runs", run_text),
-        ("time", f"{secs(result.seconds)}, {evaluations:,} evaluations"),
+        ("time", f"{secs(result.seconds)} evolving, {evaluations:,} evaluations; "
+                 f"{secs(wall)} in all"),
         ("folder", str(result.folder)),
     ]
     emit(f"gepwb evolve: {args.target} from {', '.join(args.features)}", lines, payload,

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import shlex
+import time
 
 from gepwb.cli.common import nonneg_int
 from gepwb.cli.console import Console, compile_note
@@ -69,6 +70,7 @@ def run(args: argparse.Namespace) -> int:
     from gepwb.workflows.evolve_narx import evolve_narx
 
     console = Console.from_args(args)
+    started = time.perf_counter()
     bar = console.run_bar(args.runs, args.generations)
     try:
         with console.warnings():
@@ -95,7 +97,8 @@ def run(args: argparse.Namespace) -> int:
         "orders": {"na": args.na, "nb": args.nb, "nk": args.nk},
         "formula": text, "formula_digits": digits, "size": size,
         **dynamic_payload(result.metrics),
-        "seconds": result.seconds, "evaluations": evaluations, "best_run": best,
+        "seconds": result.seconds, "wall_seconds": time.perf_counter() - started,
+        "evaluations": evaluations, "best_run": best,
         "runs": len(losses) or args.runs, "run_losses": losses, "seed": args.seed,
         "folder": str(result.folder),
     }
@@ -105,7 +108,8 @@ def run(args: argparse.Namespace) -> int:
     lines += dynamic_lines(result.metrics)
     lines += [("runs", f"best of {len(losses)}: run {best} (loss {num(losses[best])})"
                if len(losses) > 1 else f"1 run (loss {num(losses[0] if losses else None)})"),
-              ("time", f"{secs(result.seconds)}, {evaluations:,} evaluations"),
+              ("time", f"{secs(result.seconds)} fitting and scoring, {evaluations:,} "
+                       f"evaluations; {secs(time.perf_counter() - started)} in all"),
               ("folder", str(result.folder))]
     emit(f"gepwb evolve-narx: {args.output} from {args.input} (na {args.na}, nb {args.nb}, "
          f"nk {args.nk})", lines, payload, args.json)
