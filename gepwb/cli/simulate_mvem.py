@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from gepwb.cli.options import Formatter
 from gepwb.data import atomic_write_bytes, read_csv, write_csv
 from gepwb.errors import GepwbError
 
@@ -25,7 +26,8 @@ COLUMNS = ["time_s", "throttle_pct", "servo_throttle_pct", "manifold_pressure_kp
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("mvem", help="mean-value engine model (thesis Ch. 6): throttle step/trace")
+    p = sub.add_parser("mvem", help="mean-value engine model (thesis Ch. 6): throttle step/trace",
+                       formatter_class=Formatter)
     p.add_argument("--step-from", type=float, default=30.0, help="throttle before the step, %%")
     p.add_argument("--step-to", type=float, default=50.0, help="throttle after the step, %%")
     p.add_argument("--step-time", type=float, default=1.0, help="time of the step, s")
@@ -34,7 +36,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--duration", type=float, default=5.0, help="simulated time, s")
     p.add_argument("--sample-time", type=float, default=0.01, help="output sample time, s")
     p.add_argument("--speed", type=float, default=2500.0, help="initial speed, rpm")
-    p.add_argument("--spark-advance", type=float, default=10.0, help="deg BTDC")
+    p.add_argument("--spark-advance", type=float, default=10.0, help="spark advance, deg BTDC")
     p.add_argument("--speed-control", action="store_true",
                    help="hold the speed with the dynamometer controller")
     p.add_argument("--out", required=True, help="run folder")

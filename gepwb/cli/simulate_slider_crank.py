@@ -10,6 +10,8 @@ import argparse
 from dataclasses import asdict
 from pathlib import Path
 
+from gepwb.cli.options import Formatter
+
 UNITS = {
     "time_s": "s",
     "theta_rad": "rad",
@@ -31,13 +33,14 @@ def register(sub: argparse._SubParsersAction) -> None:
         description="Integrate the slider-crank Lagrange equation (thesis Eq. 3.27, SymPy-"
         "checked; Eq. 3.28 for four cylinders) with scipy's solve_ivp and write a CSV, "
         "metadata and the plots of Figs. 3.3-3.5.",
+        formatter_class=Formatter,
     )
     p.add_argument("--cylinders", type=int, default=1, help="1 or 4 (in-line, order 1-3-4-2)")
-    p.add_argument("--duration", type=float, default=2.0, help="simulated time [s] (2)")
-    p.add_argument("--dt", type=float, default=0.001, help="output sample time [s] (0.001)")
-    p.add_argument("--omega0", type=float, default=150.0, help="initial speed [rad/s] (150)")
-    p.add_argument("--theta0", type=float, default=0.0, help="initial crank angle [rad] (0=TDC)")
-    p.add_argument("--torque", type=float, default=0.0, help="applied crank torque [N m] (0)")
+    p.add_argument("--duration", type=float, default=2.0, help="simulated time [s]")
+    p.add_argument("--dt", type=float, default=0.001, help="output sample time [s]")
+    p.add_argument("--omega0", type=float, default=150.0, help="initial speed [rad/s]")
+    p.add_argument("--theta0", type=float, default=0.0, help="initial crank angle [rad] (0 = TDC)")
+    p.add_argument("--torque", type=float, default=0.0, help="applied crank torque [N m]")
     p.add_argument(
         "--free",
         action="store_true",
