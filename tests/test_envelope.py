@@ -166,3 +166,28 @@ def test_box_validation():
         check_envelope(one(X), [1.0], [0.0], (0.0, 1.0))
     with pytest.raises(ValueError):
         check_envelope(one(X), [0.0, 1.0], [1.0, 2.0], (0.0, 1.0))
+
+
+def test_gated_evaluator_takes_fitness_from_unbounded_individuals():
+    from gepwb.engine import algorithm as alg
+    from gepwb.engine.envelope import gated_evaluator
+
+    rng = np.random.default_rng(2)
+    spec = GenomeSpec.build(head=5, n_genes=2, feature_names=["a", "b"], functions="+,-,*,/",
+                            n_constants=3)
+    X = rng.uniform([0.0, -1.0], [2.0, 1.0], size=(30, 2))
+    y = X[:, 0] / (2.0 + X[:, 1])
+    config = alg.GEPConfig(population=60)
+    raw = alg.build_toolbox(spec, config, alg.Data(np.ascontiguousarray(X.T), y)).evaluate
+    lo, hi = X.min(axis=0), X.max(axis=0)
+    genes, consts = spec.random_population(rng, 60)
+    fit, loss, a, b = raw(genes, consts)
+    gfit, gloss, ga, gb = gated_evaluator(raw, spec, "add", lo, hi)(genes, consts)
+    ilo, ihi = population_intervals(spec, genes, consts, lo, hi, "add", a, b)
+    bounded = np.isfinite(ilo) & np.isfinite(ihi)
+    assert 0 < bounded.sum() < 60  # both kinds occur
+    assert np.array_equal(gfit[bounded], fit[bounded])
+    assert np.all(gfit[~bounded] == 0.0) and np.all(np.isinf(gloss[~bounded]))
+    band = target_band(y)
+    bfit = gated_evaluator(raw, spec, "add", lo, hi, band)(genes, consts)[0]
+    assert np.all(bfit[~(bounded & (ilo >= band[0]) & (ihi <= band[1]))] == 0.0)

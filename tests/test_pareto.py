@@ -162,3 +162,71 @@ def test_validation_carve_out_and_final_choice():
     assert final_choice(comp, tr, None) == 2
     assert final_choice(comp, tr, np.array([np.nan] * 3)) == 2
     assert final_choice(comp, tr, np.array([1.2, 1.0, 1.01])) == 1
+
+
+# ----------------------------------------------------------------------------- in the GEP loop
+
+
+def _run_loop(seed: int, generations: int, gate: bool, lm: bool):
+    """The engine's own loop (build_toolbox, start, gep_loop) with the adapters plugged in."""
+    from deap import tools as dtools
+
+    from gepwb.engine import algorithm as alg
+    from gepwb.engine.constant_opt import ConstantOptConfig, LamarckianStep
+    from gepwb.engine.envelope import box_from_data, gated_evaluator
+    from gepwb.engine.pareto import ParetoRecorder
+
+    rng = np.random.default_rng(0)
+    X = rng.uniform([0.0, 0.0], [2.0, 2.0], size=(63, 2))
+    y = 2.5 * X[:, 0] ** 2 / (X[:, 1] + 0.5) + 1.0
+    spec = GenomeSpec.build(head=6, n_genes=3, feature_names=["a", "b"],
+                            functions="+,-,*,/", n_constants=5)
+    config = alg.GEPConfig(population=40, generations=generations)
+    data = alg.Data(np.ascontiguousarray(X.T), y)
+    tb = alg.build_toolbox(spec, config, data)
+    lo, hi = box_from_data(X)
+    if gate:
+        tb.register("evaluate", gated_evaluator(tb.evaluate, spec, "add", lo, hi))
+    state, _ = alg.start(spec, config, tb, seed, "")
+    hof, logbook = dtools.HallOfFame(1, similar=np.array_equal), dtools.Logbook()
+    record = alg.recorder(alg.tracker(spec, config, data))
+    alg.update_hall_of_fame(hof, state)
+    pareto = ParetoRecorder(spec)
+    pareto(state)
+    callbacks = [pareto]
+    step = None
+    if lm:
+        step = LamarckianStep(spec, ConstantOptConfig(n_best=2, every=5, max_iterations=5),
+                              data.XT, y, "add", tb.evaluate)
+        callbacks.insert(0, step)
+    state = alg.gep_loop(state, tb, generations, hof, logbook, record, callbacks,
+                         lambda s: False)
+    state.extra["loop_evals"] = sum(row["nevals"] for row in logbook)
+    return spec, state, hof, pareto.archive, step, (lo, hi)
+
+
+def test_archive_gate_and_lamarckian_step_in_the_engine_loop():
+    from gepwb.engine.envelope import formula_interval
+
+    spec, state, hof, archive, step, (lo, hi) = _run_loop(3, 60, gate=True, lm=True)
+    # the archive: several models, non-dominated, strictly simpler-is-worse, all finite
+    assert len(archive) >= 3
+    assert non_dominated_mask(archive.complexity, archive.loss).all()
+    assert np.all(np.diff(archive.complexity) > 0) and np.all(np.diff(archive.loss) < 0)
+    # it holds the champion's loss at the far end
+    assert archive.loss[-1] <= float(hof[0].loss)
+    # every archived model (each passed the gate) is bounded over the box
+    for genes, consts, a, b in archive.items:
+        f = decode(spec, genes, consts, "add", a, b)
+        assert np.all(np.isfinite(formula_interval(f, lo, hi)["bounds"]))
+    # LM's evaluations are counted on top of the loop's own (initial population + nevals)
+    assert step.n_evaluations > 0
+    assert state.n_evals == 40 + state.extra["loop_evals"] + step.n_evaluations
+
+
+def test_loop_adapters_are_deterministic():
+    a = _run_loop(5, 25, gate=True, lm=True)
+    b = _run_loop(5, 25, gate=True, lm=True)
+    assert np.array_equal(a[1].pop.genes, b[1].pop.genes)
+    assert np.array_equal(a[1].pop.consts, b[1].pop.consts)
+    assert a[3].loss.tolist() == b[3].loss.tolist()

@@ -23,7 +23,9 @@ LM needs at least as many residuals as parameters; a chromosome with more parame
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -219,3 +221,41 @@ def optimise_population(
         new_rmse[j] = res.rmse_after
         spent += res.n_evaluations
     return chosen, new_rmse, spent
+
+
+class LamarckianStep:
+    """A per-generation callback (``callback(state)`` of the GEP loop): LM on the constants of
+    the ``config.n_best`` best individuals, every ``config.every`` generations.
+
+    The optimised individuals are re-scored by the run's own ``evaluate`` (so fitness, loss and
+    scaling stay the engine's); an individual whose loss did not improve keeps its old
+    constants. Every evaluation spent (LM's and the re-scoring) is added to ``state.n_evals``;
+    ``state.extra["best"]`` is refreshed, so elitism keeps an individual that LM made the best.
+    """
+
+    def __init__(self, spec: GenomeSpec, config: ConstantOptConfig, XT: np.ndarray,
+                 y: np.ndarray, linker: str, evaluate: Callable[..., tuple],
+                 backend: str = "auto") -> None:
+        self.spec, self.config, self.linker, self.backend = spec, config, linker, backend
+        self.XT = np.ascontiguousarray(XT, dtype=float)
+        self.y = np.ascontiguousarray(y, dtype=float)
+        self.evaluate = evaluate
+        self.n_evaluations = 0
+
+    def __call__(self, state: Any) -> None:
+        pop = state.pop
+        old = pop.consts.copy()
+        idx, _, spent = optimise_population(self.spec, pop.genes, pop.consts, pop.loss,
+                                            self.XT, self.y, self.linker, self.config,
+                                            state.gen, self.backend)
+        if idx.size == 0:
+            return
+        scores = self.evaluate(pop.genes[idx], pop.consts[idx])
+        better = scores[1] < pop.loss[idx]
+        keep = idx[better]
+        pop.consts[idx[~better]] = old[idx[~better]]
+        pop.assign(keep, tuple(s[better] for s in scores))
+        spent += idx.size
+        self.n_evaluations += spent
+        state.n_evals += spent
+        state.extra["best"] = pop.best()

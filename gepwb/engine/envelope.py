@@ -229,6 +229,23 @@ def population_intervals(
     return _link_and_scale([(glo[:, g], ghi[:, g]) for g in range(spec.n_genes)], linker, a, b)
 
 
+def gated_evaluator(
+    evaluate: Callable[[np.ndarray, np.ndarray], tuple], spec: GenomeSpec, linker: str,
+    lo: Sequence[float], hi: Sequence[float], band: tuple[float, float] | None = None,
+) -> Callable[[np.ndarray, np.ndarray], tuple]:
+    """Wrap a toolbox's ``evaluate(genes, consts) -> (fitness, loss, intercept, slope)`` so an
+    individual whose output interval over the box is unbounded (or, with ``band``, not inside
+    it) gets no fitness: fitness 0 and loss inf, as the fitness module scores NaN outputs."""
+
+    def gated(genes: np.ndarray, consts: np.ndarray) -> tuple:
+        fit, loss, a, b = evaluate(genes, consts)
+        ilo, ihi = population_intervals(spec, genes, consts, lo, hi, linker, a, b)
+        ok = inside_band(ilo, ihi, band if band is not None else (-np.inf, np.inf))
+        return np.where(ok, fit, 0.0), np.where(ok, loss, np.inf), a, b
+
+    return gated
+
+
 def target_band(y: np.ndarray) -> tuple[float, float]:
     """``[min(y) - range(y), max(y) + range(y)]``: outside it a formula "blows up"."""
     y = np.asarray(y, dtype=float)

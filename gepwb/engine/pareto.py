@@ -29,6 +29,8 @@ from typing import Any
 import numpy as np
 
 from gepwb.data import atomic_write_text, format_float
+from gepwb.engine.evaluate import expressed_lengths
+from gepwb.engine.genome import GenomeSpec
 from gepwb.engine.karva import Formula, Tree
 
 PARETO_COLUMNS = ("complexity", "train_loss", "validation_loss", "formula", "chosen")
@@ -141,6 +143,26 @@ def update_archive(
             keep.append(int(i))
     keep.sort(key=lambda i: (c[i], f[i]))
     return Archive(c[keep], f[keep], tuple(pool[i] for i in keep))
+
+
+class ParetoRecorder:
+    """A per-generation callback (``callback(state)`` of the GEP loop) that keeps the archive
+    of non-dominated (complexity, training loss) individuals seen in any generation; items are
+    ``(genes, consts, intercept, slope)`` copies. Call it once on the initial population too."""
+
+    def __init__(self, spec: GenomeSpec) -> None:
+        self.spec = spec
+        self.archive = empty_archive()
+
+    def __call__(self, state: Any) -> None:
+        pop = state.pop
+        orf = expressed_lengths(self.spec, pop.genes[..., : self.spec.coding_length])
+        comp = population_complexity(orf)
+        mask = non_dominated_mask(comp, pop.loss)  # only these can enter the archive
+        idx = np.flatnonzero(mask)
+        items = [(pop.genes[i].copy(), pop.consts[i].copy(), float(pop.a[i]), float(pop.b[i]))
+                 for i in idx]
+        self.archive = update_archive(self.archive, comp[idx], pop.loss[idx], items)
 
 
 # ----------------------------------------------------------------------------- NSGA-II
