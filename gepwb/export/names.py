@@ -113,14 +113,31 @@ def code_names(names: Sequence[str]) -> list[str]:
 
 
 _LATEX_SPECIAL = {
-    "_": r"\_", "#": r"\#", "%": r"\%", "&": r"\&", "^": r"\hat{}", "~": r"\sim{}",
-    " ": r"\ ", "|": r"\vert{}", "<": "<", ">": ">",
+    "_": r"\_", "%": r"\%", "^": r"\hat{}", "~": r"\sim{}", " ": r"\ ", "|": r"\vert{}",
 }
+#: escaped outside ``\mathrm`` (matplotlib's mathtext refuses them inside)
+_LATEX_OUTSIDE = {"#": r"\#", "&": r"\&"}
 
 
 def latex_escape(text: str) -> str:
-    """Text for ``\\mathrm{...}``: LaTeX's special characters escaped, spaces kept."""
+    r"""Text for inside ``\mathrm{...}``: LaTeX's special characters escaped, spaces kept."""
     return "".join(_LATEX_SPECIAL.get(ch, ch) for ch in text)
+
+
+def latex_upright(text: str) -> str:
+    r"""``\mathrm{...}`` of any text, escaped; ``#`` and ``&`` stand between the runs."""
+    parts, run = [], ""
+    for ch in text:
+        if ch in _LATEX_OUTSIDE:
+            if run:
+                parts.append(rf"\mathrm{{{latex_escape(run)}}}")
+                run = ""
+            parts.append(_LATEX_OUTSIDE[ch])
+        else:
+            run += ch
+    if run:
+        parts.append(rf"\mathrm{{{latex_escape(run)}}}")
+    return "".join(parts)
 
 
 def latex_name(name: str) -> str:
@@ -133,10 +150,10 @@ def latex_name(name: str) -> str:
     """
     check_feature_name(name, "name")
     if not _ASCII_IDENT.match(name):
-        return rf"\mathrm{{{latex_escape(name)}}}"
+        return latex_upright(name)
     base, _, sub = name.partition("_")
     if not base:
-        return rf"\mathrm{{{latex_escape(name)}}}"
+        return latex_upright(name)
     if not sub:
         return sp.latex(sp.Symbol(name))
     base_tex = (
