@@ -1,0 +1,153 @@
+"""gepwb.runfolder: targets checked before any computation, replaced only when they are
+earlier gepwb runs, staged all-or-nothing, salvaged after a late failure, umask respected."""
+
+from __future__ import annotations
+
+import json
+import os
+import stat
+from pathlib import Path
+
+import pytest
+
+from gepwb import runfolder as rf
+from gepwb.data import atomic_write_text, current_umask, write_json
+from gepwb.errors import GepwbError
+
+
+def make_run(folder: Path, files: dict[str, str] | None = None) -> Path:
+    with rf.staged_dir(folder) as stage:
+        rf.write_manifest(stage, command="gepwb test", parameters={"seed": 1})
+        for name, text in (files or {"metrics.json": "{}\n"}).items():
+            atomic_write_text(stage / name, text)
+    return folder
+
+
+@pytest.fixture(autouse=True)
+def in_tmp(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    monkeypatch.chdir(tmp_path)
+    return tmp_path
+
+
+def test_a_run_folder_is_identified_by_its_manifest(tmp_path: Path) -> None:
+    run = make_run(tmp_path / "run")
+    manifest = json.loads((run / "manifest.json").read_text())
+    assert manifest["format"] == rf.RUN_FORMAT and manifest["files"] == ["metrics.json"]
+    assert rf.is_run_folder(run) and rf.foreign_entries(run) == []
+    (tmp_path / "user").mkdir()
+    (tmp_path / "user" / "manifest.json").write_text('{"format": "something else"}')
+    assert not rf.is_run_folder(tmp_path / "user")
+    legacy = tmp_path / "legacy"
+    legacy.mkdir()
+    write_json(legacy / "manifest.json", {"command": "gepwb evolve", "versions": {}})
+    (legacy / "parity.png").write_bytes(b"png")
+    assert rf.is_run_folder(legacy) and rf.foreign_entries(legacy) == []
+    (legacy / "thesis.docx").write_bytes(b"mine")
+    assert rf.foreign_entries(legacy) == ["thesis.docx"]
+
+
+@pytest.mark.parametrize("case, needle", [
+    ("user folder", "not a gepwb run folder"),
+    ("plain file", "not a folder"),
+    ("symlink", "symbolic link"),
+    ("cwd", "current folder"),
+    ("parent of cwd", "above the current"),
+    ("input inside", "holds the input file"),
+    ("input itself", "is an input file"),
+    ("under a file", "is not a folder"),
+    ("earlier run", "pass --overwrite"),
+    ("foreign file in run", "did not write"),
+])
+def test_check_target_refusals(tmp_path: Path, case: str, needle: str) -> None:
+    (tmp_path / "user").mkdir()
+    (tmp_path / "user" / "a.txt").write_text("mine")
+    (tmp_path / "file").write_text("mine")
+    (tmp_path / "link").symlink_to(tmp_path / "user")
+    make_run(tmp_path / "run")
+    make_run(tmp_path / "run2")
+    (tmp_path / "run2" / "notes.txt").write_text("mine")
+    targets = {
+        "user folder": ("user", {}), "plain file": ("file", {}), "symlink": ("link", {}),
+        "cwd": (".", {}), "parent of cwd": ("..", {}),
+        "input inside": ("user", {"inputs": ["user/a.txt"], "overwrite": True}),
+        "input itself": ("file", {"inputs": ["file"]}),
+        "under a file": ("file/run", {}), "earlier run": ("run", {}),
+        "foreign file in run": ("run2", {"overwrite": True}),
+    }
+    target, kw = targets[case]
+    with pytest.raises(rf.OutputError, match=needle):
+        rf.check_target(target, **kw)
+    with pytest.raises(rf.OutputError):  # reserve refuses the same, creating nothing
+        rf.reserve(target, **kw)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file", "link", "run", "run2",
+                                                          "user"]
+
+
+def test_reserve_creates_the_stage_first_and_release_removes_all(tmp_path: Path) -> None:
+    res = rf.reserve("a/b/run")
+    assert res.stage is not None and res.stage.is_dir() and res.stage.parent == tmp_path / "a/b"
+    rf.release(res)
+    assert list(tmp_path.iterdir()) == []  # the parents it created are gone too
+
+
+def test_reservation_is_used_by_staged_dir_and_needs_overwrite(tmp_path: Path) -> None:
+    make_run(tmp_path / "run", {"metrics.json": "old\n"})
+    with pytest.raises(rf.OutputError, match="--overwrite"):
+        rf.reserve("run")
+    with rf.reserved("run", overwrite=True):
+        make_run(tmp_path / "run", {"metrics.json": "new\n"})
+    assert (tmp_path / "run" / "metrics.json").read_text() == "new\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
+
+
+def test_unwritable_parent_is_found_at_reservation(tmp_path: Path) -> None:
+    with pytest.raises(rf.OutputError, match="cannot"):
+        rf.reserve("/proc/gepwb-nope/run")
+
+
+def test_files_kind_is_all_or_nothing(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "b.csv").write_text("mine")
+    with pytest.raises(rf.OutputError, match="b.csv exists"):
+        with rf.reserved("out", kind="files"), rf.staged_dir("out") as stage:
+            (stage / "a.csv").write_text("new")
+            (stage / "b.csv").write_text("new")
+    assert sorted(p.name for p in out.iterdir()) == ["b.csv"]  # a.csv was not moved in either
+    assert (out / "b.csv").read_text() == "mine"
+    with pytest.raises(rf.OutputError, match="b.csv exists"):  # named files: found up front
+        rf.reserve("out", kind="files", files=["b.csv"])
+
+
+def test_a_late_failure_keeps_the_fit(tmp_path: Path) -> None:
+    with pytest.raises(GepwbError, match="kept the fit .* without parity.png"):
+        with rf.staged_dir("run", keep=("formula.json", "metrics.json"),
+                           expected=("formula.json", "metrics.json", "parity.png")) as stage:
+            rf.write_manifest(stage, command="gepwb test", parameters={})
+            write_json(stage / "formula.json", {"x": 1})
+            write_json(stage / "metrics.json", {})
+            raise OSError(28, "No space left on device")
+    assert rf.is_run_folder(tmp_path / "run")
+    assert sorted(p.name for p in (tmp_path / "run").iterdir()) == [
+        "formula.json", "manifest.json", "metrics.json"]
+
+
+def test_an_early_failure_leaves_nothing(tmp_path: Path) -> None:
+    with pytest.raises(ZeroDivisionError):
+        with rf.staged_dir("x/run", keep=("formula.json",)) as stage:
+            write_json(stage / "metrics.json", {})
+            1 / 0  # noqa: B018
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("mask", [0o022, 0o027, 0o077])
+def test_files_and_folders_follow_the_umask(tmp_path: Path, mask: int) -> None:
+    old = os.umask(mask)
+    try:
+        assert current_umask() == mask
+        make_run(tmp_path / "run")
+        assert stat.S_IMODE((tmp_path / "run").stat().st_mode) == 0o777 & ~mask
+        for p in (tmp_path / "run").iterdir():
+            assert stat.S_IMODE(p.stat().st_mode) == 0o666 & ~mask
+    finally:
+        os.umask(old)
