@@ -109,6 +109,11 @@ def test_population_intervals_are_sound_and_match_the_tree_walk(functions):
     genes, consts = spec.random_population(rng, 150)
     lo, hi = np.array([-2.0, 0.5]), np.array([1.5, 4.0])
     ilo, ihi = population_intervals(spec, genes, consts, lo, hi, "add", 0.3, 1.7)
+    cache: dict = {}
+    for part in (slice(0, 70), slice(40, 150), slice(0, 150)):  # cold, warm, all cached
+        clo, chi = population_intervals(spec, genes[part], consts[part], lo, hi, "add", 0.3,
+                                        1.7, cache)
+        assert np.array_equal(clo, ilo[part]) and np.array_equal(chi, ihi[part])
     pts = box_samples(lo, hi, seed=1, log2_n=11)
     n_finite = 0
     for i in range(genes.shape[0]):

@@ -171,19 +171,40 @@ def formula_interval(formula: Formula, lo: Sequence[float], hi: Sequence[float])
 
 def gene_intervals(
     spec: GenomeSpec, genes: np.ndarray, consts: np.ndarray, lo: Sequence[float],
-    hi: Sequence[float],
+    hi: Sequence[float], cache: dict[bytes, tuple[float, float]] | None = None,
 ) -> Interval:
     """Output intervals of genes (..., L) with their constants (..., C) over a box.
 
-    Each distinct expressed gene (:func:`gepwb.engine.evaluate.gene_keys`) is bounded once, and
-    only its expressed positions are visited, filled from the head's end back to the root in
-    the Karva layout of :func:`gepwb.engine.evaluate.eval_genes_numpy`.
+    Each distinct expressed gene (:func:`gepwb.engine.evaluate.gene_keys`) is bounded once; a
+    ``cache`` (a dict kept for one box) remembers genes bounded in earlier calls, so that in
+    evolution only new genes cost anything.
     """
     lead = genes.shape[:-1]
     allg = genes.reshape(-1, spec.gene_length)
     allc = consts.reshape(allg.shape[0], spec.n_constants)
-    first, inverse = unique_rows(gene_keys(spec, allg, allc))
-    flat, cflat = allg[first], allc[first]
+    keys = gene_keys(spec, allg, allc)
+    first, inverse = unique_rows(keys)
+    if cache is None:
+        ulo, uhi = _bound_genes(spec, allg[first], allc[first], lo, hi)
+    else:
+        kb = [keys[i].tobytes() for i in first]
+        miss = np.array([j for j, k in enumerate(kb) if k not in cache], dtype=np.int64)
+        if miss.size:
+            if len(cache) > 200_000:
+                cache.clear()
+            mlo, mhi = _bound_genes(spec, allg[first[miss]], allc[first[miss]], lo, hi)
+            for j, a, b in zip(miss, mlo, mhi, strict=True):
+                cache[kb[j]] = (float(a), float(b))
+        ulo = np.array([cache[k][0] for k in kb])
+        uhi = np.array([cache[k][1] for k in kb])
+    return ulo[inverse].reshape(lead), uhi[inverse].reshape(lead)
+
+
+def _bound_genes(spec: GenomeSpec, flat: np.ndarray, cflat: np.ndarray, lo: Sequence[float],
+                 hi: Sequence[float]) -> Interval:
+    """Root intervals of genes (n, L): only expressed positions are visited, filled from the
+    head's end back to the root (the Karva layout of :func:`gepwb.engine.evaluate.
+    eval_genes_numpy`)."""
     n = flat.shape[0]
     coding = flat[:, : spec.coding_length]
     length = expressed_lengths(spec, coding)
@@ -212,18 +233,18 @@ def gene_intervals(
                     continue
                 args = [(vlo[idx, c[idx] + k], vhi[idx, c[idx] + k]) for k in range(prim.arity)]
                 vlo[idx, p], vhi[idx, p] = apply_interval(prim.name, args)
-    return vlo[inverse, 0].reshape(lead), vhi[inverse, 0].reshape(lead)
+    return vlo[:, 0], vhi[:, 0]
 
 
 def population_intervals(
     spec: GenomeSpec, genes: np.ndarray, consts: np.ndarray, lo: Sequence[float],
     hi: Sequence[float], linker: str, intercept: np.ndarray | float = 0.0,
-    slope: np.ndarray | float = 1.0,
+    slope: np.ndarray | float = 1.0, cache: dict[bytes, tuple[float, float]] | None = None,
 ) -> Interval:
     """Output intervals of chromosomes ``genes`` (P, G, L) over a box: arrays ``(P,)``, ``(P,)``
     (gene intervals of :func:`gene_intervals`, linked, then ``intercept + slope *``)."""
     P = genes.shape[0]
-    glo, ghi = gene_intervals(spec, genes, consts, lo, hi)
+    glo, ghi = gene_intervals(spec, genes, consts, lo, hi, cache)
     a = np.broadcast_to(np.asarray(intercept, dtype=float), (P,))
     b = np.broadcast_to(np.asarray(slope, dtype=float), (P,))
     return _link_and_scale([(glo[:, g], ghi[:, g]) for g in range(spec.n_genes)], linker, a, b)
@@ -237,9 +258,11 @@ def gated_evaluator(
     individual whose output interval over the box is unbounded (or, with ``band``, not inside
     it) gets no fitness: fitness 0 and loss inf, as the fitness module scores NaN outputs."""
 
+    cache: dict[bytes, tuple[float, float]] = {}
+
     def gated(genes: np.ndarray, consts: np.ndarray) -> tuple:
         fit, loss, a, b = evaluate(genes, consts)
-        ilo, ihi = population_intervals(spec, genes, consts, lo, hi, linker, a, b)
+        ilo, ihi = population_intervals(spec, genes, consts, lo, hi, linker, a, b, cache)
         ok = inside_band(ilo, ihi, band if band is not None else (-np.inf, np.inf))
         return np.where(ok, fit, 0.0), np.where(ok, loss, np.inf), a, b
 
