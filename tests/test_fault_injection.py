@@ -272,3 +272,45 @@ def test_predict_refuses_to_overwrite_without_overwrite(work: Path) -> None:
             "input file")
     assert gepwb("predict", "run", "--data", "data.csv", "--out", "p.csv", "--overwrite",
                  cwd=work).returncode == 0
+
+
+# ----------------------------------------------------------------------------- every command
+
+
+def _commands(work: Path) -> dict[str, list[str]]:
+    rec = work / "rec.csv"
+    rec.write_text("throttle_pct,torque_nm\n" + "".join(
+        f"{20 + (i // 5) % 7 * 9.0!r},{float(i % 11)!r}\n" for i in range(80)))
+    return {
+        "evolve-narx": ["evolve-narx", "--data", "rec.csv", "--input", "throttle_pct",
+                        "--output", "torque_nm", "--generations", "2", "--out", "keep"],
+        "baseline ann": ["baseline", "ann", "--data", "data.csv", "--target", "y",
+                         "--features", "x1,x2", "--out", "keep"],
+        "baseline hammerstein": ["baseline", "hammerstein", "--data", "rec.csv", "--input",
+                                 "throttle_pct", "--output", "torque_nm", "--out", "keep"],
+        "report": ["report", "--out", "keep"],
+        "simulate slider-crank": ["simulate", "slider-crank", "--duration", "0.01", "--out",
+                                  "keep/thesis.docx"],
+        "rig steady": ["rig", "steady", "--out", "keep", "--name", "thesis"],
+        "bench ferreira --json": ["bench", "ferreira", "--runs", "1", "--json",
+                                  "keep/thesis.docx"],
+    }
+
+
+@pytest.mark.parametrize("command", ["evolve-narx", "baseline ann", "baseline hammerstein",
+                                     "report", "simulate slider-crank", "rig steady",
+                                     "bench ferreira --json"])
+def test_every_writing_command_refuses_the_users_files(work: Path, command: str) -> None:
+    (work / "keep").mkdir()
+    (work / "keep" / "thesis.docx").write_bytes(b"precious")
+    (work / "keep" / "thesis.csv").write_text("mine\n")
+    args = _commands(work)[command]
+    t0 = time.perf_counter()
+    before = snapshot(work)
+    res = gepwb(*args, cwd=work)
+    assert res.returncode == 2, res.stderr
+    line = one_line_error(res, "keep")
+    assert any(w in line for w in ("not a gepwb run folder", "not a folder", "--overwrite",
+                                   "not a plain file")), line
+    assert snapshot(work) == before
+    assert time.perf_counter() - t0 < 60  # refused before any computation
