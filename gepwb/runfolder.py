@@ -172,23 +172,25 @@ def check_target(
         if exists and not path.is_dir():
             raise OutputError(f"cannot write into {text}: it exists and is not a folder")
         for name in files:
-            _check_named_file(path / name, overwrite, input_paths)
+            _check_named_file(path / name, overwrite, input_paths, os.path.join(text, name))
     else:
         if exists and path.is_dir():
             raise OutputError(f"refusing to write {text}: it is a folder")
-        _check_named_file(path, overwrite, input_paths)
+        _check_named_file(path, overwrite, input_paths, text)
     return path
 
 
-def _check_named_file(path: Path, overwrite: bool, inputs: Sequence[Path]) -> None:
+def _check_named_file(path: Path, overwrite: bool, inputs: Sequence[Path],
+                      shown: str | None = None) -> None:
     if not os.path.lexists(path):
         return
+    shown = shown or str(path)
     if path.is_symlink() or not path.is_file():
-        raise OutputError(f"refusing to replace {path}: it is not a plain file")
+        raise OutputError(f"refusing to replace {shown}: it is not a plain file")
     if _real(path) in inputs:
-        raise OutputError(f"refusing to replace {path}: it is an input file")
+        raise OutputError(f"refusing to replace {shown}: it is an input file")
     if not overwrite:
-        raise OutputError(f"{path} exists; pass --overwrite to replace it")
+        raise OutputError(f"{shown} exists; pass --overwrite to replace it")
 
 
 # ----------------------------------------------------------------------------- reservations
