@@ -25,9 +25,10 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from baselines.common import check_int
+from baselines.simulation_fit import WARM_START_NFEV, fit_for_simulation
 from gepwb.data import DataError
 from gepwb.dynamic import Lags, regressors
-from gepwb.dynamic_model import DynamicModel
+from gepwb.dynamic_model import DynamicModel, check_focus
 from gepwb.errors import GepwbError, ModelError
 
 
@@ -104,9 +105,14 @@ class FFNNNARX(DynamicModel):
     """NARX ``y(t) = f(y(t-1..na), u(t-nk..t-nk-nb+1))`` with a tansig-linear network.
 
     Defaults are the thesis's 8-10-1 model (``na = nb = 4``, ten hidden units, §8.2.5.2.1).
-    ``max_nfev`` bounds the LM function evaluations of each restart (500 by default: on the rig's
-    PRBS record the training error is flat after ~100 and 3 x 2000 evaluations took over a
-    minute on this 2-core machine).
+    ``focus="simulation"`` (default) trains each restart on the free-run error
+    (:func:`baselines.simulation_fit.fit_for_simulation`, ``max_iter`` LM evaluations per stage)
+    from a short one-step fit (at most ``WARM_START_NFEV`` evaluations), and keeps the restart
+    with the lowest free-run error; ``focus="prediction"`` is the thesis's one-step fit, with
+    ``max_nfev`` LM evaluations per restart (500 by default: on the rig's PRBS record the
+    training error is flat after ~100). ``train_mse_scaled_`` is the kept restart's training
+    cost: free-run MSE / var(y) under simulation focus, one-step MSE in standardised units
+    under prediction focus.
     """
 
     _fitted_attribute = "theta_"
@@ -120,6 +126,8 @@ class FFNNNARX(DynamicModel):
         hidden: int = 10,
         n_restarts: int = 3,
         max_nfev: int = 500,
+        focus: str = "simulation",
+        max_iter: int = 100,
         random_state: int = 0,
     ) -> None:
         self.na = na
@@ -128,6 +136,8 @@ class FFNNNARX(DynamicModel):
         self.hidden = hidden
         self.n_restarts = n_restarts
         self.max_nfev = max_nfev
+        self.focus = focus
+        self.max_iter = max_iter
         self.random_state = random_state
 
     # -- fitting ---------------------------------------------------------------------------
@@ -135,6 +145,7 @@ class FFNNNARX(DynamicModel):
         hidden = check_int("hidden", self.hidden)
         n_restarts = check_int("n_restarts", self.n_restarts)
         max_nfev = check_int("max_nfev", self.max_nfev)
+        check_focus(self.focus)
         lags, u, y = self._fit_lags(u, y)
         phi, target = regressors(u, y, lags)
         n_params = hidden * (lags.n_regressors + 2) + 1
@@ -148,6 +159,9 @@ class FFNNNARX(DynamicModel):
         xs = self.x_scaler_.transform(phi)
         ys = self.y_scaler_.transform(target[:, None]).ravel()
 
+        self._set_record_state(lags, y)
+        simulation = self.focus == "simulation"
+        nfev = min(WARM_START_NFEV, max_nfev) if simulation else max_nfev
         rng = np.random.default_rng(self.random_state)
         best, costs = None, []
         for _ in range(n_restarts):
@@ -160,15 +174,18 @@ class FFNNNARX(DynamicModel):
                     theta0,
                     jac=lambda th: jacobian(th, xs, hidden),
                     method="lm",
-                    max_nfev=max_nfev,
+                    max_nfev=nfev,
                 )
+            theta = res.x.copy()
             cost = float(np.mean(res.fun**2)) if np.all(np.isfinite(res.x)) else np.nan
+            if simulation and np.isfinite(cost):
+                theta, cost = fit_for_simulation(self._jacobian_map, theta, u, y, lags,
+                                                 max_nfev=check_int("max_iter", self.max_iter))
             costs.append(cost)
             if np.isfinite(cost) and (best is None or cost < best[0]):
-                best = (cost, res.x.copy(), int(res.nfev))
+                best = (cost, theta, int(res.nfev))
         if best is None:
             raise ModelError("FFNN training gave no finite solution in any restart")
-        self._set_record_state(lags, y)
         self.theta_ = best[1]
         self.train_mse_scaled_ = best[0]
         self.nfev_ = best[2]
@@ -179,6 +196,17 @@ class FFNNNARX(DynamicModel):
     def _f(self, phi: np.ndarray) -> np.ndarray:
         out, _ = forward(self.theta_, self.x_scaler_.transform(phi), int(self.hidden))
         return self.y_scaler_.inverse(out[:, None]).ravel()
+
+    def _jacobian_map(self, theta: np.ndarray, phi: np.ndarray
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """y(t), dy/dtheta and dy/d(y lags) on raw regressor rows (the simulation fit's map)."""
+        h, na = int(self.hidden), self.lags_.na
+        x = self.x_scaler_.transform(phi)
+        out, a = forward(theta, x, h)
+        ysc = float(self.y_scaler_.scale[0])
+        w1, _, w2, _ = unpack(theta, x.shape[1], h)
+        dy = ((1.0 - a * a) * w2) @ w1[:, :na] / self.x_scaler_.scale[:na] * ysc
+        return out * ysc + float(self.y_scaler_.mean[0]), jacobian(theta, x, h) * ysc, dy
 
     @classmethod
     def default_grid(cls) -> list[dict[str, Any]]:

@@ -9,8 +9,8 @@ Model (Eqs. 8.6-8.8, with the thesis's normalisation gamma_1 = 1 of Eq. 8.10)::
     B(q^-1) = b_1 + b_2 q^-1 + ... + b_nb q^-(nb-1)   (nb coefficients from delay nk)
 
 ``nb`` counts input coefficients as in :class:`gepwb.dynamic.Lags`: the thesis's nb = 3 with
-b_0..b_3 on u(t)..u(t-3) (Table 8.6) is ``nb=4, nk=0`` here. ``d`` (``intercept=True``) is an
-optional constant not in the thesis.
+b_0..b_3 on u(t)..u(t-3) (Table 8.6) is ``nb=4, nk=0`` here. ``d`` (``intercept=True``; by
+default only under ``focus="simulation"``) is an optional constant not in the thesis.
 
 Identification (§8.2.3.3): the over-parameterised regression of Eqs. 8.12-8.15, with
 s_jk = gamma_j b_k, is solved by recursive least squares (step iii: forgetting factor
@@ -18,7 +18,12 @@ s_jk = gamma_j b_k, is solved by recursive least squares (step iii: forgetting f
 gamma_j = sum_k b_k s_jk / sum_k b_k^2, with b_k = s_1k. Step (iv) as printed sums k = 1..nb and
 skips b_0; here the sum runs over all B coefficients. A batch least-squares solution of the same
 regression (scipy.linalg.lstsq) is computed beside it as a check. Internally the input is scaled
-by max|u| for conditioning; the transform back to the original units is exact.
+by max|u| for conditioning; the transform back to the original units is exact. That is
+``focus="prediction"``, the thesis's fit. ``focus="simulation"`` (default) then refines a, b,
+gamma_2.. and d on the simulated output (output error, the prediction-error method applied to
+the free run), by Levenberg-Marquardt started from the RLS estimate
+(:func:`baselines.simulation_fit.fit_for_simulation`, ``max_iter`` evaluations, residuals scaled
+by the output's spread); the parameters stay in the data's units with gamma_1 = 1.
 
 Stability is decided by the roots of z^na A(1/z) (``roots_``, ``stable_``). ``simulate`` of an
 unstable model raises :class:`ModelError` unless ``allow_unstable=True``; then a diverging free run
@@ -36,8 +41,9 @@ import numpy as np
 import scipy.linalg
 
 from baselines.common import check_int
+from baselines.simulation_fit import fit_for_simulation
 from gepwb.dynamic import Lags, divergence_bound, regressors
-from gepwb.dynamic_model import DynamicModel
+from gepwb.dynamic_model import DynamicModel, check_focus
 from gepwb.errors import ModelError
 
 #: Table 8.6 of the thesis (n = 2, na = 4, nb = 3 with b_0..b_3).
@@ -91,8 +97,10 @@ class HammersteinModel(DynamicModel):
         nk: int = 1,
         forgetting: float = 1.0,
         p0: float = 1e4,
-        intercept: bool = False,
+        intercept: bool | None = None,
         allow_unstable: bool = False,
+        focus: str = "simulation",
+        max_iter: int = 200,
         random_state: int = 0,
     ) -> None:
         self.order = order
@@ -103,9 +111,15 @@ class HammersteinModel(DynamicModel):
         self.p0 = p0
         self.intercept = intercept
         self.allow_unstable = allow_unstable
+        self.focus = focus
+        self.max_iter = max_iter
         self.random_state = random_state
 
     # ------------------------------------------------------------------ set-up
+    def _with_offset(self) -> bool:
+        """Whether d is estimated: ``intercept``, or by default under simulation focus only."""
+        return self.focus == "simulation" if self.intercept is None else bool(self.intercept)
+
     def _lags(self) -> Lags:
         check_int("order", self.order, 1, error=ModelError)
         check_int("na", self.na, 0, error=ModelError)
@@ -120,7 +134,7 @@ class HammersteinModel(DynamicModel):
         blocks = [phi_y[:, : lags.na]]
         for j in range(1, self.order + 1):
             blocks.append(regressors((u / scale) ** j, y, lags)[0][:, lags.na:])
-        if self.intercept:
+        if self._with_offset():
             blocks.append(np.ones((target.size, 1)))
         return np.hstack(blocks), target
 
@@ -146,7 +160,7 @@ class HammersteinModel(DynamicModel):
         for j in range(2, self.order + 1):
             s_j = theta[na + (j - 1) * nb: na + j * nb]
             gamma.append(float(b @ s_j) / bb)
-        d = float(theta[-1]) if self.intercept else 0.0
+        d = float(theta[-1]) if self._with_offset() else 0.0
         return a.copy(), b.copy(), np.asarray(gamma), d
 
     def theta_names(self) -> list[str]:
@@ -156,7 +170,7 @@ class HammersteinModel(DynamicModel):
         for j in range(1, self.order + 1):
             stem = "b" if j == 1 else f"s{j}_"
             names += [f"{stem}{lags.nk + k}" for k in range(lags.nb)]
-        return names + (["d"] if self.intercept else [])
+        return names + (["d"] if self._with_offset() else [])
 
     # ------------------------------------------------------------------ fit
     def fit(self, u: np.ndarray, y: np.ndarray) -> HammersteinModel:
@@ -200,7 +214,41 @@ class HammersteinModel(DynamicModel):
         self.rls_prediction_ = y.copy()
         self.rls_prediction_[self.max_lag_:] = y_prior
         self._set_roots()
+        if check_focus(self.focus) == "simulation":
+            self._output_error(U, y)
         return self
+
+    def _theta_oe(self) -> np.ndarray:
+        extra = [self.offset_] if self._with_offset() else []
+        return np.concatenate([self.a_, self.b_, self.gamma_[1:], extra])
+
+    def _jacobian_map(self, theta: np.ndarray, phi: np.ndarray
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """y(t), dy/dtheta and dy/d(y lags) for theta = [a, b, gamma_2.., d] on raw rows."""
+        na, nb, n = self.lags_.na, self.lags_.nb, int(self.order)
+        a, b, g = theta[:na], theta[na:na + nb], theta[na + nb:na + nb + n - 1]
+        d = theta[-1] if self._with_offset() else 0.0
+        py, pu = phi[:, :na], phi[:, na:]
+        powers = [pu ** (j + 2) for j in range(n - 1)]
+        x = pu + sum((gj * pw for gj, pw in zip(g, powers, strict=True)), np.zeros_like(pu))
+        cols = [-py, x, *[(pw @ b)[:, None] for pw in powers]]
+        if self._with_offset():
+            cols.append(np.ones((phi.shape[0], 1)))
+        f = -py @ a + x @ b + d
+        return f, np.hstack(cols), np.broadcast_to(-a, py.shape)
+
+    def _output_error(self, U: np.ndarray, y: np.ndarray) -> None:
+        """Refine a, b, gamma (and d) on the simulated output, from the RLS estimate (the
+        prediction-error method on the free run, an output-error model)."""
+        theta, cost = fit_for_simulation(self._jacobian_map, self._theta_oe(), U, y, self.lags_,
+                                         max_nfev=check_int("max_iter", self.max_iter),
+                                         plan=(1,))
+        na, nb, n = self.lags_.na, self.lags_.nb, int(self.order)
+        self.a_, self.b_ = theta[:na].copy(), theta[na:na + nb].copy()
+        self.gamma_ = np.concatenate([[1.0], theta[na + nb:na + nb + n - 1]])
+        self.offset_ = float(theta[-1]) if self._with_offset() else 0.0
+        self.train_free_run_cost_ = cost
+        self._set_roots()
 
     def _set_roots(self) -> None:
         self.roots_ = np.roots(np.concatenate([[1.0], self.a_])) if self.a_.size else np.empty(0)

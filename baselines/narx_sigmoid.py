@@ -22,6 +22,10 @@ translations that put each sigmoid's transition inside the data, their ``a_k`` b
 on the linear residual; then all parameters are refined together by Levenberg-Marquardt
 (``scipy.optimize.least_squares(method="lm")``) with the analytic Jacobian of the one-step
 residuals. ``n_restarts`` random starts are made and the lowest finite training cost is kept.
+That is ``focus="prediction"``, the thesis's fit. With ``focus="simulation"`` (default) each
+start is fitted one-step briefly (at most ``WARM_START_NFEV`` evaluations) and then on the
+free-run error (:func:`baselines.simulation_fit.fit_for_simulation`, ``max_iter`` evaluations
+per stage), and the start with the lowest training free-run error is kept.
 ``hidden=0`` (no sigmoid units) gives a plain ARX model fitted by least squares.
 """
 
@@ -36,9 +40,10 @@ from scipy.optimize import least_squares
 from scipy.special import expit
 
 from baselines.common import check_int
+from baselines.simulation_fit import WARM_START_NFEV, fit_for_simulation
 from gepwb.data import DataError
 from gepwb.dynamic import regressors
-from gepwb.dynamic_model import DynamicModel
+from gepwb.dynamic_model import DynamicModel, check_focus
 from gepwb.errors import ModelError
 
 #: Principal axes with singular value below this fraction of the largest are dropped.
@@ -76,6 +81,8 @@ class SigmoidNARX(DynamicModel):
         hidden: int = 10,
         n_restarts: int = 3,
         max_nfev: int = 200,
+        focus: str = "simulation",
+        max_iter: int = 100,
         random_state: int = 0,
     ) -> None:
         self.na = na
@@ -84,6 +91,8 @@ class SigmoidNARX(DynamicModel):
         self.hidden = hidden
         self.n_restarts = n_restarts
         self.max_nfev = max_nfev
+        self.focus = focus
+        self.max_iter = max_iter
         self.random_state = random_state
 
     # ------------------------------------------------------------------ model
@@ -151,9 +160,13 @@ class SigmoidNARX(DynamicModel):
                 f"record gives {target.size} training rows but the model has {n_par} parameters"
             )
         t0 = time.perf_counter()
+        simulation = check_focus(self.focus) == "simulation"
+        nfev = min(WARM_START_NFEV, self.max_nfev) if simulation else self.max_nfev
+        self._set_record_state(lags, y)
+        self.r_, self.P_, self.Q_ = r, proj, proj
         rng = np.random.default_rng(self.random_state)
         best: tuple[float, np.ndarray, int, str] | None = None
-        for _ in range(self.n_restarts if n_units else 1):
+        for _ in range(self.n_restarts if n_units or simulation else 1):
             theta0 = self._start(z, target, rng)
             if n_units:
                 sol = least_squares(
@@ -161,26 +174,37 @@ class SigmoidNARX(DynamicModel):
                     theta0,
                     jac=lambda th: self._jacobian(z, th, p, p),
                     method="lm",
-                    max_nfev=self.max_nfev,
+                    max_nfev=nfev,
                 )
-                theta, nfev, msg = sol.x, int(sol.nfev), str(sol.message)
+                theta, nfev_used, msg = sol.x, int(sol.nfev), str(sol.message)
             else:
-                theta, nfev, msg = theta0, 0, "linear least squares"
+                theta, nfev_used, msg = theta0, 0, "linear least squares"
             cost = float(np.sum((self._eval(z, theta, p, p) - target) ** 2))
+            if simulation and math.isfinite(cost):
+                theta, cost = fit_for_simulation(self._jacobian_map, theta, u, y, lags,
+                                                 max_nfev=check_int("max_iter", self.max_iter))
+                msg = f"{msg}; then LM on the free-run error"
             if math.isfinite(cost) and (best is None or cost < best[0]):
-                best = (cost, theta, nfev, msg)
+                best = (cost, theta, nfev_used, msg)
         if best is None:
             raise ModelError("sigmoidnet fit failed: every restart gave a non-finite cost")
-        self._set_record_state(lags, y)
-        self.r_ = r
-        self.P_ = proj
-        self.Q_ = proj
         self.theta_ = best[1]
-        self.train_mse_ = best[0] / target.size
+        self.train_mse_ = float(np.mean((self._eval(z, best[1], p, p) - target) ** 2))
         self.nfev_ = best[2]
         self.optimizer_message_ = best[3]
         self.fit_seconds_ = time.perf_counter() - t0
         return self
+
+    def _jacobian_map(self, theta: np.ndarray, phi: np.ndarray
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """y(t), dy/dtheta and dy/d(y lags) on raw regressor rows (the simulation fit's map)."""
+        p = self.P_.shape[1]
+        z = (phi - self.r_) @ self.P_
+        lin, a, b, c, _ = self._unpack(theta, p, p)
+        s = expit(z @ b.T + c)
+        dz = lin + (s * (1.0 - s) * a) @ b
+        dy = dz @ self.P_[: self.lags_.na].T
+        return self._eval(z, theta, p, p), self._jacobian(z, theta, p, p), dy
 
     def _f(self, phi: np.ndarray) -> np.ndarray:
         p = self.P_.shape[1]

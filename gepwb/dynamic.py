@@ -181,6 +181,7 @@ def _delayed(signals: Sequence[np.ndarray], delays: Sequence[Sequence[int]],
 
 def input_regressors(U: np.ndarray, lags: Lags) -> np.ndarray:
     """The input part of every regressor row, t = max_lag .. N-1 (it never depends on y)."""
+    U = as_inputs(U)
     rows = np.arange(lags.max_lag, U.shape[0])
     cols = _delayed(list(U.T), lags.input_lags, rows)
     return np.column_stack(cols) if cols else np.empty((rows.size, 0))

@@ -46,7 +46,7 @@ def records():
 @pytest.fixture(scope="module")
 def fitted(records):
     (u, y), _ = records
-    return FFNNNARX(max_nfev=100, n_restarts=2, random_state=3).fit(u, y)
+    return FFNNNARX(focus="prediction", max_nfev=100, n_restarts=2, random_state=3).fit(u, y)
 
 
 def test_analytic_jacobian_matches_central_differences():
@@ -89,16 +89,17 @@ def test_predict_and_simulate_follow_the_lag_convention(records, fitted):
 def test_same_seed_same_model_other_seed_other_weights(records):
     (u, y), _ = records
     u, y = u[:300], y[:300]
-    a = FFNNNARX(hidden=3, max_nfev=30, n_restarts=2, random_state=7).fit(u, y)
-    b = FFNNNARX(hidden=3, max_nfev=30, n_restarts=2, random_state=7).fit(u, y)
-    c = FFNNNARX(hidden=3, max_nfev=30, n_restarts=2, random_state=8).fit(u, y)
+    a = FFNNNARX(focus="prediction", hidden=3, max_nfev=30, n_restarts=2, random_state=7).fit(u, y)
+    b = FFNNNARX(focus="prediction", hidden=3, max_nfev=30, n_restarts=2, random_state=7).fit(u, y)
+    c = FFNNNARX(focus="prediction", hidden=3, max_nfev=30, n_restarts=2, random_state=8).fit(u, y)
     np.testing.assert_array_equal(a.theta_, b.theta_)
     assert not np.array_equal(a.theta_, c.theta_)
 
 
 def test_best_restart_is_kept(records):
     (u, y), _ = records
-    m = FFNNNARX(hidden=3, max_nfev=20, n_restarts=3, random_state=1).fit(u[:300], y[:300])
+    m = FFNNNARX(focus="prediction", hidden=3, max_nfev=20, n_restarts=3,
+                 random_state=1).fit(u[:300], y[:300])
     assert m.train_mse_scaled_ == min(m.restart_mse_scaled_)
 
 
@@ -140,23 +141,23 @@ def test_parameters_dict_is_json_and_round_trips(records, fitted):
 def test_bad_input_is_a_clear_error(records):
     (u, y), _ = records
     with pytest.raises(ModelError, match="not fitted"):
-        FFNNNARX().predict(u, y)
+        FFNNNARX(focus="prediction").predict(u, y)
     bad = y.copy()
     bad[10] = np.nan
     with pytest.raises(DataError, match="non-finite"):
-        FFNNNARX().fit(u, bad)
+        FFNNNARX(focus="prediction").fit(u, bad)
     with pytest.raises(DataError, match="too short"):
-        FFNNNARX().fit(u[:10], y[:10])
+        FFNNNARX(focus="prediction").fit(u[:10], y[:10])
     with pytest.raises(DataError, match="fewer than"):
-        FFNNNARX(hidden=10).fit(u[:60], y[:60])
+        FFNNNARX(focus="prediction", hidden=10).fit(u[:60], y[:60])
     with pytest.raises(GepwbError, match="hidden must be"):
-        FFNNNARX(hidden=0).fit(u, y)
+        FFNNNARX(focus="prediction", hidden=0).fit(u, y)
     with pytest.raises(DataError, match="samples but output"):
-        FFNNNARX().fit(u, y[:-1])
+        FFNNNARX(focus="prediction").fit(u, y[:-1])
 
 
 def test_params_follow_estimator_conventions():
-    m = FFNNNARX(na=2, hidden=7)
+    m = FFNNNARX(focus="prediction", na=2, hidden=7)
     assert m.get_params()["hidden"] == 7
     assert m.clone().get_params() == m.get_params()
     assert "na=2" in repr(m)
@@ -179,7 +180,7 @@ def test_sweep_prefers_the_true_order(records):
 def test_default_fit_of_2000_samples_under_a_minute():
     u, y = arx_record(2000, seed=5)
     t0 = time.perf_counter()
-    m = FFNNNARX().fit(u, y)
+    m = FFNNNARX(focus="prediction").fit(u, y)
     assert time.perf_counter() - t0 < 60.0
     uv, yv = arx_record(1000, seed=6)
     assert dynamic_scores(m, uv, yv)["free_run"]["R"] > 0.999

@@ -48,7 +48,7 @@ def rel_err(est, true):
 
 def test_rls_and_batch_recover_known_system_within_one_percent():
     u, y = hammerstein_record(noise=0.01)
-    m = HammersteinModel(order=2, na=4, nb=3, nk=1).fit(u, y)
+    m = HammersteinModel(focus="prediction", order=2, na=4, nb=3, nk=1).fit(u, y)
     for a, b, g in ((m.a_, m.b_, m.gamma_), (m.a_batch_, m.b_batch_, m.gamma_batch_)):
         assert rel_err(a, A_TRUE) < 0.01
         assert rel_err(b, B_TRUE) < 0.01
@@ -60,7 +60,7 @@ def test_rls_and_batch_recover_known_system_within_one_percent():
 def test_batch_is_exact_on_noise_free_data_with_direct_feedthrough_and_offset():
     b = np.array([0.07, 0.06, 0.05, 0.04])  # b_0..b_3 as in Table 8.6's layout (nk = 0)
     u, y = hammerstein_record(b=b, nk=0, offset=3.0)
-    m = HammersteinModel(order=2, na=4, nb=4, nk=0, intercept=True).fit(u, y)
+    m = HammersteinModel(focus="prediction", order=2, na=4, nb=4, nk=0, intercept=True).fit(u, y)
     np.testing.assert_allclose(m.a_batch_, A_TRUE, rtol=1e-7)
     np.testing.assert_allclose(m.b_batch_, b, rtol=1e-7)
     np.testing.assert_allclose(m.gamma_batch_, [1.0, G2_TRUE], rtol=1e-7)
@@ -85,7 +85,7 @@ def test_rls_equals_exponentially_weighted_ridge_solution():
 
 def test_forgetting_factor_still_identifies_noise_free_system():
     u, y = hammerstein_record()
-    m = HammersteinModel(forgetting=0.99, p0=1e6).fit(u, y)
+    m = HammersteinModel(focus="prediction", forgetting=0.99, p0=1e6).fit(u, y)
     assert rel_err(m.a_, A_TRUE) < 0.01 and abs(m.gamma_[1] / G2_TRUE - 1) < 0.01
 
 
@@ -134,10 +134,10 @@ def test_two_level_input_is_detected_as_unidentifiable():
     y = lfilter([0, 0.3, 0.2, 0.1], np.concatenate([[1.0], A_TRUE]), u - 0.004 * u**2)
     assert count_levels(u) == 2
     with pytest.raises(ModelError, match="2 distinct levels"):
-        HammersteinModel(order=2).fit(u, y)
+        HammersteinModel(focus="prediction", order=2).fit(u, y)
     with pytest.raises(ModelError, match="unidentifiable"):
-        HammersteinModel(order=3).fit(u, y)
-    m = HammersteinModel(order=1).fit(u, y)  # order 1 stays allowed
+        HammersteinModel(focus="prediction", order=3).fit(u, y)
+    m = HammersteinModel(focus="prediction", order=1).fit(u, y)  # order 1 stays allowed
     assert m.gamma_.tolist() == [1.0] and m.stable_
 
 
@@ -145,8 +145,8 @@ def test_three_level_input_needs_order_below_three():
     u = np.random.default_rng(1).choice([20.0, 50.0, 80.0], size=1500)
     y = lfilter([0, 0.3, 0.2, 0.1], np.concatenate([[1.0], A_TRUE]), u - 0.004 * u**2)
     with pytest.raises(ModelError, match="3 distinct levels"):
-        HammersteinModel(order=3).fit(u, y)
-    m = HammersteinModel(order=2).fit(u, y)
+        HammersteinModel(focus="prediction", order=3).fit(u, y)
+    m = HammersteinModel(focus="prediction", order=2).fit(u, y)
     assert abs(m.gamma_batch_[1] / G2_TRUE - 1) < 1e-6
 
 
@@ -157,23 +157,23 @@ def test_three_level_input_needs_order_below_three():
 def test_bad_parameters_raise_model_error(params, match):
     u, y = hammerstein_record(n=200)
     with pytest.raises(ModelError, match=match):
-        HammersteinModel(**params).fit(u, y)
+        HammersteinModel(focus="prediction", **params).fit(u, y)
 
 
 def test_unfitted_and_bad_records():
     with pytest.raises(ModelError, match="not fitted"):
-        HammersteinModel().predict(np.ones(50), np.ones(50))
+        HammersteinModel(focus="prediction").predict(np.ones(50), np.ones(50))
     with pytest.raises(GepwbError, match="too short"):
-        HammersteinModel().fit(np.arange(8.0), np.arange(8.0))
+        HammersteinModel(focus="prediction").fit(np.arange(8.0), np.arange(8.0))
     u, y = hammerstein_record(n=200)
     y[10] = np.nan
     with pytest.raises(GepwbError, match="non-finite"):
-        HammersteinModel().fit(u, y)
+        HammersteinModel(focus="prediction").fit(u, y)
 
 
 def test_parameters_dict_is_json_and_holds_a_b_gamma_roots():
     u, y = hammerstein_record(n=600, noise=0.01)
-    m = HammersteinModel().fit(u, y)
+    m = HammersteinModel(focus="prediction").fit(u, y)
     d = json.loads(json.dumps(m.parameters_dict()))
     assert len(d["a"]) == 4 and len(d["b"]) == 3 and d["gamma"][0] == 1.0
     assert len(d["roots"]) == 4 and all(r["abs"] < 1 for r in d["roots"])
@@ -184,7 +184,7 @@ def test_parameters_dict_is_json_and_holds_a_b_gamma_roots():
 def test_fit_2000_samples_is_fast():
     u, y = hammerstein_record(noise=0.01)
     t0 = time.perf_counter()
-    HammersteinModel(order=7, na=7, nb=7).fit(u, y)
+    HammersteinModel(focus="prediction", order=7, na=7, nb=7).fit(u, y)
     assert time.perf_counter() - t0 < 10.0
 
 

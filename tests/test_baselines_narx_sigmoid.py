@@ -55,7 +55,7 @@ def tanh_record(n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
 def arx_fit():
     u, y = arx_record(2000, seed=1)
     t0 = time.perf_counter()
-    model = SigmoidNARX().fit(u, y)  # thesis defaults na=5, nb=4, nk=1, 10 units
+    model = SigmoidNARX(focus="prediction").fit(u, y)  # thesis defaults na=5, nb=4, nk=1, 10 units
     return model, time.perf_counter() - t0
 
 
@@ -71,7 +71,7 @@ def test_free_run_on_known_arx_system_reaches_r_0999_on_independent_record(arx_f
 
 def test_linear_part_is_exact_on_noise_free_system():
     u, y = arx_record(600, seed=3, noise=0.0)
-    model = SigmoidNARX(na=2, nb=2, hidden=0).fit(u, y)
+    model = SigmoidNARX(focus="prediction", na=2, nb=2, hidden=0).fit(u, y)
     pred = model.predict(u, y)
     np.testing.assert_allclose(pred[2:], y[2:], rtol=0, atol=1e-10 * np.ptp(y))
     p = model.parameters_dict()
@@ -83,7 +83,7 @@ def test_linear_part_is_exact_on_noise_free_system():
 
 def test_one_step_with_units_stays_exact_on_noise_free_system():
     u, y = arx_record(800, seed=4, noise=0.0)
-    model = SigmoidNARX(n_restarts=1).fit(u, y)
+    model = SigmoidNARX(focus="prediction", n_restarts=1).fit(u, y)
     pred = model.predict(u, y)
     assert np.max(np.abs(pred[5:] - y[5:])) < 1e-8 * np.ptp(y)
     # y(t-3), y(t-4) are exact linear combinations of the other regressors here: PCA drops them
@@ -93,8 +93,9 @@ def test_one_step_with_units_stays_exact_on_noise_free_system():
 def test_sigmoid_units_capture_a_static_nonlinearity_that_arx_cannot():
     u, y = tanh_record(1000, seed=5)
     uv, yv = tanh_record(600, seed=6)
-    linear = dynamic_scores(SigmoidNARX(na=1, nb=1, hidden=0).fit(u, y), uv, yv)
-    net = dynamic_scores(SigmoidNARX(na=1, nb=1, hidden=5, n_restarts=2).fit(u, y), uv, yv)
+    linear = dynamic_scores(SigmoidNARX(focus="prediction", na=1, nb=1, hidden=0).fit(u, y), uv, yv)
+    net = dynamic_scores(SigmoidNARX(focus="prediction", na=1, nb=1, hidden=5,
+                                     n_restarts=2).fit(u, y), uv, yv)
     assert net["free_run_MSE"] < 0.01 * linear["free_run_MSE"]
     assert net["free_run_R"] > 0.999
 
@@ -114,7 +115,7 @@ def test_parameters_reproduce_the_predictor_through_eq_8_19(arx_fit):
 
 def test_analytic_jacobian_matches_finite_differences():
     rng = np.random.default_rng(8)
-    model = SigmoidNARX(hidden=3)
+    model = SigmoidNARX(focus="prediction", hidden=3)
     p = 4
     z = rng.normal(size=(50, p))
     theta = rng.normal(size=p + 3 * (p + 2) + 1)
@@ -134,7 +135,7 @@ def test_diverging_free_run_gives_nan_not_a_silent_number():
     y = np.zeros(300)
     for t in range(1, 300):  # explosive: pole at 1.02
         y[t] = 1.02 * y[t - 1] + u[t - 1]
-    model = SigmoidNARX(na=1, nb=1, hidden=0).fit(u[:150], y[:150])
+    model = SigmoidNARX(focus="prediction", na=1, nb=1, hidden=0).fit(u[:150], y[:150])
     long_u = multilevel(3000, rng)
     sim = model.simulate(long_u, y[:1])
     bad = np.flatnonzero(np.isnan(sim))
@@ -149,8 +150,10 @@ def test_diverging_free_run_gives_nan_not_a_silent_number():
 
 def test_same_seed_same_model_and_clone_is_unfitted():
     u, y = arx_record(400, seed=10)
-    m1 = SigmoidNARX(na=2, nb=2, hidden=3, n_restarts=2, random_state=4).fit(u, y)
-    m2 = SigmoidNARX(na=2, nb=2, hidden=3, n_restarts=2, random_state=4).fit(u, y)
+    m1 = SigmoidNARX(focus="prediction", na=2, nb=2, hidden=3, n_restarts=2,
+                     random_state=4).fit(u, y)
+    m2 = SigmoidNARX(focus="prediction", na=2, nb=2, hidden=3, n_restarts=2,
+                     random_state=4).fit(u, y)
     assert m1.parameters_dict() == m2.parameters_dict()
     c = m1.clone()
     assert c.get_params() == m1.get_params() and not hasattr(c, "theta_")
@@ -162,18 +165,18 @@ def test_bad_input_is_refused_with_clear_errors():
     y_nan = y.copy()
     y_nan[17] = np.nan
     with pytest.raises(DataError, match="non-finite"):
-        SigmoidNARX().fit(u, y_nan)
+        SigmoidNARX(focus="prediction").fit(u, y_nan)
     with pytest.raises(DataError, match="too short"):
-        SigmoidNARX().fit(u[:12], y[:12])
+        SigmoidNARX(focus="prediction").fit(u[:12], y[:12])
     with pytest.raises(DataError, match="samples"):
-        SigmoidNARX().fit(u, y[:-1])
+        SigmoidNARX(focus="prediction").fit(u, y[:-1])
     with pytest.raises(DataError, match="parameters"):
-        SigmoidNARX(hidden=20).fit(u, y)
+        SigmoidNARX(focus="prediction", hidden=20).fit(u, y)
     with pytest.raises(DataError, match="hidden"):
-        SigmoidNARX(hidden=-1).fit(u, y)
+        SigmoidNARX(focus="prediction", hidden=-1).fit(u, y)
     with pytest.raises(ModelError, match="not fitted"):
-        SigmoidNARX().predict(u, y)
-    model = SigmoidNARX(na=2, nb=2, hidden=0).fit(u, y)
+        SigmoidNARX(focus="prediction").predict(u, y)
+    model = SigmoidNARX(focus="prediction", na=2, nb=2, hidden=0).fit(u, y)
     with pytest.raises(DataError, match="initial outputs"):
         model.simulate(u, y[:1])
 
@@ -205,7 +208,7 @@ def test_rig_prbs_fit_validates_on_square_wave():
     tr = read_csv(root / "prbs_2000.csv", require=cols)
     va = read_csv(root / "square_wave.csv", require=cols)
     u, y = tr.column("throttle_pct"), tr.column("torque_nm")
-    model = SigmoidNARX().fit(u, y)
+    model = SigmoidNARX(focus="prediction").fit(u, y)
     s = dynamic_scores(model, va.column("throttle_pct"), va.column("torque_nm"))
     # the thesis's dynamic baselines reach test R 0.973-0.978 (Table 8.13)
     assert s["one_step_R"] > 0.973
