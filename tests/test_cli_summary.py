@@ -143,3 +143,55 @@ def test_help_shows_defaults_and_what_jobs_parallelises() -> None:
                  "--backend", "--evaluator"):
         assert flag in narx and flag in text
     assert "(default: 1000)" in narx  # its own generations default
+
+
+def test_evolve_narx_summary_and_json(tmp_path: Path) -> None:
+    base = ["evolve-narx", "--data", "prbs_2000", "--validate", "square_wave", "--input",
+            "throttle_pct", "--output", "torque_nm", "--runs", "1", *SMALL]
+    res = run_gepwb(tmp_path, *base, "--out", "n")
+    assert res.returncode == 0, res.stderr
+    fields = dict(ln.strip().split(": ", 1) for ln in res.stdout.strip().splitlines()[1:])
+    metrics = json.loads((tmp_path / "n" / "metrics.json").read_text())
+    for split in ("train", "validation"):
+        for mode in ("one_step", "free_run"):
+            block = metrics[split][mode]
+            text = fields[f"{split} {mode}"]
+            assert text.startswith("diverged") if block.get("diverged") else \
+                text.startswith(f"R {block['R']:.5g}  RMSE {block['RMSE']:.5g}")
+    assert fields["formula"].startswith("torque_nm(t) = ") and fields["folder"] == "n"
+    assert_clean_stderr(res.stderr)
+    res = run_gepwb(tmp_path, *base, "--out", "j", "--json", "-q")
+    obj = json.loads(res.stdout)
+    assert obj["validation"]["one_step"]["R"] == pytest.approx(
+        json.loads((tmp_path / "j" / "metrics.json").read_text())["validation"]["one_step"]["R"])
+    assert obj["folder"] == "j" and obj["formula"]
+
+
+def test_baselines_print_the_same_shape(tmp_path: Path) -> None:
+    ann = run_gepwb(tmp_path, "baseline", "ann", "--data", "steady_state_81", "--target",
+                    "torque_nm", "--features", ",".join(FEATURES), "--test-size", "18",
+                    "--restarts", "1", "--max-nfev", "200", "--out", "a", "--json")
+    assert ann.returncode == 0, ann.stderr
+    obj = json.loads(ann.stdout)
+    metrics = json.loads((tmp_path / "a" / "metrics.json").read_text())
+    assert obj["test"]["R"] == pytest.approx(metrics["test"]["R"]) and obj["folder"] == "a"
+    ham = run_gepwb(tmp_path, "baseline", "hammerstein", "--data", "prbs_2000", "--validate",
+                    "square_wave", "--input", "throttle_pct", "--output", "torque_nm",
+                    "--order", "1", "--out", "h")
+    assert ham.returncode == 0, ham.stderr
+    lines = ham.stdout.strip().splitlines()
+    assert lines[0].startswith("gepwb baseline hammerstein: torque_nm from throttle_pct")
+    keys = [ln.strip().split(": ", 1)[0] for ln in lines[1:]]
+    assert keys == ["train one_step", "train free_run", "validation one_step",
+                    "validation free_run", "time", "folder"]
+    assert_clean_stderr(ann.stderr + ham.stderr)
+
+
+def test_negative_target_names_the_fix(tmp_path: Path) -> None:
+    rows = ["a,b,y", *(f"{i / 10},{(i * 7 % 11) / 10},{i / 10 - 1.5}" for i in range(30))]
+    (tmp_path / "neg.csv").write_text("\n".join(rows) + "\n")
+    res = run_gepwb(tmp_path, "baseline", "ann", "--data", "neg.csv", "--target", "y",
+                    "--features", "a,b", "--out", "o")
+    assert res.returncode == 2 and not (tmp_path / "o").exists()
+    (line,) = res.stderr.strip().splitlines()
+    assert line.startswith("gepwb: error:") and "--normalisation minmax" in line
