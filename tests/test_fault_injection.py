@@ -314,3 +314,15 @@ def test_every_writing_command_refuses_the_users_files(work: Path, command: str)
                                    "not a plain file")), line
     assert snapshot(work) == before
     assert time.perf_counter() - t0 < 60  # refused before any computation
+
+
+def test_an_unstable_model_is_one_line_and_writes_nothing(work: Path) -> None:
+    rng = np.random.default_rng(3)
+    u = rng.uniform(0, 1, 120)
+    y = np.zeros(120)
+    for t in range(1, 120):
+        y[t] = 1.04 * y[t - 1] + 0.5 * u[t - 1] + 0.01 * rng.normal()
+    (work / "grow.csv").write_text("throttle_pct,torque_nm\n" + "".join(
+        f"{a!r},{b!r}\n" for a, b in np.column_stack([u, y]).tolist()))
+    refused(work, ["baseline", "hammerstein", "--data", "grow.csv", "--input", "throttle_pct",
+                   "--output", "torque_nm", "--out", "run"], "unstable")
