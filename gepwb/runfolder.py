@@ -376,6 +376,16 @@ def _salvage(stage: Path, target: Path, overwrite: bool, keep: Sequence[str],
                       f"{where} without {', '.join(missing)}")
 
 
+def _keep_stage(stage: Path, target: Path) -> Path | None:
+    """Rename a finished stage that could not be committed to a visible sibling of the target."""
+    kept = target.with_name(f"{target.name}.unsaved-{os.getpid()}")
+    try:
+        os.replace(stage, kept)
+    except OSError:
+        return stage if stage.exists() else None
+    return kept
+
+
 @contextlib.contextmanager
 def staged_dir(
     target: str | os.PathLike[str],
@@ -420,6 +430,17 @@ def staged_dir(
             _commit_files(stage, path, overwrite, inputs)
         else:
             _commit_run(stage, path, overwrite)
+    except Exception as exc:
+        kept = _keep_stage(stage, path) if keep and all((stage / k).is_file() for k in keep) \
+            else None
+        if kept is None:
+            shutil.rmtree(stage, ignore_errors=True)
+            raise
+        if res is not None:
+            res.committed = True
+        reason = " ".join(str(exc).split()) or type(exc).__name__
+        raise GepwbError(f"could not put the run at {target} ({reason}); it is kept in "
+                         f"{kept}") from None
     except BaseException:
         shutil.rmtree(stage, ignore_errors=True)
         raise

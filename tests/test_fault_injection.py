@@ -326,3 +326,7 @@ def test_an_unstable_model_is_one_line_and_writes_nothing(work: Path) -> None:
         f"{a!r},{b!r}\n" for a, b in np.column_stack([u, y]).tolist()))
     refused(work, ["baseline", "hammerstein", "--data", "grow.csv", "--input", "throttle_pct",
                    "--output", "torque_nm", "--out", "run"], "unstable")
+
+
+def test_a_checkpoint_inside_the_run_folder_is_refused(work: Path) -> None:
+    refused(work, evolve("data.csv", "run", "--checkpoint", "run/ck"), "inside --out")

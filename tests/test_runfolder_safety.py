@@ -151,3 +151,15 @@ def test_files_and_folders_follow_the_umask(tmp_path: Path, mask: int) -> None:
             assert stat.S_IMODE(p.stat().st_mode) == 0o666 & ~mask
     finally:
         os.umask(old)
+
+
+def test_a_target_that_appears_during_the_run_is_not_replaced_and_the_fit_is_kept(
+        tmp_path: Path) -> None:
+    with pytest.raises(GepwbError, match="could not put the run at .* it is kept in"):
+        with rf.staged_dir("run", keep=("formula.json",)) as stage:
+            write_json(stage / "formula.json", {"x": 1})
+            (tmp_path / "run").mkdir()  # the user makes a folder of that name meanwhile
+            (tmp_path / "run" / "mine.txt").write_text("mine")
+    assert [p.name for p in (tmp_path / "run").iterdir()] == ["mine.txt"]
+    (kept,) = [p for p in tmp_path.iterdir() if p.name.startswith("run.unsaved-")]
+    assert (kept / "formula.json").is_file()

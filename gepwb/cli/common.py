@@ -142,5 +142,14 @@ def output_reservation(args: argparse.Namespace):
     inputs = [v for k, v in vars(args).items()
               if k != dest and isinstance(v, str) and v and os.path.isfile(v)]
     files = _rig_files(args) if kind == "files" and getattr(args, "protocol", None) else ()
+    checkpoint = getattr(args, "checkpoint", None)
+    if kind == "run" and isinstance(checkpoint, str) and checkpoint:
+        real_out = os.path.realpath(target)
+        real_ck = os.path.realpath(checkpoint)
+        if real_ck == real_out or real_ck.startswith(real_out.rstrip(os.sep) + os.sep):
+            from gepwb.runfolder import OutputError
+
+            raise OutputError(f"--checkpoint {checkpoint} is inside --out {target}, which is "
+                              "replaced at the end; put the checkpoint beside the run folder")
     return reserved(target, kind=kind, overwrite=bool(getattr(args, "overwrite", False)),
                     inputs=inputs, files=files)
