@@ -229,9 +229,37 @@ def _make_dirs(path: Path, created: list[Path]) -> None:
         created.append(d)
 
 
-def _make_stage(parent: Path, name: str) -> Path:
+def _owner_tag() -> str:
+    host = re.sub(r"[^A-Za-z0-9-]", "", platform.node())[:32] or "host"
+    return f"{host}-{os.getpid()}"
+
+
+def _remove_stale_stages(parent: Path, name: str) -> None:
+    """Remove staging folders of ``name`` left by a killed gepwb process of this machine (the
+    tag holds host and PID; a folder whose process still runs, or of another host, is kept)."""
+    host = _owner_tag().rsplit("-", 1)[0]
+    pattern = re.compile(rf"^\.{re.escape(name)}\.{re.escape(host)}-(\d+)\.[^.]+\.staging$")
     try:
-        stage = Path(tempfile.mkdtemp(prefix=f".{name}.", suffix=".staging", dir=parent))
+        entries = list(parent.iterdir())
+    except OSError:
+        return
+    for entry in entries:
+        m = pattern.match(entry.name)
+        if not m or not entry.is_dir() or entry.is_symlink():
+            continue
+        try:
+            os.kill(int(m.group(1)), 0)
+        except ProcessLookupError:
+            shutil.rmtree(entry, ignore_errors=True)
+        except (PermissionError, OverflowError, ValueError):
+            continue
+
+
+def _make_stage(parent: Path, name: str) -> Path:
+    _remove_stale_stages(parent, name)
+    try:
+        stage = Path(tempfile.mkdtemp(prefix=f".{name}.{_owner_tag()}.", suffix=".staging",
+                                      dir=parent))
     except OSError as exc:
         raise _oserror(exc, "write in", parent) from None
     apply_umask(stage, directory=True)

@@ -163,3 +163,20 @@ def test_a_target_that_appears_during_the_run_is_not_replaced_and_the_fit_is_kep
     assert [p.name for p in (tmp_path / "run").iterdir()] == ["mine.txt"]
     (kept,) = [p for p in tmp_path.iterdir() if p.name.startswith("run.unsaved-")]
     assert (kept / "formula.json").is_file()
+
+
+def test_staging_left_by_a_killed_process_is_cleaned_and_a_live_ones_kept(tmp_path: Path) -> None:
+    import subprocess
+    import sys
+
+    script = ("import os, sys; sys.path.insert(0, os.getcwd()); from gepwb import runfolder as rf; "
+              "r = rf.reserve(sys.argv[1]); print(r.stage, flush=True); os.kill(os.getpid(), 9)")
+    res = subprocess.run([sys.executable, "-c", script, str(tmp_path / "run")],
+                         capture_output=True, text=True, cwd=Path(rf.__file__).parents[1])
+    stale = Path(res.stdout.strip())
+    assert stale.is_dir() and res.returncode == -9
+    other = tmp_path / ".run.otherhost-1.abc.staging"
+    other.mkdir()
+    live = rf.reserve(tmp_path / "run")  # our own stage; the killed one is removed
+    assert not stale.exists() and other.is_dir() and live.stage.is_dir()
+    rf.release(live)
