@@ -54,6 +54,18 @@ def test_bench_ferreira_pinned_success_count(tmp_path):
     assert res["successes"] == 99
 
 
+@pytest.mark.slow
+def test_bench_ferreira_seeds_1_to_10(tmp_path):
+    # README: "same, seeds 1-10: 995/1000 successes"
+    total = 0
+    for seed in range(1, 11):
+        out = tmp_path / f"ferreira-{seed}.json"
+        ok(run_gepwb("bench", "ferreira", "--runs", "100", "--seed", str(seed), "--json",
+                     str(out), cwd=tmp_path))
+        total += json.loads(out.read_text())["successes"]
+    assert total == 995
+
+
 def free_run(block: dict) -> dict:
     return block.get("free_run") or block["free-run"]
 
