@@ -61,23 +61,30 @@ class RunBar:
         self.done: dict[int, int] = {}
         self.best: float | None = None
         self._bar: Any = None
+        self._reports = 0
 
     @property
     def total(self) -> int:
         return self.n_runs * self.generations
 
-    def _draw(self) -> None:
+    def _draw(self, final: bool = False) -> None:
+        """Update the bar; it is created at the second report (the first generation after
+        numba's compilation), starting from the work already done, so that its rate and ETA
+        are those of the evolution itself."""
         if not self.console.show_progress:
             return
+        n = min(sum(self.done.values()), self.total)
+        self._reports += 1
         if self._bar is None:
+            if self._reports < 2 and not final:
+                return
             from tqdm import tqdm
 
-            self._bar = tqdm(total=self.total, unit="gen", desc=self.desc, leave=True,
-                             file=self.console.stream, dynamic_ncols=True)
-        n = min(sum(self.done.values()), self.total)
-        self._bar.update(n - self._bar.n)
+            self._bar = tqdm(total=self.total, initial=n, unit="gen", desc=self.desc,
+                             leave=True, file=self.console.stream, dynamic_ncols=True)
         if self.best is not None:
             self._bar.set_postfix_str(f"best loss {self.best:.4g}", refresh=False)
+        self._bar.update(n - self._bar.n)
 
     def on_generation(self, run: int, generation: int, best_loss: float | None = None) -> None:
         """Run ``run`` (0-based) has finished generation ``generation`` (1-based)."""
@@ -97,12 +104,14 @@ class RunBar:
             self._draw()
 
     def close(self, completed: bool = True) -> None:
-        if self._bar is None:
-            return
-        if completed:
-            self._bar.update(self.total - self._bar.n)
-        self._bar.close()
-        self._bar = None
+        """Complete the bar (a run may stop early at its target) and leave its final line."""
+        if completed and self._reports:
+            for k in range(self.n_runs):
+                self.done[k] = self.generations
+            self._draw(final=True)
+        if self._bar is not None:
+            self._bar.close()
+            self._bar = None
 
 
 class Console:
@@ -138,10 +147,11 @@ class Console:
         self._bar = RunBar(self, n_runs, generations, desc)
         return self._bar
 
-    def close_bar(self) -> None:
+    def close_bar(self, completed: bool = True) -> None:
+        """Leave the bar's final line (``completed=False`` after a failure: as it stood)."""
         bar, self._bar = self._bar, None
         if bar is not None:
-            bar.close()
+            bar.close(completed)
 
     @contextlib.contextmanager
     def stage(self, text: str, delay: float = 0.3) -> Iterator[None]:

@@ -93,7 +93,7 @@ def run(args: argparse.Namespace) -> int:
             )
             print_summary(args, result, console, started)
     finally:
-        console.close_bar()
+        console.close_bar(completed=False)
     return 0
 
 

@@ -86,7 +86,7 @@ def run(args: argparse.Namespace) -> int:
                 text, size, digits = readable_formula(result.model.formula_,
                                                       *(result.train_rows or (None, None)))
     finally:
-        console.close_bar()
+        console.close_bar(completed=False)
     model = result.model
     losses = [r.get("loss") for r in getattr(model, "runs_", [])]
     best = int(min(range(len(losses)), key=lambda i: (losses[i] is None, losses[i] or 0.0))
