@@ -89,7 +89,8 @@ def test_evolve_narx_small_budget(tmp_path):
     assert math.isfinite(one_step(val)["MSE"]) and one_step(val)["MSE"] < 10.0
     fr = free_run(val)
     assert fr.get("diverged") is not True
-    assert math.isfinite(fr["R"]) and fr["R"] > 0.3
+    # 30 generations give 0.74 here (README, full budget: 0.9895)
+    assert math.isfinite(fr["R"]) and fr["R"] > 0.5
     # the predictions cover both records (2000 + 1000 rows)
     rows = (out / "predictions.csv").read_text().splitlines()
     assert len(rows) - 1 == 3000
