@@ -73,11 +73,12 @@ def test_run_folder_has_exact_files_and_structure(tmp_path):
                       data_files=None)
     assert sorted(p.name for p in out.iterdir()) == sorted([
         "manifest.json", "metrics.json", "predictions.csv", "parameters.json",
-        "plot_train.png", "plot_validation.png"])
+        "plot_train.png", "plot_validation.png", "residuals_train.png",
+        "residuals_validation.png"])
     metrics = strict_json(out / "metrics.json")
     assert set(metrics) == {"train", "validation"}
     for split in metrics:
-        assert set(metrics[split]) == {"one_step", "free_run"}
+        assert set(metrics[split]) == {"one_step", "free_run", "residuals"}
         assert set(metrics[split]["one_step"]) == {"R", "MSE", "MAE", "MAPE", "RMSE"}
         assert set(metrics[split]["free_run"]) == {"diverged", "R", "MSE", "MAE", "MAPE", "RMSE"}
         assert metrics[split]["free_run"]["R"] > 0.999
@@ -96,6 +97,11 @@ def test_run_folder_has_exact_files_and_structure(tmp_path):
     manifest = strict_json(out / "manifest.json")
     assert manifest["command"] == "test" and manifest["max_lag"] == 4
     assert (out / "plot_train.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # residual tests: lags 1..25 (autocorrelation), -25..25 (cross-correlation), 95 % band
+    tests = metrics["validation"]["residuals"]["one_step"]
+    assert tests["autocorrelation"]["lags"] == list(range(1, 26))
+    assert tests["cross_correlation"][0]["lags"] == list(range(-25, 26))
+    assert tests["band"] == pytest.approx(1.959964 / np.sqrt(500 - 4), rel=1e-6)
 
 
 def test_diverged_free_run_is_flagged_with_null_scores(tmp_path):

@@ -16,8 +16,12 @@ The run folder (built in :func:`gepwb.runfolder.staged_dir`, so nothing is half-
   split's CSV; the first ``max_lag_`` rows are the measured initial conditions, not scored;
   free-run cells after a divergence are empty);
 - ``parameters.json``: ``model.parameters_dict()``;
+- ``metrics.json`` also holds, per split, ``residuals``: the residual autocorrelation and
+  input-residual cross-correlation with their 95 % band (:mod:`gepwb.residuals`), for the
+  one-step and the free-run residuals;
 - ``plot_train.png`` (and ``plot_validation.png``): measured vs one-step vs free run, the shape
-  of Figs 8.17-8.19 and 8.22-8.33;
+  of Figs 8.17-8.19 and 8.22-8.33, with the input underneath; ``residuals_train.png`` (and
+  ``residuals_validation.png``): the residual tests;
 - ``sweep.csv`` when sweep rows are given (``--sweep``).
 """
 
@@ -36,6 +40,7 @@ from gepwb.data import DataError, atomic_write_bytes, file_sha256, write_csv, wr
 from gepwb.dynamic import as_inputs
 from gepwb.dynamic_model import evaluate, free_run_block, score_block
 from gepwb.errors import GepwbError
+from gepwb.residuals import residual_tests
 from gepwb.runfolder import staged_dir, write_manifest
 
 __all__ = ["PREDICTION_COLUMNS", "dynamic_plot_png", "evaluate", "free_run_block",
@@ -59,29 +64,78 @@ def _record(name: str, pair: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray,
     return (U[:, 0] if U.shape[1] == 1 else U), y
 
 
-def dynamic_plot_png(y: np.ndarray, y1: np.ndarray, ys: np.ndarray, *, title: str,
-                     ylabel: str = "y", max_lag: int = 0) -> bytes:
-    """Measured vs one-step vs free-run, two panels (Figs 8.17-8.19 style)."""
+def _figure(height: float):
     import matplotlib
 
     matplotlib.use("Agg")
     from matplotlib.figure import Figure
 
+    return Figure(figsize=(9.0, height), dpi=100)
+
+
+def _png(fig) -> bytes:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png")
+    return buf.getvalue()
+
+
+def dynamic_plot_png(y: np.ndarray, y1: np.ndarray, ys: np.ndarray, *, title: str,
+                     ylabel: str = "y", max_lag: int = 0, u: np.ndarray | None = None) -> bytes:
+    """Measured vs one-step vs free-run (Figs 8.17-8.19 style), the input underneath."""
     t = np.arange(y.size)
-    fig = Figure(figsize=(9.0, 6.0), dpi=100)
+    panels = 2 if u is None else 3
+    fig = _figure(2.6 * panels)
     for i, (pred, label) in enumerate(((y1, "one-step-ahead"), (ys, "free-run simulation"))):
-        ax = fig.add_subplot(2, 1, i + 1)
+        ax = fig.add_subplot(panels, 1, i + 1)
         ax.plot(t, y, "k-", lw=1.0, label="measured")
         ax.plot(t[max_lag:], pred[max_lag:], ":", color="tab:red", lw=1.4, label=label)
         ax.set_ylabel(ylabel)
         ax.legend(loc="upper right", fontsize=8)
         ax.grid(True, alpha=0.3)
+    if u is not None:
+        ax = fig.add_subplot(panels, 1, 3, sharex=ax)
+        ax.plot(t, as_inputs(u), lw=0.9)
+        ax.set_ylabel("input")
+        ax.grid(True, alpha=0.3)
     ax.set_xlabel("sample")
     fig.suptitle(title)
     fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png")
-    return buf.getvalue()
+    return _png(fig)
+
+
+def residual_tests_block(u: np.ndarray, y: np.ndarray, res: Mapping[str, Any], m: int
+                         ) -> dict[str, Any]:
+    """:func:`gepwb.residuals.residual_tests` of the one-step and free-run residuals from
+    sample ``m`` on (None for a diverged free run)."""
+    U = as_inputs(u)[m:]
+    free = res["free_run"][m:]
+    return {"one_step": residual_tests(U, y[m:] - res["one_step"][m:]),
+            "free_run": residual_tests(U, y[m:] - free) if np.all(np.isfinite(free)) else None}
+
+
+def residual_plot_png(tests: Mapping[str, Any], *, title: str) -> bytes:
+    """Residual autocorrelation and input-residual cross-correlation with the 95 % band."""
+    fig = _figure(6.0)
+    for i, key in enumerate(("autocorrelation", "cross_correlation")):
+        ax = fig.add_subplot(2, 1, i + 1)
+        band = None
+        for mode, style in (("one_step", "o-"), ("free_run", "s--")):
+            t = tests.get(mode)
+            if t is None:
+                continue
+            band = t["band"]
+            block = t[key] if key == "autocorrelation" else t[key][0]
+            ax.plot(block["lags"], block["values"], style, ms=3, lw=0.8,
+                    label=mode.replace("_", "-"))
+        if band is not None:
+            ax.axhspan(-band, band, color="tab:blue", alpha=0.12, label="95 % band")
+        ax.set_ylabel("r_ee(k)" if i == 0 else "r_ue(k)")
+        ax.legend(loc="upper right", fontsize=8)
+        ax.grid(True, alpha=0.3)
+    ax.set_xlabel("lag k")
+    fig.suptitle(title)
+    fig.tight_layout()
+    return _png(fig)
 
 
 def write_sweep(path: str | os.PathLike[str], rows: Sequence[Mapping[str, Any]]) -> Path:
@@ -136,7 +190,10 @@ def run_dynamic(
         records["validation"] = _record("validation", validation)
     model.fit(u_tr, y_tr)
     results = {split: evaluate(model, u, y, split) for split, (u, y) in records.items()}
-    metrics = {split: res["scores"] for split, res in results.items()}
+    m = int(model.max_lag_)
+    metrics = {split: {**res["scores"],
+                       "residuals": residual_tests_block(*records[split], res, m)}
+               for split, res in results.items()}
     params_out = model.parameters_dict()
     files = {k: {"path": str(v), "sha256": file_sha256(v)} for k, v in (data_files or {}).items()}
     with staged_dir(out_dir) as stage:
@@ -151,12 +208,14 @@ def run_dynamic(
             rows += _prediction_rows(split, y, results[split])
         write_csv(stage / "predictions.csv", PREDICTION_COLUMNS, rows)
         write_json(stage / "parameters.json", params_out)
-        for split, (_, y) in records.items():
+        for split, (u, y) in records.items():
             res = results[split]
             png = dynamic_plot_png(y, res["one_step"], res["free_run"], ylabel=output_name,
-                                   max_lag=int(model.max_lag_),
-                                   title=f"{type(model).__name__}: {split}")
+                                   max_lag=m, u=u, title=f"{type(model).__name__}: {split}")
             atomic_write_bytes(stage / f"plot_{split}.png", png)
+            png = residual_plot_png(metrics[split]["residuals"],
+                                    title=f"{type(model).__name__}: {split} residuals")
+            atomic_write_bytes(stage / f"residuals_{split}.png", png)
         if sweep_rows is not None:
             write_sweep(stage / "sweep.csv", sweep_rows)
     return {"metrics": metrics, "parameters": params_out, "out_dir": str(out_dir)}
