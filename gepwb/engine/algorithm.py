@@ -173,11 +173,11 @@ def build_toolbox(spec: GenomeSpec, config: GEPConfig, data: Data | None = None)
     def vary(offspring: Population, stream: ops.UniformStream) -> np.ndarray:
         """Apply every operator to offspring 1..P-1 in place; True where one changed."""
         og, oc = offspring.genes[1:], offspring.consts[1:]  # views: slot 0 is the elite
-        changed = np.zeros(len(offspring) - 1, dtype=bool)
+        changed = np.zeros(offspring.genes.shape[0], dtype=bool)
         stream.ensure(bound, 2 * bound)
         for name in VARIATION_ORDER:
-            getattr(tb, name)(og, oc, stream, changed)
-        return np.concatenate(([False], changed))
+            getattr(tb, name)(og, oc, stream, changed[1:])
+        return changed
 
     tb.register("vary", vary)
     if data is not None:
@@ -191,10 +191,11 @@ def gep_loop(state: RunState, toolbox: base.Toolbox, ngen: int, halloffame: tool
              ) -> RunState:
     """Breed ``state`` until generation ``ngen`` or ``reached(state)``; eaSimple's steps."""
     state.done = state.gen >= ngen or reached(state)
+    P = state.pop.genes.shape[0]
     while not state.done:
         pop = state.pop
-        chosen = np.concatenate(([state.extra["best"]],
-                                 toolbox.select(pop.fit, len(pop) - 1, state.rng)))
+        chosen = np.empty(P, dtype=np.int64)  # slot 0: the elite, cloned unchanged
+        chosen[0], chosen[1:] = state.extra["best"], toolbox.select(pop.fit, P - 1, state.rng)
         offspring = pop.take(chosen)
         changed = toolbox.vary(offspring, state.stream)
         idx = np.flatnonzero(changed)
@@ -213,8 +214,9 @@ def update_hall_of_fame(halloffame: tools.HallOfFame, state: RunState) -> int:
     """Offer the generation's best to the hall of fame; returns its index. (Elitism keeps
     the best ever in slot 0, so the best of a generation is the only candidate; its DEAP
     individual is built again only when it changes.)"""
-    best = state.extra["best"] = state.pop.best()
-    key = state.pop.key(best)
+    pop = state.pop
+    best = state.extra["best"] = int(pop.fit.argmax())  # the first on ties: the elite
+    key = pop.genes[best].tobytes() + pop.consts[best].tobytes()
     if state.extra.get("elite_key") != key:
         state.extra["elite_key"], state.extra["elite"] = key, state.pop.individual(best)
     halloffame.update([state.extra["elite"]])
@@ -295,10 +297,11 @@ def package(spec: GenomeSpec, state: RunState, halloffame: tools.HallOfFame,
             logbook: tools.Logbook) -> RunResult:
     """The champion (the hall of fame's first) and the run's figures."""
     champ = halloffame[0]
+    a, b, loss = (float(v) for v in champ.scores[:3])
     return RunResult(
         genes=np.asarray(champ).reshape(spec.n_genes, spec.gene_length).astype(np.int64),
-        consts=np.asarray(champ.consts), fitness=float(champ.fitness.values[0]),
-        loss=float(champ.loss), intercept=champ.scale[0], slope=champ.scale[1],
+        consts=champ.scores[3:].reshape(spec.n_genes, spec.n_constants),
+        fitness=float(champ.fitness.values[0]), loss=loss, intercept=a, slope=b,
         history=[dict(r) for r in logbook], n_evaluations=int(state.n_evals),
         generations=int(state.gen), logbook=logbook)
 

@@ -48,7 +48,7 @@ class Population:
 
     def best(self) -> int:
         """Index of the fittest individual (the first one on ties: the elite, in slot 0)."""
-        return int(np.argmax(self.fit))
+        return int(self.fit.argmax())
 
     def key(self, i: int) -> bytes:
         """Bytes that identify individual i's chromosome."""
@@ -61,9 +61,8 @@ class Population:
         if not hasattr(creator, "GepwbChromosome"):
             creator.create("GepwbChromosome", np.ndarray, fitness=creator.GepwbFitnessMax)
         ind = creator.GepwbChromosome(self.genes[i].ravel())  # DEAP copies the iterable
-        ind.consts = self.consts[i].copy()
-        ind.scale = (float(self.a[i]), float(self.b[i]))
-        ind.loss = float(self.loss[i])
+        # one array for the rest (intercept, slope, loss, constants): cheap for DEAP to copy
+        ind.scores = np.concatenate(([self.a[i], self.b[i], self.loss[i]], self.consts[i].ravel()))
         ind.fitness.values = (float(self.fit[i]),)
         return ind
 
