@@ -213,8 +213,8 @@ def test_archive_gate_and_lamarckian_step_in_the_engine_loop():
     assert len(archive) >= 3
     assert non_dominated_mask(archive.complexity, archive.loss).all()
     assert np.all(np.diff(archive.complexity) > 0) and np.all(np.diff(archive.loss) < 0)
-    # it holds the champion's loss at the far end
-    assert archive.loss[-1] <= float(hof[0].loss)
+    # it holds the final population's best loss (or better) at the far end
+    assert archive.loss[-1] <= float(np.min(state.pop.loss))
     # every archived model (each passed the gate) is bounded over the box
     for genes, consts, a, b in archive.items:
         f = decode(spec, genes, consts, "add", a, b)

@@ -77,11 +77,11 @@ def _elementwise(fn: Callable[..., tuple[float, float]]) -> IntervalFn:
         k = len(args)
         parts = np.broadcast_arrays(*(np.asarray(a[0], dtype=float) for a in args),
                                     *(np.asarray(a[1], dtype=float) for a in args))
-        lo, hi = np.empty(parts[0].shape), np.empty(parts[0].shape)
-        for idx in np.ndindex(lo.shape):
-            lo[idx], hi[idx] = fn(*((float(parts[j][idx]), float(parts[k + j][idx]))
-                                    for j in range(k)))
-        return lo, hi
+        cols = [p.ravel().tolist() for p in parts]
+        pairs = [list(zip(cols[j], cols[k + j], strict=True)) for j in range(k)]
+        out = [fn(*row) for row in zip(*pairs, strict=True)]
+        arr = np.array(out, dtype=float).reshape(-1, 2)
+        return arr[:, 0].reshape(parts[0].shape), arr[:, 1].reshape(parts[0].shape)
 
     return run
 
@@ -103,18 +103,22 @@ def apply_interval(name: str, args: Sequence[Interval]) -> Interval:
     primitive has no interval function.
     """
     shape = np.broadcast(*(np.asarray(a[0]) for a in args)).shape
+    lo, hi = np.full(shape, -np.inf), np.full(shape, np.inf)
     fn = interval_function(name)
     if fn is None:
-        return np.full(shape, -np.inf), np.full(shape, np.inf)
-    with np.errstate(all="ignore"):
-        lo, hi = fn(*args)
-    bad = np.zeros(shape, dtype=bool)
+        return lo, hi
+    args = [(np.broadcast_to(a[0], shape), np.broadcast_to(a[1], shape)) for a in args]
+    good = np.ones(shape, dtype=bool)
     for a in args:
-        bad |= ~(np.isfinite(a[0]) & np.isfinite(a[1]))
+        good &= np.isfinite(a[0]) & np.isfinite(a[1])
     k = _PROTECTED_ARG.get(name)
     if k is not None:
-        bad |= _can_trigger(args[k])
-    return np.where(bad, -np.inf, lo), np.where(bad, np.inf, hi)
+        good &= ~_can_trigger(args[k])
+    if good.any():  # the pole rule decides the rest without calling the record
+        with np.errstate(all="ignore"):
+            glo, ghi = fn(*((a[0][good], a[1][good]) for a in args))
+        lo[good], hi[good] = glo, ghi
+    return lo, hi
 
 
 # ----------------------------------------------------------------------------- one formula
