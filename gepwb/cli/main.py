@@ -96,9 +96,12 @@ def main(argv: Sequence[str] | None = None) -> int:
             parser.print_help()
             return 2
         from gepwb.cli.common import output_reservation
+        from gepwb.cli.console import Console
         from gepwb.data import csv_separator
 
-        with csv_separator(getattr(args, "sep", None)), output_reservation(args):
+        # library warnings of any command: caught, then said once per source in our words
+        with csv_separator(getattr(args, "sep", None)), output_reservation(args), \
+                Console.from_args(args).warnings():
             return int(args.func(args) or 0)
     except GepwbError as exc:
         if debug:
