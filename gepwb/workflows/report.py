@@ -1,128 +1,215 @@
-"""``gepwb report``: one folder comparing GEP with the baselines, beside the thesis.
+"""``gepwb report``: the replication report, GEP against the ANN and the dynamic models, beside
+the thesis (Chapter 8), with a thesis audit.
 
-It runs :func:`gepwb.workflows.compare.compare_steady` and, when dynamic records are given,
-:func:`gepwb.workflows.compare.compare_dynamic`, and writes (all or nothing, via a staging
-folder) ``report.md`` with the tables and the thesis's published numbers, ``report.json`` with
-every row, and the figures it refers to: measured vs predicted torque and BSFC for GEP and the
-ANN, and the validation record with each dynamic model's free-run simulation.
+:func:`write_report` fits every model (one task each, on ``jobs`` joblib workers: each task
+is seeded, so the result does not depend on the number of workers), builds one document
+(:mod:`gepwb.report.doc`) and writes it, all or nothing through a staging folder, as
+
+- ``report.html``: one self-contained page (inline CSS and SVG figures, MathML equations, no
+  script, nothing loaded from anywhere);
+- ``report.md`` with ``figure_*.svg`` beside it: the same content for GitHub (equations as
+  ``$$`` LaTeX);
+- ``report.json``: every table's numbers, the scores, the formulas, the audit's evidence, the
+  budget, versions and the SHA-256 of every data file;
+- ``manifest.json`` and ``README.md`` (the command that regenerates the folder).
 """
 
 from __future__ import annotations
 
-import io
 import os
+import time
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from gepwb.data import atomic_write_bytes, atomic_write_text, read_csv, split_indices, write_json
-from gepwb.runfolder import staged_dir, write_manifest
-from gepwb.workflows.compare import (
-    STEADY_FEATURES,
-    compare_dynamic,
-    compare_steady,
-    default_dynamic_models,
-    format_table,
-)
+from gepwb.data import atomic_write_text, file_sha256, read_csv, write_json
+from gepwb.errors import GepwbError
+from gepwb.runfolder import staged_dir, versions, write_manifest
+from gepwb.workflows import report_audit, report_dynamic, report_steady
+from gepwb.workflows.report_budget import DEFAULT, QUICK, Budget
+from gepwb.workflows.report_content import build_document, json_results
 
-STEADY_COLUMNS = ["model", "target", "test_R", "test_MSE", "test_MAPE", "thesis_test_R",
-                  "thesis_test_MSE", "thesis_test_MAPE"]
-DYNAMIC_COLUMNS = ["model", "validation_one_step_R", "validation_one_step_MSE",
-                   "validation_free_run_R", "validation_free_run_MSE", "thesis_test_R"]
+TITLE = "gepwb replication report: GEP, ANN and dynamic models beside the thesis"
 
 
-def _png(fig) -> bytes:
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png")
-    return buf.getvalue()
+def _run_tasks(tasks: list[tuple], jobs: int) -> list[Any]:
+    """Run ``(function, kwargs)`` tasks, in order, on ``jobs`` workers (1: in this process)."""
+    if jobs <= 1 or len(tasks) <= 1:
+        return [f(**kw) for f, kw in tasks]
+    from joblib import Parallel, delayed
+
+    return Parallel(n_jobs=jobs, batch_size=1)(delayed(f)(**kw) for f, kw in tasks)
 
 
-def _free_run_figure(models: dict[str, Any], u: np.ndarray, y: np.ndarray) -> bytes:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(10, 2.2 * len(models)), dpi=90)
-    for k, (name, model) in enumerate(models.items()):
-        ax = fig.add_subplot(len(models), 1, k + 1)
-        sim = model.simulate(u, y[: model.max_lag_])
-        ax.plot(y, color="k", lw=1.0, label="measured")
-        ax.plot(sim, color="tab:red", lw=0.9, label=f"{name} free run")
-        ax.legend(loc="upper right", fontsize=8)
-        ax.set_ylabel("torque [Nm]")
-    fig.axes[-1].set_xlabel("sample")
-    fig.tight_layout()
-    return _png(fig)
+def display_path(path: str | os.PathLike[str]) -> str:
+    """A path as shown in the report: relative to the working folder when inside it."""
+    rel = os.path.relpath(os.path.abspath(path))
+    return rel if not rel.startswith("..") else str(path)
 
 
-def _markdown(steady: list[dict], dynamic: list[dict] | None, sources: dict[str, str]) -> str:
-    lines = ["# gepwb report: GEP and the baselines", "",
-             "Data: " + ", ".join(f"{k} `{v}`" for k, v in sources.items()), "",
-             "## Steady state (test set of the 63/18 split; Tables 8.2 and 8.5 beside)", "",
-             "```", format_table(steady, STEADY_COLUMNS), "```", "",
-             "![steady](steady_parity.png)", ""]
-    if dynamic is not None:
-        lines += ["## Dynamic: throttle -> torque (validation record; Table 8.13 beside)", "",
-                  "One-step-ahead and free-run simulation are scored separately.", "",
-                  "```", format_table(dynamic, DYNAMIC_COLUMNS), "```", "",
-                  "![free runs](dynamic_free_run.png)", ""]
-    lines += ["The rig emulator's data are smoother than a real engine's, so compare the models",
-              "with one another rather than with the thesis's absolute figures.", ""]
-    return "\n".join(lines)
+def _tasks(paths: dict[str, str], budget: Budget, seed: int, test_size: int,
+           dynamic: bool, bench: bool) -> list[tuple[str, tuple]]:
+    """(result key, (function, kwargs)) for every fit, the slow ones first."""
+    fs, fd, sw = report_steady.fit_steady, report_dynamic.fit_dynamic, report_dynamic.sweep_entry
+    out: list[tuple[str, tuple]] = []
+    rec = {"train_csv": paths.get("train"), "val_csv": paths.get("validation"),
+           "samples": budget.samples, "seed": seed}
+    if dynamic:
+        for kind in ("ffnn", "narx", "elman", "rbf", "gep", "hammerstein"):
+            out.append((f"dyn/{kind}", (fd, {"kind": kind, "params": getattr(
+                budget, "gep_narx" if kind == "gep" else kind), **rec})))
+        from baselines.elman import ElmanNARX
+        from baselines.ffnn import FFNNNARX
+        from baselines.narx_sigmoid import SigmoidNARX
+
+        grids = {"ffnn": (budget.neural_grid or FFNNNARX.default_grid(), budget.ffnn_sweep),
+                 "elman": (budget.neural_grid or ElmanNARX.default_grid(), budget.elman_sweep),
+                 "narx": (budget.narx_grid or SigmoidNARX.default_grid(), budget.narx_sweep)}
+        for kind, (grid, params) in grids.items():
+            out += [(f"sweep/{kind}/{k}", (sw, {"kind": kind, "entry": e, "params": params,
+                                                 **rec})) for k, e in enumerate(grid)]
+        out += [(f"sweep/hammerstein_linear/{m}", (sw, {
+            "kind": "hammerstein", "entry": {"na": m, "nb": m}, "params": {"order": 1}, **rec}))
+            for m in range(1, 8)]
+        out += [(f"sweep/hammerstein_poly/{k}", (sw, {
+            "kind": "hammerstein", "entry": {"order": k},
+            "params": {"na": 4, "nb": 4, "nk": 0, "allow_unstable": True}, **rec}))
+            for k in range(1, 5)]
+        honest = {**budget.ffnn, **budget.ffnn_sweep}
+        out.append(("honest_dyn/default", (fd, {"kind": "ffnn", "params": honest, **rec})))
+        if bench:
+            out.append(("honest_dyn/bench", (fd, {
+                "kind": "ffnn", "params": honest, "train_csv": paths["bench_train"],
+                "val_csv": paths["bench_validation"], "samples": budget.samples,
+                "seed": seed})))
+    for target in report_steady.TARGETS:
+        kinds = {"GEP-thesis": budget.gep_thesis, "GEP": budget.gep, "ANN": budget.ann}
+        for kind, params in kinds.items():
+            out.append((f"steady/{target}/{kind}", (fs, {
+                "csv": paths["steady"], "target": target, "kind": kind, "params": params,
+                "seed": seed, "test_size": test_size})))
+            if bench and kind != "GEP-thesis":
+                out.append((f"bench_steady/{target}/{kind}", (fs, {
+                    "csv": paths["bench_steady"], "target": target, "kind": kind,
+                    "params": params, "seed": seed, "test_size": test_size})))
+    return out
 
 
-def _steady_figure(csv: str, rows: list[dict], seed: int, test_size: int) -> bytes:
-    import matplotlib
+def _nest(keys: list[str], values: list[Any]) -> dict[str, Any]:
+    """{"a/b/c": v} -> {"a": {"b": {"c": v}}}; sweep entries become lists of rows."""
+    out: dict[str, Any] = {}
+    for key, val in zip(keys, values, strict=True):
+        parts = key.split("/")
+        if parts[0] == "sweep":
+            out.setdefault("sweeps", {}).setdefault(parts[1], []).extend(val)
+            continue
+        node = out
+        for p in parts[:-1]:
+            node = node.setdefault(p, {})
+        node[parts[-1]] = val
+    return out
 
-    matplotlib.use("Agg")
-    from matplotlib.figure import Figure
 
-    ds = read_csv(csv)
-    _, te = split_indices(ds.n_rows, test_size=test_size, seed=seed)
-    targets = list(dict.fromkeys(r["target"] for r in rows))
-    fig = Figure(figsize=(5 * len(targets), 4.5), dpi=90)
-    for k, target in enumerate(targets):
-        ax = fig.add_subplot(1, len(targets), k + 1)
-        y = ds.column(target)[te]
-        for r in rows:
-            if r["target"] == target:
-                ax.scatter(y, np.asarray(r["test_pred"]), s=18, label=r["model"])
-        lo, hi = float(y.min()), float(y.max())
-        ax.plot([lo, hi], [lo, hi], "k--", lw=0.8)
-        ax.set_xlabel(f"measured {target}")
-        ax.set_ylabel("predicted (test set)")
-        ax.legend()
-    fig.tight_layout()
-    return _png(fig)
+def compute(paths: dict[str, str], *, budget: Budget, seed: int, test_size: int,
+            dynamic: bool, bench: bool, jobs: int) -> dict[str, Any]:
+    """Every number of the report (fitted models included, for the formulas and figures)."""
+    from baselines.ann_export import thesis_printed_bsfc
+    from gepwb.errors import ModelError
+    from gepwb.workflows.compare import thesis_eq_8_1, thesis_eq_8_2
+
+    keyed = _tasks(paths, budget, seed, test_size, dynamic, bench)
+    R = _nest([k for k, _ in keyed], _run_tasks([t for _, t in keyed], jobs))
+    ds = read_csv(paths["steady"], require=[*report_steady.FEATURES, *report_steady.TARGETS])
+    R["y_steady"] = {t: ds.column(t) for t in report_steady.TARGETS}
+    sa, tp, n = (ds.column(c) for c in report_steady.FEATURES)
+    from baselines.ann_export import thesis_printed_torque
+
+    with np.errstate(all="ignore"):
+        R["thesis_preds"] = {"eq_8_1": thesis_eq_8_1(sa, tp, n), "eq_8_2": thesis_eq_8_2(sa, tp, n),
+                             "ann_torque": thesis_printed_torque(sa, tp, n)}
+    try:
+        thesis_printed_bsfc(sa, tp, n)
+        R["u12_error"] = "no error"
+    except ModelError as exc:
+        R["u12_error"] = str(exc)
+    R["ranges"] = report_steady.ranges(paths["steady"])
+    R["bench_ranges"] = (report_steady.ranges(paths["bench_steady"]) if bench else
+                         [{"min": None, "max": None}] * len(R["ranges"]))
+    R["thesis_formulas"] = report_steady.thesis_formulas(paths["steady"])
+    R["aliasing"] = report_audit.aliasing()
+    R["unit_slips"] = report_audit.unit_slips()
+    R["eq_3_27"] = report_audit.eq_3_27()
+    if dynamic:
+        R["records"] = report_dynamic.records(paths["train"], paths["validation"], budget.samples)
+        R["two_level"] = report_dynamic.two_level_evidence(paths["train"])
+        R["ham_attempt"] = report_dynamic.hammerstein_attempt(paths["train"], na=4, nb=4, nk=0)
+        R["ham_published"] = report_dynamic.published_hammerstein(paths["validation"],
+                                                                  budget.samples)
+    return R
+
+
+def _readme(command: str, seconds: float) -> str:
+    return "\n".join([
+        "# The replication report", "",
+        "`report.html` (one self-contained page), `report.md` (GitHub; figures `figure_*.svg`) "
+        "and `report.json` (every number, versions, data hashes).", "",
+        "Regenerate this folder from the committed datasets with:", "",
+        "```", command, "```", "",
+        f"It took {seconds:.0f} s on the machine that wrote it. "
+        "`tests/test_report_committed.py` checks that this copy matches what the command "
+        "produces: the data hashes, the deterministic numbers (Table 8.1, the thesis's "
+        "formulas on our data, the audit, the Hammerstein tables) exactly, and the steady ANN "
+        "and GEP scores by re-running those fits with the budget recorded in report.json.", ""])
 
 
 def write_report(out_dir: str | os.PathLike[str], *, steady_csv: str,
                  train_csv: str | None = None, validation_csv: str | None = None,
-                 seed: int = 0, generations: int = 2000, n_runs: int = 4,
-                 test_size: int = 18) -> Path:
-    """Run the comparisons and write the report folder; returns its path."""
-    steady = compare_steady(steady_csv, features=STEADY_FEATURES, test_size=test_size,
-                            seed=seed, generations=generations, n_runs=n_runs,
-                            keep_predictions=True)
-    dynamic = models = None
-    sources = {"steady": steady_csv}
-    if train_csv and validation_csv:
-        models = default_dynamic_models(seed)
-        dynamic = compare_dynamic(train_csv, validation_csv, seed=seed, models=models)
-        sources.update(train=train_csv, validation=validation_csv)
+                 bench_steady_csv: str | None = None, bench_train_csv: str | None = None,
+                 bench_validation_csv: str | None = None, seed: int = 0,
+                 generations: int | None = None, n_runs: int | None = None,
+                 test_size: int = 18, quick: bool = False, jobs: int = 1,
+                 command: str = "gepwb report") -> Path:
+    """Compute everything and write the report folder; returns its path."""
+    t0 = time.perf_counter()
+    budget = QUICK if quick else DEFAULT
+    if generations is not None or n_runs is not None:
+        gep = dict(budget.gep)
+        gep.update({k: v for k, v in (("generations", generations), ("n_runs", n_runs))
+                    if v is not None})
+        budget = replace(budget, gep=gep)
+    dynamic = bool(train_csv and validation_csv)
+    bench = bool(bench_steady_csv) and (not dynamic or bool(bench_train_csv
+                                                             and bench_validation_csv))
+    paths = {"steady": steady_csv, "train": train_csv, "validation": validation_csv,
+             "bench_steady": bench_steady_csv, "bench_train": bench_train_csv,
+             "bench_validation": bench_validation_csv}
+    paths = {k: str(v) for k, v in paths.items() if v}
+    for key, p in paths.items():
+        if not Path(p).is_file():
+            raise GepwbError(f"{key.replace('_', ' ')} record not found: {p}")
+    n_rows = read_csv(steady_csv).n_rows
+    tr, te = report_steady.split(n_rows, test_size, seed)
+    R = compute(paths, budget=budget, seed=seed, test_size=test_size, dynamic=dynamic,
+                bench=bench, jobs=jobs)
+    seconds = time.perf_counter() - t0
+    prov = {"versions": versions(), "seconds": seconds, "jobs": jobs, "quick": budget.quick,
+            "data": {k: (display_path(p), file_sha256(p)) for k, p in paths.items()}}
+    ctx = {"command": command, "seed": seed, "test_size": test_size, "n_rows": n_rows,
+           "train_idx": tr, "test_idx": te, "budget": budget,
+           "names": {k: display_path(p) for k, p in paths.items()}}
+    doc = build_document(TITLE, ctx, R, prov, dynamic=dynamic, bench=bench)
+    from gepwb.report import html, markdown
+
     with staged_dir(out_dir) as stage:
-        write_manifest(stage, command="gepwb report", parameters={
-            "seed": seed, "generations": generations, "runs": n_runs, "test_size": test_size,
-            **sources}, data_file=steady_csv)
-        atomic_write_bytes(stage / "steady_parity.png",
-                           _steady_figure(steady_csv, steady, seed, test_size))
-        if models is not None:
-            va = read_csv(validation_csv, require=["throttle_pct", "torque_nm"])
-            atomic_write_bytes(stage / "dynamic_free_run.png", _free_run_figure(
-                models, va.column("throttle_pct"), va.column("torque_nm")))
-        table_rows = [{k: v for k, v in r.items() if k != "test_pred"} for r in steady]
-        write_json(stage / "report.json", {"steady": table_rows, "dynamic": dynamic})
-        atomic_write_text(stage / "report.md", _markdown(table_rows, dynamic, sources))
+        write_manifest(stage, command=command, parameters={
+            "seed": seed, "test_size": test_size, "quick": budget.quick, "jobs": jobs,
+            **{k: display_path(p) for k, p in paths.items()}}, data_file=steady_csv)
+        for fig in doc.figures():  # beside report.md: a run folder holds no sub-folders
+            atomic_write_text(stage / f"figure_{fig.name}.svg", fig.svg + "\n")
+        atomic_write_text(stage / "report.html", html.render(doc))
+        atomic_write_text(stage / "report.md", markdown.render(doc))
+        write_json(stage / "report.json", json_results(ctx, R, prov, doc))
+        atomic_write_text(stage / "README.md", _readme(command, seconds))
     return Path(out_dir)

@@ -1,0 +1,91 @@
+"""Equations of the report: SymPy expressions as MathML (SymPy's presentation printer) and LaTeX.
+
+:func:`equation` shows ``lhs = expr`` with floats rounded for reading; :func:`ann_equation`
+writes a fitted :class:`baselines.ann.SteadyANN` in the layout of thesis §8.2.1.3
+(``y = s logsig(W) + y0``, ``W = sum_j w_j logsig(U_j) + b``, ``U_j = ...``) from
+:func:`baselines.ann_export.raw_coefficients`; :func:`tree_size` counts a GEP formula's nodes.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import sympy as sp
+from sympy.printing.mathml import mathml
+
+from gepwb.report.doc import Equation
+
+
+def rounded(expr: sp.Expr, digits: int | None = 4) -> sp.Expr:
+    """``expr`` with every float rounded to ``digits`` significant digits (display only);
+    ``None`` leaves it as it is (an unevaluated expression stays unevaluated)."""
+    if digits is None:
+        return expr
+    return expr.xreplace({f: sp.Float(f, digits) for f in expr.atoms(sp.Float)})
+
+
+def to_mathml(expr: sp.Basic) -> str:
+    return mathml(expr, printer="presentation", mul_symbol="dot")
+
+
+def to_latex(expr: sp.Basic) -> str:
+    return sp.latex(expr, mul_symbol="dot")
+
+
+def _lhs_mathml(name: str) -> str:
+    return to_mathml(sp.Symbol(name))
+
+
+def line(lhs: str, expr: sp.Basic) -> tuple[str, str]:
+    """(LaTeX, MathML) of ``lhs = expr``."""
+    return (f"{to_latex(sp.Symbol(lhs))} = {to_latex(expr)}",
+            f"<mrow>{_lhs_mathml(lhs)}<mo>=</mo>{to_mathml(expr)}</mrow>")
+
+
+def equation(label: str, lhs: str, expr: sp.Basic, *, digits: int = 4,
+             note: str = "") -> Equation:
+    """One displayed equation ``lhs = expr`` (floats rounded to ``digits``)."""
+    tex, mm = line(lhs, rounded(sp.sympify(expr), digits))
+    return Equation(label=label, latex=[tex], mathml=[mm], note=note)
+
+
+def lines_equation(label: str, pairs: Sequence[tuple[str, sp.Basic]], *,
+                   digits: int | None = 4,
+                   note: str = "") -> Equation:
+    """Several lines ``lhs_i = expr_i`` shown one under another."""
+    tex, mm = zip(*(line(lhs, rounded(e, digits)) for lhs, e in pairs),
+                  strict=True)
+    return Equation(label=label, latex=list(tex), mathml=list(mm), note=note)
+
+
+#: logsig(x) = 1 / (1 + e^-x), kept as a named function so the §8.2.1.3 layout stays readable
+LOGSIG = sp.Function("logsig")
+
+
+def ann_equation(model, feature_names: Sequence[str], target: str, label: str, *,
+                 digits: int = 4, note: str = "") -> Equation:
+    """The §8.2.1.3 closed form of a fitted SteadyANN on raw inputs (scalings folded in)."""
+    from baselines.ann_export import raw_coefficients
+
+    A, c, w2, b2, ys, y0 = raw_coefficients(model)
+    xs = [sp.Symbol(n) for n in feature_names]
+    W, Us = sp.Symbol("W"), [sp.Symbol(f"U_{j + 1}") for j in range(A.shape[0])]
+    head = sp.Float(ys) * LOGSIG(W)
+    if y0 != 0:
+        head = head + sp.Float(y0)
+    w_expr = sp.Add(*[sp.Float(w2[j]) * LOGSIG(Us[j]) for j in range(A.shape[0])],
+                    sp.Float(b2), evaluate=False)
+    pairs: list[tuple[str, sp.Basic]] = [(target, head), ("W", w_expr)]
+    for j in range(A.shape[0]):
+        pairs.append((f"U_{j + 1}", sp.Add(*[sp.Float(A[j, k]) * xs[k]
+                                              for k in range(len(xs))], sp.Float(c[j]))))
+    return lines_equation(label, pairs, digits=digits, note=note)
+
+
+def tree_size(formula) -> int:
+    """Nodes in the expressed gene trees of a GEP :class:`~gepwb.engine.karva.Formula`
+    (functions, variables and constants; the linking functions not counted)."""
+    def count(t) -> int:
+        return 1 + (sum(count(ch) for ch in t[2]) if t[0] == "f" else 0)
+
+    return sum(count(g) for g in formula.genes)

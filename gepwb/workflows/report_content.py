@@ -1,0 +1,102 @@
+"""The report's document (chapters in order) and ``report.json`` from the computed results."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from gepwb.report.doc import Document, Heading, Para
+from gepwb.workflows import (
+    report_sections_audit,
+    report_sections_dynamic,
+    report_sections_steady,
+)
+
+FORMAT = "gepwb.report/1"
+
+
+def build_document(title: str, ctx: dict[str, Any], R: dict[str, Any], prov: dict[str, Any],
+                   *, dynamic: bool, bench: bool) -> Document:
+    doc = Document(title)
+    run = ("QUICK (small-budget) run: the numbers are not the default report"
+           if ctx["budget"].quick else "default budget")
+    doc.add(Heading(1, title),
+            Para("Every number on this page was computed by the command below from the data "
+                 "files listed under Provenance; the thesis's published figures (Toğun 2010, "
+                 "Chapter 8) stand beside ours, labelled “thesis”. The rig's records are an "
+                 "emulator's, not the thesis's engine: compare models with each other, and "
+                 "read the absolute figures with the Honest data section in mind."),
+            Para(f"Command: `{ctx['command']}`; seed {ctx['seed']}; {run}."))
+    doc.add(*report_sections_steady.section(ctx, R))
+    if dynamic:
+        doc.add(*report_sections_dynamic.section(ctx, R))
+    doc.add(*report_sections_audit.audit_section(ctx, R, dynamic=dynamic))
+    if bench:
+        doc.add(*report_sections_audit.honest_section(ctx, R, dynamic=dynamic))
+    doc.add(*report_sections_audit.provenance_section(ctx, prov))
+    return doc
+
+
+def _clean(obj: Any) -> Any:
+    """JSON-able copy: numpy to Python, complex to [re, im], fitted models dropped."""
+    if isinstance(obj, dict):
+        return {str(k): _clean(v) for k, v in obj.items() if k != "model"}
+    if isinstance(obj, (list, tuple)):
+        return [_clean(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _clean(obj.tolist())
+    if isinstance(obj, (complex, np.complexfloating)):
+        return [float(obj.real), float(obj.imag)]
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    if isinstance(obj, np.integer):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        return float(obj) if np.isfinite(obj) else None
+    return obj
+
+
+def _formula(res: dict[str, Any]) -> dict[str, Any]:
+    from gepwb.report.equations import tree_size
+
+    m = res["model"]
+    if hasattr(m, "best_"):
+        return {"sympy": str(m.sympy(exact=False)), "latex": m.latex(),
+                "size": tree_size(m.best_)}
+    if hasattr(m, "formula_"):
+        return {"sympy": str(m.sympy(exact=False)), "size": tree_size(m.formula_)}
+    return {}
+
+
+def json_results(ctx: dict[str, Any], R: dict[str, Any], prov: dict[str, Any],
+                 doc: Document) -> dict[str, Any]:
+    """report.json: tables, scores, formulas, audit evidence, budget, versions, hashes."""
+    steady = {key: {t: {k: {"train": r["train"], "test": r["test"], "params": r["params"],
+                            "fit_seconds": r["fit_seconds"], "pred": r["pred"],
+                            "formula": _formula(r)} for k, r in fits.items()}
+                    for t, fits in R[key].items()}
+              for key in ("steady", "bench_steady") if key in R}
+    dyn = {key: {k: {"scores": r["scores"], "params": r["params"], "max_lag": r["max_lag"],
+                     "fit_seconds": r["fit_seconds"], "formula": _formula(r)}
+                 for k, r in R[key].items()} for key in ("dyn", "honest_dyn") if key in R}
+    audit = {k: R[k] for k in ("thesis_formulas", "unit_slips", "eq_3_27", "two_level",
+                               "ham_attempt", "u12_error") if k in R}
+    audit["aliasing"] = {k: v for k, v in R["aliasing"].items()
+                         if not isinstance(v, np.ndarray)}
+    if "ham_published" in R:
+        audit["table_8_6"] = {k: ({kk: vv for kk, vv in v.items() if kk != "free_run"}
+                                  if isinstance(v, dict) and k != "table" else v)
+                              for k, v in R["ham_published"].items()}
+    out = {"format": FORMAT, "command": ctx["command"], "seed": ctx["seed"],
+           "test_size": ctx["test_size"], "split": {"train": ctx["train_idx"],
+                                                   "test": ctx["test_idx"]},
+           "budget": ctx["budget"].as_dict(), "seconds": prov["seconds"], "jobs": prov["jobs"],
+           "versions": prov["versions"],
+           "data": {k: {"path": p, "sha256": h} for k, (p, h) in prov["data"].items()},
+           "tables": {t.key or f"table_{i}": t.as_json() for i, t in enumerate(doc.tables())},
+           "figures": [f.name for f in doc.figures()],
+           "steady": steady, "dynamic": dyn, "sweeps": R.get("sweeps", {}),
+           "ranges": R["ranges"], "audit": audit,
+           "formula_sizes": R.get("json_extra", {}).get("formula_sizes", {})}
+    return _clean(out)
