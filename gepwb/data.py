@@ -356,9 +356,9 @@ def format_float(x: float) -> str:
     return repr(float(x))
 
 
-def _csv_cell(text: str) -> str:
-    """A CSV cell, quoted when it holds a comma, a quote or a line break."""
-    if any(ch in text for ch in ',"\r\n') or text != text.strip():
+def _csv_cell(text: str, sep: str = ",") -> str:
+    """A CSV cell, quoted when it holds the separator, a quote or a line break."""
+    if any(ch in text for ch in sep + '"\r\n') or text != text.strip():
         return '"' + text.replace('"', '""') + '"'
     return text
 
@@ -368,17 +368,18 @@ def write_csv(
     columns: Sequence[str],
     data: Sequence[Sequence[Any]] | np.ndarray,
     meta: Mapping[str, Any] | None = None,
+    sep: str = ",",
 ) -> Path:
     """Atomically write a CSV (floats in round-trip repr) and, if given, its sidecar meta."""
-    lines = [",".join(_csv_cell(str(c)) for c in columns)]
+    lines = [sep.join(_csv_cell(str(c), sep) for c in columns)]
     for row in data:
         cells = []
         for v in row:
             if isinstance(v, (float, np.floating)):
                 cells.append(format_float(v))
             else:
-                cells.append(_csv_cell(str(v)))
-        lines.append(",".join(cells))
+                cells.append(_csv_cell(str(v), sep))
+        lines.append(sep.join(cells))
     out = atomic_write_text(path, "\n".join(lines) + "\n")
     if meta is not None:
         write_json(meta_path(path), dict(meta))

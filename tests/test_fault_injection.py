@@ -330,3 +330,18 @@ def test_an_unstable_model_is_one_line_and_writes_nothing(work: Path) -> None:
 
 def test_a_checkpoint_inside_the_run_folder_is_refused(work: Path) -> None:
     refused(work, evolve("data.csv", "run", "--checkpoint", "run/ck"), "inside --out")
+
+
+def test_bom_semicolons_and_unit_names_just_work(work: Path) -> None:
+    write_data(work / "eu.csv", header="Speed (rpm);load %;y [-]", sep=";",
+               prefix=b"\xef\xbb\xbf")
+    before = snapshot(work)
+    res = gepwb(*evolve("eu.csv", "run", features="Speed (rpm),load %", target="y [-]"),
+                cwd=work)
+    assert res.returncode == 0, res.stderr
+    after = snapshot(work)
+    assert {k: v for k, v in after.items() if not k.startswith("run")} == before
+    assert "model(*, Speed_rpm, load)" in (work / "run" / "formula.py").read_text()
+    pred = gepwb("predict", "run", "--data", "eu.csv", "--out", "p.csv", cwd=work)
+    assert pred.returncode == 0, pred.stderr
+    assert (work / "p.csv").read_text().splitlines()[0] == "Speed (rpm);load %;y [-];y_pred"

@@ -29,7 +29,7 @@ def predict_csv(run_dir: str | os.PathLike[str], data_csv: str | os.PathLike[str
     :class:`gepwb.errors.GepwbError`; nothing is written then.
     """
     model = load_run(run_dir)
-    header, rows, _ = read_table(data_csv, sep=sep)
+    header, rows, used_sep = read_table(data_csv, sep=sep)
     if PRED_COLUMN in header:
         raise DataError(f"{data_csv} already has a '{PRED_COLUMN}' column; rename it first")
     if model.kind == "narx":
@@ -48,6 +48,6 @@ def predict_csv(run_dir: str | os.PathLike[str], data_csv: str | os.PathLike[str
         y_pred = model.predict(ds.matrix(model.feature_names))
     out_rows = [[*row, format_float(v) if math.isfinite(v) else ""]
                 for row, v in zip(rows, np.asarray(y_pred, dtype=float).tolist(), strict=True)]
-    write_csv(out_csv, [*header, PRED_COLUMN], out_rows)
+    write_csv(out_csv, [*header, PRED_COLUMN], out_rows, sep=used_sep)  # the data's separator
     return {"rows": len(out_rows), "kind": model.kind, "features": model.feature_names,
             "out": str(Path(out_csv))}
