@@ -8,6 +8,7 @@ callable taking the parsed arguments and returning an exit code. Problems the us
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import os
 import sys
@@ -111,6 +112,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("gepwb: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # ``gepwb export ... | head``: the reader left; no noise at exit
+        with contextlib.suppress(OSError, ValueError):
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141
     except OSError as exc:
         if debug:
             raise
