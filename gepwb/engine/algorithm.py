@@ -28,7 +28,7 @@ the uninterrupted run (the generator state and the uniform block are saved with 
 from __future__ import annotations
 
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -314,9 +314,12 @@ def run_gep(
     progress: Callable[[int], None] | None = None,
     on_generation: GenerationHook | None = None,
     run_index: int = 0,
+    callbacks: Sequence[Callable[[RunState], None]] = (),
 ) -> RunResult:
-    """One GEP run, deterministic for a given ``seed``. ``progress(gen)`` and
-    ``on_generation(run_index, gen, best_loss)`` are called after every generation."""
+    """One GEP run, deterministic for a given ``seed``. ``progress(gen)``,
+    ``on_generation(run_index, gen, best_loss)`` and each of ``callbacks(state)`` (e.g. an
+    archive of the population) are called after every generation, generation 0 included;
+    they must not change the state if the run is to stay reproducible."""
     toolbox = build_toolbox(spec, config, data)
     fp = ckpt.fingerprint(spec, config, data.XT, data.y, seed) if config.checkpoint else ""
     state, rows = start(spec, config, toolbox, seed, fp)
@@ -330,7 +333,7 @@ def run_gep(
     best = update_hall_of_fame(hof, state)
     for row in rows if rows is not None else [record(state, best, len(state.pop))]:
         logbook.record(**row)
-    callbacks: list[Callable[[RunState], None]] = []
+    callbacks = list(callbacks)
     if config.checkpoint:
         callbacks.append(checkpointer(config.checkpoint, config.checkpoint_every, fp, logbook))
     if progress is not None:
