@@ -49,9 +49,12 @@ Path(out).write_text(json.dumps({"formula": formula_to_json(m.best_),
 """
 
 
+_CACHE: dict[str, str] = {}  # one kernel cache folder for the subprocesses of this module
+
+
 def _fit(tmp_path, generations: int, ckpt: str, name: str, **popen) -> subprocess.Popen:
     out = str(tmp_path / name)
-    env = {**os.environ, "GEPWB_CACHE_DIR": str(tmp_path / "cache")}
+    env = {**os.environ, "GEPWB_CACHE_DIR": _CACHE.setdefault("dir", str(tmp_path / "cache"))}
     env.update(popen.pop("env", {}))
     return subprocess.Popen([sys.executable, "-c", SCRIPT, str(generations), ckpt, out,
                              *popen.pop("args", [])], env=env, **popen)
