@@ -66,6 +66,9 @@ def check_columns(target: str, features: Sequence[str]) -> None:
 
     check_python_names(features)
     check_c_names(features)
+    from gepwb.export.names import check_feature_name
+
+    check_feature_name(target, "target name")  # printed in formula.tex and the plots
 
 
 def read_columns(path: str | os.PathLike[str], names: Sequence[str]) -> Dataset:
