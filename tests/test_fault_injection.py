@@ -235,13 +235,14 @@ def _bad_inputs(work: Path) -> dict[str, tuple[list[str], str]]:
         "corrupt sidecar": (evolve("meta.csv", "run"), "meta.meta.json is not valid JSON"),
         "1e300 target": (evolve("huge.csv", "run"), "rescale"),
         "bad feature name": (evolve("data.csv", "run", features="x1,x'2"), "x'2"),
+        "bad target name": (evolve("data.csv", "run", target="y$"), "target name 'y$'"),
     }
 
 
 CASES = ["missing file", "a folder as data", "empty file", "missing column",
          "non-numeric column", "nan", "too few rows", "constant target", "unknown function",
          "target is a feature", "undecodable file", "corrupt sidecar", "1e300 target",
-         "bad feature name"]
+         "bad feature name", "bad target name"]
 
 
 @pytest.mark.parametrize("case", CASES)
