@@ -17,8 +17,9 @@ evaluator itself (:meth:`gepwb.engine.karva.Formula.evaluate`), so they reproduc
 A NARX run (thesis Eq. 8.17: y(t) = f(y(t-1..na), u(t-nk..t-nk-nb+1))) predicts by free-run
 simulation: from the record's input and its first ``max_lag`` measured outputs, the formula is
 fed back its own outputs (:meth:`RunModel.simulate`), as ``GEPNARX.simulate`` does; samples
-from a divergence on (non-finite) are NaN. :meth:`RunModel.one_step` gives the one-step-ahead
-prediction from measured outputs.
+from a divergence on (non-finite, or beyond the fitted model's bound, which is recomputed from
+the training record when it is still there unchanged) are NaN. :meth:`RunModel.one_step` gives
+the one-step-ahead prediction from measured outputs.
 """
 
 from __future__ import annotations
@@ -272,7 +273,31 @@ def load_run(folder: str | os.PathLike[str]) -> RunModel:
         raise GepwbError(f"{p}: manifest.json and formula.json name different features")
     if narx is not None:
         target = narx["output"]
+        if "bound" not in narx:
+            bound = _training_bound(manifest, narx["output"])
+            if bound is not None:
+                narx["bound"] = bound
     return RunModel(p, formula, target=target, manifest=manifest, narx=narx)
+
+
+def _training_bound(manifest: Mapping[str, Any], output: str) -> float | None:
+    """The divergence bound of the fitted NARX model (``gepwb.dynamic.divergence_bound`` of the
+    training output), from the training record named in the manifest when it is unchanged."""
+    files = manifest.get("data_files")
+    train = files.get("train") if isinstance(files, dict) else None
+    if not isinstance(train, dict):
+        return None
+    path, sha = train.get("path"), train.get("sha256")
+    if not isinstance(path, str) or not os.path.isfile(path):
+        return None
+    try:
+        if file_sha256(path) != sha:
+            return None
+        from gepwb.dynamic import divergence_bound
+
+        return float(divergence_bound(read_csv(path, require=[output]).column(output)))
+    except (GepwbError, OSError, ValueError, ImportError):
+        return None
 
 
 def _narx_spec(params: Mapping[str, Any], manifest: Mapping[str, Any],
