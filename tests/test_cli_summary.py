@@ -72,7 +72,8 @@ def test_summary_lines_match_the_run_folder(text_run) -> None:
     lines = res.stdout.strip().splitlines()
     assert lines[0].startswith("gepwb evolve: torque_nm from spark_advance_deg")
     fields = dict(ln.strip().split(": ", 1) for ln in lines[1:])
-    assert list(fields) == ["formula", "size", "train", "test", "runs", "time", "folder"]
+    keys = [k for k in fields if k != "protected"]  # named when protected functions occur
+    assert keys == ["formula", "size", "train", "test", "runs", "time", "folder"]
     metrics = json.loads((cwd / "r" / "metrics.json").read_text())
     for split, n in (("train", 63), ("test", 18)):
         assert f"R {metrics[split]['R']:.5g}" in fields[split]

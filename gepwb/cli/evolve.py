@@ -27,7 +27,15 @@ from gepwb.cli.options import (
     engine_flags,
     engine_kwargs,
 )
-from gepwb.cli.summary import emit, formula_line, num, pick, readable_formula, score_text
+from gepwb.cli.summary import (
+    emit,
+    formula_line,
+    num,
+    pick,
+    protections,
+    readable_formula,
+    score_text,
+)
 from gepwb.cli.summary import seconds_text as secs
 
 
@@ -104,6 +112,7 @@ def print_summary(args: argparse.Namespace, result, console: Console,
     with console.stage("simplifying the formula for the summary"):
         text, size, digits = readable_formula(model.best_, result.X[result.train_idx],
                                               result.y[result.train_idx])
+    protected = protections(model.best_)
     train, test = result.metrics["train"], result.metrics["test"]
     runs = result.runs
     best = int(getattr(model, "best_run_", 0))
@@ -117,6 +126,7 @@ def print_summary(args: argparse.Namespace, result, console: Console,
         "formula": text,
         "formula_digits": digits,
         "size": size,
+        "protected": protected,
         "train": {**pick(train), "n": int(result.train_idx.size)},
         "test": {**pick(test), "n": int(result.test_idx.size)} if test else None,
         "seconds": result.seconds,
@@ -136,6 +146,8 @@ def print_summary(args: argparse.Namespace, result, console: Console,
         ("formula", f"{args.target} = {formula_line(text, str(result.folder))}"),
         ("size", f"{size} nodes" + (f" (constants to {digits} significant digits)" if digits
                                     else " (exact constants)")),
+        *([("protected", "; ".join(protected) + " (the formula shows the plain form)")]
+          if protected else []),
         ("train", score_text(train, int(result.train_idx.size))),
         ("test", score_text(test, int(result.test_idx.size)) if test else "no test rows"),
         ("runs", run_text),

@@ -29,6 +29,7 @@ from gepwb.cli.summary import (
     emit,
     formula_line,
     num,
+    protections,
     readable_formula,
 )
 from gepwb.cli.summary import seconds_text as secs
@@ -96,6 +97,7 @@ def run(args: argparse.Namespace) -> int:
         "command": "evolve-narx", "input": args.input, "output": args.output,
         "orders": {"na": args.na, "nb": args.nb, "nk": args.nk},
         "formula": text, "formula_digits": digits, "size": size,
+        "protected": protections(model.formula_),
         **dynamic_payload(result.metrics),
         "seconds": result.seconds, "wall_seconds": time.perf_counter() - started,
         "evaluations": evaluations, "best_run": best,
@@ -105,6 +107,9 @@ def run(args: argparse.Namespace) -> int:
     lines = [("formula", f"{args.output}(t) = {formula_line(text, str(result.folder))}"),
              ("size", f"{size} nodes" + (f" (constants to {digits} significant digits)"
                                          if digits else " (exact constants)"))]
+    protected = protections(model.formula_)
+    if protected:
+        lines.append(("protected", "; ".join(protected) + " (the formula shows the plain form)"))
     lines += dynamic_lines(result.metrics)
     lines += [("runs", f"best of {len(losses)}: run {best} (loss {num(losses[best])})"
                if len(losses) > 1 else f"1 run (loss {num(losses[0] if losses else None)})"),

@@ -128,6 +128,14 @@ def readable_formula(formula: Any, X: np.ndarray | None = None, y: np.ndarray | 
     return _text(form.expr), size, form.digits
 
 
+def protections(formula: Any) -> list[str]:
+    """The protected primitives the formula uses, each with its one-line rule (the summary's
+    formula is the plain form, as formula.tex's; formula.txt is exact)."""
+    from gepwb.export.sympy_export import primitives_used
+
+    return [f"{p.name}: {p.protected}" for p in primitives_used(formula) if p.protected]
+
+
 def _text(expr: Any) -> str:
     """SymPy's ``str`` form; a rounded Float prints the digits it was rounded to."""
     return str(expr)
