@@ -17,6 +17,7 @@ import pytest
 
 import gepwb
 from gepwb.cli.main import main
+from gepwb.engine.karva import Formula
 from gepwb.errors import GepwbError
 
 FEATURES = ["Speed (rpm)", "torque_nm"]
@@ -159,3 +160,27 @@ def test_narx_run_predicts_its_free_run(tmp_path: Path) -> None:
     np.testing.assert_allclose(got, recorded, rtol=1e-9, atol=1e-12)
     params = json.loads((out / "parameters.json").read_text())
     assert params["regressors"] == model.feature_names
+
+
+def test_narx_free_run_stops_at_the_training_records_bound(tmp_path: Path) -> None:
+    from gepwb.data import file_sha256
+    from gepwb.export import formula_to_json
+
+    train = tmp_path / "train.csv"
+    train.write_text("u,y\n" + "".join(f"0.0,{float(v)!r}\n" for v in range(11)))  # max |y| 10
+    f = Formula((("f", "mul", (("c", 2.0), ("x", 0))), ("f", "mul", (("c", 0.0), ("x", 1)))),
+                "add", ("y_lag1", "u_lag1"), 0.0, 1.0)
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "parameters.json").write_text(json.dumps(
+        {"na": 1, "nb": 1, "nk": 1, "formula_json": json.loads(formula_to_json(f))}))
+    (run / "manifest.json").write_text(json.dumps(
+        {"model": "GEPNARX", "parameters": {"input": "u", "output": "y"},
+         "data_files": {"train": {"path": str(train), "sha256": file_sha256(train)}}}))
+    model = gepwb.load_run(run)
+    sim = model.simulate(np.zeros(20), [1.0])
+    # y(t) = 2 y(t-1) from 1: 2^13 = 8192 is within 1000 x 10, 2^14 = 16384 is not
+    np.testing.assert_array_equal(sim[:14], 2.0 ** np.arange(14))
+    assert np.all(np.isnan(sim[14:]))
+    train.write_text(train.read_text() + "0.0,11.0\n")  # changed record: no bound, inf only
+    assert np.isfinite(gepwb.load_run(run).simulate(np.zeros(20), [1.0])).all()
