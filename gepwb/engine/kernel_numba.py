@@ -9,7 +9,9 @@ of :data:`gepwb.engine.primitives.PRIMITIVES` (its op code is its position there
 :data:`gepwb.engine.fitness.MEASURES`; each branch calls the record's own scalar function, and
 an unknown code raises. The module is written to a cache folder (``GEPWB_CACHE_DIR``, default
 ``~/.cache/gepwb``) under a name hashed from its text and the sources of the functions it
-calls, so numba's ``cache=True`` lets a second process start at once.
+calls, so numba's ``cache=True`` lets a second process start at once. (A user's function that
+changes behaviour without changing its source text, through a global or closure variable, is
+not seen by the hash; a function without retrievable source turns caching off for the module.)
 
 A registered primitive or fitness that numba cannot compile is left out of the dispatch (one
 warning); runs that use it go to the numpy evaluator (:func:`supports`).
