@@ -288,7 +288,9 @@ def build() -> tuple[ModuleType, dict[str, int], dict[str, int]]:
     if key in _BUILT:
         return _BUILT[key]
     text, prims, measures, sources = generated_source()
-    digest = hashlib.sha256("\0".join([text, *[s or "" for s in sources]]).encode())
+    # the fixed kernels it calls count too: numba's cache does not look at their file
+    fixed = [_source_of(f) or "" for f in (_keys, _dedupe, _link)]
+    digest = hashlib.sha256("\0".join([text, *[s or "" for s in sources], *fixed]).encode())
     name = f"gepwb_kernel_{digest.hexdigest()[:20]}"
     path = cache_dir() / f"{name}.py"
     if not path.exists():
