@@ -4,7 +4,8 @@ The CSVs of the top-level ``datasets/`` folder (made by the rig emulator; see it
 inside the wheel as ``gepwb/datasets/`` (``setup.py`` maps the package ``gepwb.datasets`` onto
 that folder at build time, so git holds one copy). In a source checkout they are read where they
 are. :func:`resolve_data` turns what a user typed after ``--data`` into a file: an existing path
-first, else a bundled dataset's name (``steady_state_81`` or ``steady_state_81.csv``).
+first, else a bundled dataset's name (``steady_state_81`` or ``steady_state_81.csv``; the
+bench-like records as ``bench/steady_state_81``).
 """
 
 from __future__ import annotations
@@ -52,17 +53,31 @@ def _describe(path: Path) -> BundledDataset:
     return BundledDataset(path.stem, path, n_rows, tuple(h.strip() for h in header), protocol)
 
 
+def _bundled_files(folder: Path) -> list[Path]:
+    """The CSVs of the folder and of its sub-folders one level down (``bench/``)."""
+    return [*sorted(folder.glob("*.csv")), *sorted(folder.glob("*/*.csv"))]
+
+
+def _name(folder: Path, path: Path) -> str:
+    return path.relative_to(folder).with_suffix("").as_posix()
+
+
 def list_bundled() -> list[BundledDataset]:
-    """Every bundled dataset, sorted by name (empty when none is installed)."""
+    """Every bundled dataset, sorted by name (``bench/...`` for the bench-like records; empty
+    when none is installed)."""
     folder = bundled_dir()
     if folder is None:
         return []
-    return [_describe(p) for p in sorted(folder.glob("*.csv"))]
+    out = []
+    for p in _bundled_files(folder):
+        d = _describe(p)
+        out.append(BundledDataset(_name(folder, p), d.path, d.n_rows, d.columns, d.protocol))
+    return out
 
 
 def bundled_names() -> list[str]:
     folder = bundled_dir()
-    return sorted(p.stem for p in folder.glob("*.csv")) if folder else []
+    return [_name(folder, p) for p in _bundled_files(folder)] if folder else []
 
 
 def resolve_data(spec: str | os.PathLike[str]) -> Path:
@@ -76,10 +91,9 @@ def resolve_data(spec: str | os.PathLike[str]) -> Path:
         return path
     text = str(spec)
     folder = bundled_dir()
-    if folder is not None and os.sep not in text and "/" not in text:
-        candidate = folder / (text if text.endswith(".csv") else f"{text}.csv")
-        if candidate.is_file():
-            return candidate
+    stem = text[:-4] if text.endswith(".csv") else text
+    if folder is not None and stem in bundled_names():
+        return folder / f"{stem}.csv"
     names = bundled_names()
     hint = (f"; bundled datasets: {', '.join(names)} (gepwb datasets lists them)" if names
             else "")

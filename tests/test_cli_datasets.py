@@ -26,7 +26,9 @@ def file_facts(path: Path) -> tuple[int, list[str]]:
 
 
 def test_every_bundled_csv_is_listed_with_its_rows_and_columns(capsys) -> None:
-    expected = {p.stem: file_facts(p) for p in REPO_DATASETS.glob("*.csv")}
+    files = [*REPO_DATASETS.glob("*.csv"), *REPO_DATASETS.glob("*/*.csv")]  # bench/ too
+    expected = {p.relative_to(REPO_DATASETS).with_suffix("").as_posix(): file_facts(p)
+                for p in files}
     assert {"steady_state_81", "prbs_2000", "square_wave"} <= set(expected)
     assert main(["datasets", "--json"]) == 0
     listed = {d["name"]: d for d in json.loads(capsys.readouterr().out)["datasets"]}
@@ -46,13 +48,22 @@ def test_a_name_resolves_from_any_folder(spec: str, tmp_path: Path, monkeypatch)
     assert path.read_bytes() == (REPO_DATASETS / "steady_state_81.csv").read_bytes()
 
 
+def test_a_bench_record_resolves_by_its_folder_name(tmp_path: Path, monkeypatch) -> None:
+    bench = sorted(REPO_DATASETS.glob("bench/*.csv"))
+    if not bench:
+        pytest.skip("no bench-like records in this checkout")
+    monkeypatch.chdir(tmp_path)
+    assert resolve_data(f"bench/{bench[0].stem}").read_bytes() == bench[0].read_bytes()
+
+
 def test_an_existing_path_wins_over_a_bundled_name(tmp_path: Path, monkeypatch) -> None:
     monkeypatch.chdir(tmp_path)
     Path("steady_state_81").write_text("a,b\n1,2\n3,4\n")
     assert resolve_data("steady_state_81") == Path("steady_state_81")
 
 
-@pytest.mark.parametrize("spec", ["steady_state_82", "no/such/file.csv", "prbs"])
+@pytest.mark.parametrize("spec", ["steady_state_82", "no/such/file.csv", "prbs",
+                                  "../datasets/steady_state_81"])
 def test_no_match_says_not_found_and_lists_the_names(spec: str, tmp_path: Path,
                                                      monkeypatch) -> None:
     monkeypatch.chdir(tmp_path)

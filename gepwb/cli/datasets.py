@@ -25,7 +25,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from gepwb.bundled import list_bundled, resolve_data
+    from gepwb.bundled import bundled_dir, list_bundled, resolve_data
     from gepwb.cli.summary import emit
     from gepwb.errors import GepwbError
 
@@ -35,14 +35,15 @@ def run(args: argparse.Namespace) -> int:
     items = list_bundled()
     if not items:
         raise GepwbError("no bundled datasets found (this installation lacks gepwb/datasets)")
-    payload = {"command": "datasets", "folder": str(items[0].path.parent),
+    folder = bundled_dir()
+    payload = {"command": "datasets", "folder": str(folder),
                "datasets": [{"name": d.name, "rows": d.n_rows, "protocol": d.protocol,
                              "columns": list(d.columns), "path": str(d.path)} for d in items]}
     if args.json:
         emit("", [], payload, True)
         return 0
     width = max(len(d.name) for d in items)
-    print(f"gepwb datasets: {len(items)} bundled in {items[0].path.parent} "
+    print(f"gepwb datasets: {len(items)} bundled in {folder} "
           "(use the name with --data)")
     for d in items:
         print(f"  {d.name.ljust(width)}  {d.n_rows:5d} rows  {d.protocol or '-':13s} "
