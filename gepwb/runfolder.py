@@ -22,8 +22,6 @@ from __future__ import annotations
 
 import contextlib
 import datetime as _dt
-import errno
-import json
 import os
 import platform
 import re
@@ -37,161 +35,22 @@ from typing import Any
 
 from gepwb.data import apply_umask, file_sha256, write_json
 from gepwb.errors import GepwbError
-
-MANIFEST = "manifest.json"
-RUN_FORMAT = "gepwb.run"
-FILES_FORMAT = "gepwb.files"
-KINDS = ("run", "files", "file")
-#: file names a run folder written before manifests listed their files may hold
-LEGACY_NAMES = re.compile(
-    r"^(manifest\.json|metrics\.json|predictions\.csv|formula\.(tex|py|txt|c|json)|history\.csv"
-    r"|evolution\.json|parameters\.json|weights\.json|fit\.json|sweep\.csv|report\.(md|json)"
-    r"|checkpoint.*|pareto\.csv|[\w.-]+\.png|[\w.-]+\.csv|[\w.-]+\.meta\.json)$"
+from gepwb.output_checks import (  # noqa: F401 - re-exported: the runfolder API
+    FILES_FORMAT,
+    KINDS,
+    LEGACY_NAMES,
+    MANIFEST,
+    RUN_FORMAT,
+    OutputError,
+    _check_named_file,
+    _oserror,
+    _real,
+    check_target,
+    describe_oserror,
+    foreign_entries,
+    is_run_folder,
+    read_manifest,
 )
-
-
-class OutputError(GepwbError):
-    """An output target that cannot be used; nothing has been written or changed."""
-
-
-# ----------------------------------------------------------------------------- identification
-
-
-def read_manifest(folder: str | os.PathLike[str]) -> dict[str, Any] | None:
-    """The folder's manifest as a dict, or None when it has none or it is not JSON."""
-    path = Path(folder) / MANIFEST
-    try:
-        obj = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return None
-    return obj if isinstance(obj, dict) else None
-
-
-def is_run_folder(folder: str | os.PathLike[str]) -> bool:
-    """True when ``folder`` is a gepwb run folder, identified by its ``manifest.json``."""
-    p = Path(folder)
-    if p.is_symlink() or not p.is_dir():
-        return False
-    m = read_manifest(p)
-    if m is None:
-        return False
-    if "format" in m:
-        return m["format"] == RUN_FORMAT
-    return isinstance(m.get("command"), str) and isinstance(m.get("versions"), dict)
-
-
-def foreign_entries(folder: str | os.PathLike[str]) -> list[str]:
-    """Entries of a run folder that its manifest does not account for (sorted)."""
-    p = Path(folder)
-    m = read_manifest(p) or {}
-    listed = m.get("files")
-    names = sorted(e.name for e in p.iterdir())
-    if isinstance(listed, list):
-        known = {str(n) for n in listed} | {MANIFEST}
-        return [n for n in names if n not in known]
-    return [n for n in names if not LEGACY_NAMES.match(n)]
-
-
-# ----------------------------------------------------------------------------- checks
-
-
-def _real(path: str | os.PathLike[str]) -> Path:
-    return Path(os.path.realpath(os.path.abspath(path)))
-
-
-def _inside(child: Path, parent: Path) -> bool:
-    return child == parent or parent in child.parents
-
-
-def _oserror(exc: OSError, what: str, path: Path) -> OutputError:
-    reason = exc.strerror or type(exc).__name__
-    return OutputError(f"cannot {what} {path}: {reason}")
-
-
-def _check_ancestors(path: Path) -> None:
-    """Refuse a path whose nearest existing ancestor is not a writable folder."""
-    for parent in path.parents:
-        if parent.exists():
-            if not parent.is_dir():
-                raise OutputError(f"cannot write {path}: {parent} is not a folder")
-            return
-
-
-def check_target(
-    target: str | os.PathLike[str],
-    *,
-    kind: str = "run",
-    overwrite: bool = False,
-    inputs: Iterable[str | os.PathLike[str]] = (),
-    files: Sequence[str] = (),
-) -> Path:
-    """Check an output target without touching anything; return its absolute path.
-
-    Raises :class:`OutputError` (one line) for every case the module docstring refuses.
-    """
-    if kind not in KINDS:
-        raise ValueError(f"unknown output kind {kind!r}")
-    text = os.fspath(target)
-    if not text.strip():
-        raise OutputError("the output path is empty")
-    path = Path(os.path.abspath(text))
-    real = _real(path)
-    cwd = _real(os.getcwd())
-    if _inside(cwd, real):
-        where = "the current folder" if real == cwd else "a folder above the current one"
-        raise OutputError(f"refusing to write over {text}: it is {where}; give a new folder name")
-    if real == Path(real.anchor):
-        raise OutputError(f"refusing to write over {text}: it is the root folder")
-    input_paths = [_real(p) for p in inputs if p and os.path.isfile(p)]
-    for inp in input_paths:
-        if inp == real:
-            raise OutputError(f"refusing to write over {text}: it is an input file")
-        if kind == "run" and _inside(inp, real):
-            raise OutputError(f"refusing to write over {text}: it holds the input file {inp}")
-    _check_ancestors(path)
-    exists = os.path.lexists(path)
-    if kind == "run":
-        if path.is_symlink():
-            raise OutputError(f"refusing to replace {text}: it is a symbolic link")
-        if exists and not path.is_dir():
-            raise OutputError(f"refusing to replace {text}: it exists and is not a gepwb run "
-                              "folder (not a folder)")
-        if exists:
-            if not is_run_folder(path):
-                raise OutputError(f"refusing to replace {text}: it exists and is not a gepwb run "
-                                  f"folder (no gepwb {MANIFEST}); choose a new folder")
-            if not overwrite:
-                raise OutputError(f"{text} holds an earlier gepwb run; pass --overwrite to "
-                                  "replace it")
-            extra = foreign_entries(path)
-            if extra:
-                raise OutputError(f"refusing to replace {text}: it holds files gepwb did not "
-                                  f"write ({', '.join(extra[:3])}); move them or choose a new "
-                                  "folder")
-    elif kind == "files":
-        if exists and not path.is_dir():
-            raise OutputError(f"cannot write into {text}: it exists and is not a folder")
-        for name in files:
-            _check_named_file(path / name, overwrite, input_paths, os.path.join(text, name))
-    else:
-        if exists and path.is_dir():
-            raise OutputError(f"refusing to write {text}: it is a folder")
-        _check_named_file(path, overwrite, input_paths, text)
-    return path
-
-
-def _check_named_file(path: Path, overwrite: bool, inputs: Sequence[Path],
-                      shown: str | None = None) -> None:
-    if not os.path.lexists(path):
-        return
-    shown = shown or str(path)
-    if path.is_symlink() or not path.is_file():
-        raise OutputError(f"refusing to replace {shown}: it is not a plain file")
-    if _real(path) in inputs:
-        raise OutputError(f"refusing to replace {shown}: it is an input file")
-    if not overwrite:
-        raise OutputError(f"{shown} exists; pass --overwrite to replace it")
-
 
 # ----------------------------------------------------------------------------- reservations
 
@@ -513,13 +372,6 @@ def write_manifest(
     if extra:
         manifest.update(extra)
     return write_json(Path(folder) / "manifest.json", manifest)
-
-
-def describe_oserror(exc: OSError) -> str:
-    """One line for an OSError: ``No space left on device: PATH``."""
-    reason = exc.strerror or errno.errorcode.get(exc.errno or 0, "") or str(exc)
-    name = f": {exc.filename}" if exc.filename else ""
-    return f"{reason}{name}".replace("\n", " ")
 
 
 def try_export(failed: dict[str, str], name: str, render: Any, *args: Any, **kw: Any) -> Any:
