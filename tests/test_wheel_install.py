@@ -49,6 +49,8 @@ def installed(tmp_path_factory: pytest.TempPathFactory) -> Path:
     names = zipfile.ZipFile(wheel).namelist()
     for ds in ("steady_state_81", "prbs_2000", "square_wave"):
         assert f"gepwb/datasets/{ds}.csv" in names and f"gepwb/datasets/{ds}.meta.json" in names
+    for csv in (ROOT / "datasets").glob("bench/*.csv"):  # the bench-like records too
+        assert f"gepwb/datasets/bench/{csv.name}" in names
     env_dir = base / "venv"
     venv.EnvBuilder(with_pip=False).create(env_dir)
     bin_dir = env_dir / ("Scripts" if os.name == "nt" else "bin")
