@@ -37,6 +37,11 @@ from gepwb.engine.karva import Formula, Tree
 from gepwb.engine.primitives import PRIMITIVES, Primitive
 from gepwb.errors import GepwbError
 from gepwb.export.names import check_feature_names, code_names
+from gepwb.export.sympy_text import (  # noqa: F401 - re-exported (the older import path)
+    SYMPY_TEXT_NAMES,
+    check_sympy_text,
+    parse_sympy_string,
+)
 
 JSON_FORMAT = "gepwb.formula"
 JSON_VERSION = 1
@@ -251,56 +256,6 @@ def to_sympy_string(formula: Formula) -> str:
         expr = expr.xreplace({sp.Symbol(n, real=True): sp.Symbol(c, real=True)
                               for n, c in zip(names, codes, strict=True)})
     return _RoundTripPrinter().doprint(expr)
-
-
-#: the SymPy names a :func:`to_sympy_string` text may call
-SYMPY_TEXT_NAMES = frozenset(
-    "Piecewise Abs log exp sqrt sin cos tanh re im And Or Not True False nan oo zoo pi E "
-    "Float Integer Rational".split()
-)
-_TEXT_OPS = frozenset("+ - * / ** ( ) , < > <= >= == != & | ~".split())
-
-
-def check_sympy_text(text: str, allowed_names: Sequence[str]) -> None:
-    """Refuse a formula text holding anything but numbers, operators, parentheses, the given
-    names and SymPy's function names (:data:`SYMPY_TEXT_NAMES`): no attribute access, no
-    indexing, no strings, no other names. Raises :class:`GepwbError`."""
-    import io
-    import tokenize
-
-    allowed = set(allowed_names) | SYMPY_TEXT_NAMES
-    skip = {tokenize.NEWLINE, tokenize.NL, tokenize.ENDMARKER, tokenize.INDENT, tokenize.DEDENT}
-    try:
-        tokens = list(tokenize.generate_tokens(io.StringIO(text).readline))
-    except (tokenize.TokenError, SyntaxError) as exc:
-        raise GepwbError(f"formula text does not parse: {exc}") from None
-    for tok in tokens:
-        if tok.type in skip or tok.type == tokenize.NUMBER:
-            continue
-        if tok.type == tokenize.NAME and tok.string in allowed:
-            continue
-        if tok.type == tokenize.OP and tok.string in _TEXT_OPS:
-            continue
-        raise GepwbError(f"formula text holds {tok.string!r}, which is not part of a formula")
-
-
-def parse_sympy_string(text: str, feature_names: Sequence[str]) -> sp.Expr:
-    """Read a :func:`to_sympy_string` text back, with the features as plain Symbols.
-
-    The text is checked first (:func:`check_sympy_text`): only numbers, operators, the
-    features' code names and SymPy's function names may occur, so an untrusted text cannot
-    run code through the parser. The Symbols carry the real feature names.
-    """
-    from sympy.parsing.sympy_parser import parse_expr
-
-    names = check_feature_names(list(feature_names))
-    codes = code_names(names)
-    check_sympy_text(text, codes)
-    local = {c: sp.Symbol(n) for n, c in zip(names, codes, strict=True)}
-    known = {n: getattr(sp, n) for n in SYMPY_TEXT_NAMES if hasattr(sp, n)}
-    known.update(True_=sp.true, Symbol=sp.Symbol, Integer=sp.Integer, Float=sp.Float,
-                 Rational=sp.Rational)
-    return parse_expr(text, local_dict=local, global_dict={"__builtins__": {}, **known})
 
 
 # ----------------------------------------------------------------------------- formula.json
