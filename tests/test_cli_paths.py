@@ -54,6 +54,16 @@ def test_bench_ferreira_pinned_success_count(tmp_path):
     assert res["successes"] == 99
 
 
+def test_bench_ferreira_seed_2_exports_every_formula(tmp_path):
+    # seed 2 has a formula whose SymPy form divides a concrete Float by a concrete zero (a
+    # protected division that must become 1, not a ZeroDivisionError); 100/100 succeed
+    out = tmp_path / "ferreira.json"
+    ok(run_gepwb("bench", "ferreira", "--runs", "100", "--seed", "2", "--json", str(out),
+                 cwd=tmp_path))
+    res = json.loads(out.read_text())
+    assert res["successes"] == 100 and len(res["formulas"]) == 100
+
+
 @pytest.mark.slow
 def test_bench_ferreira_seeds_1_to_10(tmp_path):
     # README: "same, seeds 1-10: 995/1000 successes"

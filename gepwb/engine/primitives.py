@@ -180,11 +180,12 @@ def _real_number(x: sp.Expr) -> bool:
     return bool(x.is_number and x.is_finite and x.is_real)
 
 
-def _guarded(x: sp.Expr, value: sp.Expr, fallback: int) -> sp.Expr:
-    """``value`` where |x| > EPS, else ``fallback`` (decided now when x is a number)."""
+def _guarded(x: sp.Expr, value: Callable[[], sp.Expr], fallback: int) -> sp.Expr:
+    """``value()`` where |x| > EPS, else ``fallback`` (decided now when x is a number, and
+    then ``value`` is never built: SymPy raises on Float / Float(0))."""
     if _real_number(x):
-        return value if abs(float(x)) > EPS else sp.Integer(fallback)
-    return sp.Piecewise((value, sp.Abs(x) > EPS), (sp.Integer(fallback), True))
+        return value() if abs(float(x)) > EPS else sp.Integer(fallback)
+    return sp.Piecewise((value(), sp.Abs(x) > EPS), (sp.Integer(fallback), True))
 
 
 def _py_helper(name: str, args: str, value: str, fallback: str, doc: str) -> str:
@@ -214,7 +215,7 @@ def _builtins() -> tuple[Primitive, ...]:
           "({0} - {1})", "({0} - {1})", interval=iv.sub, aliases=("-",)),
         P("mul", 2, np.multiply, lambda a, b: a * b, _s_mul, lambda a, b: a * b,
           "({0} * {1})", "({0} * {1})", interval=iv.mul, aliases=("*",)),
-        P("div", 2, _div, lambda a, b: _guarded(b, a / b, 1), _s_div, lambda a, b: a / b,
+        P("div", 2, _div, lambda a, b: _guarded(b, lambda: a / b, 1), _s_div, lambda a, b: a / b,
           "_pdiv({0}, {1})", "gepwb_pdiv({0}, {1})",
           _py_helper("_pdiv", "a, b", "a / {}", "1.0",
                      "a / b, and 1 where |b| <= EPS (protected division)."),
@@ -225,12 +226,12 @@ def _builtins() -> tuple[Primitive, ...]:
           aliases=("^", "**", "power")),
         P("exp", 1, np.exp, lambda x: sp.exp(x), _s_exp, lambda x: sp.exp(x),
           "np.exp({0})", "exp({0})", interval=iv.exp),
-        P("ln", 1, _ln, lambda x: _guarded(x, sp.log(sp.Abs(x)), 0), _s_ln,
+        P("ln", 1, _ln, lambda x: _guarded(x, lambda: sp.log(sp.Abs(x)), 0), _s_ln,
           lambda x: sp.log(sp.Abs(x)), "_pln({0})", "gepwb_pln({0})",
           _py_helper("_pln", "x", "np.log(np.abs({}))", "0.0",
                      "ln|x|, and 0 where |x| <= EPS (protected natural logarithm)."),
           _c_helper("gepwb_pln", "x", "log(fabs(x))", "0.0"), iv.ln, lg, ("log",)),
-        P("log10", 1, _log10, lambda x: _guarded(x, sp.log(sp.Abs(x), 10), 0), _s_log10,
+        P("log10", 1, _log10, lambda x: _guarded(x, lambda: sp.log(sp.Abs(x), 10), 0), _s_log10,
           lambda x: sp.log(sp.Abs(x), 10), "_plog10({0})", "gepwb_plog10({0})",
           _py_helper("_plog10", "x", "np.log10(np.abs({}))", "0.0",
                      "log10|x|, and 0 where |x| <= EPS (protected decimal logarithm)."),
@@ -244,7 +245,7 @@ def _builtins() -> tuple[Primitive, ...]:
         P("cube", 1, lambda x: x * x * x, lambda x: x**3, _s_cube, lambda x: x**3,
           "(({0}) * ({0}) * ({0}))", "(({0}) * ({0}) * ({0}))", interval=iv.cube,
           aliases=("x3", "x^3")),
-        P("inv", 1, _inv, lambda x: _guarded(x, 1 / x, 1), _s_inv, lambda x: 1 / x,
+        P("inv", 1, _inv, lambda x: _guarded(x, lambda: 1 / x, 1), _s_inv, lambda x: 1 / x,
           "_pinv({0})", "gepwb_pinv({0})",
           _py_helper("_pinv", "x", "1.0 / {}", "1.0",
                      "1 / x, and 1 where |x| <= EPS (protected inverse)."),
