@@ -230,3 +230,32 @@ def test_loop_adapters_are_deterministic():
     assert np.array_equal(a[1].pop.genes, b[1].pop.genes)
     assert np.array_equal(a[1].pop.consts, b[1].pop.consts)
     assert a[3].loss.tolist() == b[3].loss.tolist()
+
+
+def test_pareto_csv_from_an_archive_of_the_engine_loop(tmp_path):
+    """Archive -> validation losses -> final choice -> pareto.csv: non-dominated in (complexity,
+    train loss), several models, exactly one chosen, formulas in formula.txt's SymPy form."""
+    from gepwb.export import parse_sympy_string, to_sympy_string
+
+    spec, state, _, archive, _, _ = _run_loop(7, 40, gate=True, lm=False)
+    rng = np.random.default_rng(1)
+    Xv = rng.uniform([0.0, 0.0], [2.0, 2.0], size=(20, 2))
+    yv = 2.5 * Xv[:, 0] ** 2 / (Xv[:, 1] + 0.5) + 1.0
+    formulas = [decode(spec, g, c, "add", a, b) for g, c, a, b in archive.items]
+    val = np.array([np.sqrt(np.mean((f.evaluate(Xv) - yv) ** 2)) for f in formulas])
+    chosen = final_choice(archive.complexity, archive.loss, val)
+    texts = [to_sympy_string(f) for f in formulas]
+    path = write_pareto_csv(tmp_path / "pareto.csv", archive.complexity, archive.loss, val,
+                            texts, chosen)
+    rows = read_pareto_csv(path)
+    assert len(rows) >= 3 and sum(r["chosen"] for r in rows) == 1
+    comp = np.array([r["complexity"] for r in rows])
+    train = np.array([r["train_loss"] for r in rows])
+    assert non_dominated_mask(comp, train).all()
+    assert [r["train_loss"] for r in rows] == archive.loss.tolist()
+    picked = rows[chosen]
+    assert picked["validation_loss"] <= np.nanmin(val) * 1.02
+    assert all(r["complexity"] >= picked["complexity"] for r in rows
+               if r["validation_loss"] <= np.nanmin(val) * 1.02)
+    expr = parse_sympy_string(picked["formula"], spec.feature_names)
+    assert expr.free_symbols  # a formula of the features, parsable back
