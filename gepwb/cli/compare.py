@@ -42,11 +42,10 @@ def _steady(args: argparse.Namespace) -> int:
 
     console = Console.from_args(args)
     data = str(resolve_data(args.data))
-    with console.warnings(), console.stage(
-            f"fitting GEP ({args.runs} run(s) x {args.generations} generations) and the ANN "
-            f"for {', '.join(args.targets)}"):
+    with console.warnings():
         rows = compare_steady(data, args.targets, args.features, args.test_size, args.seed,
-                              args.generations, args.runs, args.jobs)
+                              args.generations, args.runs, args.jobs,
+                              on_model=lambda text: console.say(f"fitting {text} ..."))
     _finish(args, rows, STEADY_COLUMNS, "test_R")
     return 0
 
@@ -57,8 +56,9 @@ def _dynamic(args: argparse.Namespace) -> int:
 
     console = Console.from_args(args)
     train, validate = str(resolve_data(args.data)), str(resolve_data(args.validate))
-    with console.warnings(), console.stage("fitting the dynamic models"):
-        rows = compare_dynamic(train, validate, args.input, args.output, args.seed)
+    with console.warnings():
+        rows = compare_dynamic(train, validate, args.input, args.output, args.seed,
+                               on_model=lambda text: console.say(f"fitting {text} ..."))
     _finish(args, rows, DYNAMIC_COLUMNS, "validation_free_run_R")
     return 0
 

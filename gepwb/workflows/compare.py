@@ -9,7 +9,7 @@
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -35,9 +35,11 @@ STEADY_FEATURES = ("spark_advance_deg", "throttle_pct", "speed_rpm")
 def compare_steady(csv: str, targets: Sequence[str] = ("torque_nm", "bsfc_g_per_kwh"),
                    features: Sequence[str] = STEADY_FEATURES, test_size: int = 18,
                    seed: int = 0, generations: int = 2000, n_runs: int = 4,
-                   n_jobs: int = 1, keep_predictions: bool = False) -> list[dict[str, Any]]:
+                   n_jobs: int = 1, keep_predictions: bool = False,
+                   on_model: Callable[[str], None] | None = None) -> list[dict[str, Any]]:
     """One row per (model, target): train/test R, MSE, MAPE, fit seconds, published figures
-    (and, with ``keep_predictions``, the test-set predictions as ``test_pred``)."""
+    (and, with ``keep_predictions``, the test-set predictions as ``test_pred``).
+    ``on_model(text)`` is told which fit starts ("GEP for torque_nm (1 of 4)")."""
     from baselines.ann import SteadyANN
     from gepwb import GEPRegressor
 
@@ -53,6 +55,9 @@ def compare_steady(csv: str, targets: Sequence[str] = ("torque_nm", "bsfc_g_per_
             "ANN": SteadyANN(hidden=15 if "bsfc" in target else 13, random_state=seed),
         }
         for name, model in models.items():
+            if on_model is not None:
+                on_model(f"{name} for {target} ({len(rows) + 1} of "
+                         f"{len(models) * len(targets)})")
             t0 = time.perf_counter()
             if name == "GEP":
                 model.fit(X[tr], y[tr], feature_names=list(features))
@@ -95,8 +100,10 @@ def default_dynamic_models(seed: int = 0) -> dict[str, Any]:
 
 def compare_dynamic(train_csv: str, validation_csv: str, input_col: str = "throttle_pct",
                     output_col: str = "torque_nm", seed: int = 0,
-                    models: dict[str, Any] | None = None) -> list[dict[str, Any]]:
-    """One row per model: one-step and free-run R / MSE / MAPE on train and validation."""
+                    models: dict[str, Any] | None = None,
+                    on_model: Callable[[str], None] | None = None) -> list[dict[str, Any]]:
+    """One row per model: one-step and free-run R / MSE / MAPE on train and validation.
+    ``on_model(text)`` is told which fit starts ("elman (5 of 6)")."""
     from gepwb.workflows.dynamic_run import evaluate
     from rig.signals import n_levels
 
@@ -109,6 +116,8 @@ def compare_dynamic(train_csv: str, validation_csv: str, input_col: str = "throt
         models["hammerstein"].set_params(order=1)
     rows = []
     for name, model in models.items():
+        if on_model is not None:
+            on_model(f"{name} ({len(rows) + 1} of {len(models)})")
         t0 = time.perf_counter()
         model.fit(u, y)
         secs = time.perf_counter() - t0
