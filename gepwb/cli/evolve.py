@@ -111,7 +111,8 @@ def print_summary(args: argparse.Namespace, result, console: Console,
     model = result.model
     with console.stage("simplifying the formula for the summary"):
         text, size, digits = readable_formula(model.best_, result.X[result.train_idx],
-                                              result.y[result.train_idx])
+                                              result.y[result.train_idx],
+                                              exact_file=result.folder / "formula.txt")
     protected = protections(model.best_)
     train, test = result.metrics["train"], result.metrics["test"]
     runs = result.runs

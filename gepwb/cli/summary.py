@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -109,14 +110,17 @@ def tree_size(formula: Any) -> int:
 
 
 def readable_formula(formula: Any, X: np.ndarray | None = None, y: np.ndarray | None = None,
-                     *, digits: int = 6, tol: float = 1e-6) -> tuple[str, int, int | None]:
+                     *, digits: int = 6, tol: float = 1e-6, exact_file: Any = None
+                     ) -> tuple[str, int, int | None]:
     """``(text, size, digits)``: the formula as ``formula.tex`` prints it, in plain text.
 
     With the training rows ``X`` (and ``y``) the form is the one of
     :func:`gepwb.export.faithful.faithful_expression`: numbers folded, constants rounded to the
     fewest digits (at least ``digits``) that keep the predictions within ``tol`` times the
     target's range. Without rows, or for a formula too large to simplify, the exact formula
-    (``formula.txt``) is given and ``digits`` is None. ``size`` counts the expressed nodes.
+    (``formula.txt``, read from ``exact_file`` when given: rendering a large formula again
+    would cost as long as its export) is given and ``digits`` is None. ``size`` counts the
+    expressed nodes.
     """
     from gepwb.export import to_sympy_string
     from gepwb.export.faithful import faithful_expression
@@ -124,6 +128,8 @@ def readable_formula(formula: Any, X: np.ndarray | None = None, y: np.ndarray | 
     size = tree_size(formula)
     form = None if X is None else faithful_expression(formula, X, y=y, digits=digits, tol=tol)
     if form is None:
+        if exact_file is not None and Path(exact_file).is_file():
+            return Path(exact_file).read_text().strip(), size, None
         return to_sympy_string(formula), size, None
     return _text(form.expr), size, form.digits
 
