@@ -196,3 +196,31 @@ def test_negative_target_names_the_fix(tmp_path: Path) -> None:
     assert res.returncode == 2 and not (tmp_path / "o").exists()
     (line,) = res.stderr.strip().splitlines()
     assert line.startswith("gepwb: error:") and "--normalisation minmax" in line
+
+
+def test_run_bar_counts_runs_times_generations_and_keeps_its_last_line() -> None:
+    import io
+
+    from gepwb.cli.console import Console
+
+    stream = io.StringIO()
+    console = Console(stream=stream)
+    bar = console.run_bar(3, 10)
+    bar.on_generation(0, 1, 5.0)
+    assert stream.getvalue() == ""  # not drawn before the second report (numba compiles first)
+    for run in range(3):
+        for gen in range(1, 8):  # each run stops early at generation 7 (a target reached)
+            bar.on_generation(run, gen, 5.0 / gen)
+    assert bar.n_done == 21 and bar._bar.n == 21  # 3 runs x 7 generations on the bar
+    console.close_bar()
+    last = stream.getvalue().replace("\r", "\n").strip().splitlines()[-1]
+    assert "30/30" in last and "100%" in last and "best loss 0.7143" in last
+    assert stream.getvalue().endswith("\n")  # the final line stays
+
+
+def test_verbose_times_the_stages(tmp_path: Path) -> None:
+    res = evolve(tmp_path, "v", "--verbose", "--no-progress")
+    assert res.returncode == 0, res.stderr
+    assert "exporting the formula (SymPy, LaTeX, Python, C): done in" in res.stderr
+    assert "writing the run folder v: done in" in res.stderr
+    assert_clean_stderr(res.stderr)

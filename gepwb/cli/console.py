@@ -67,6 +67,11 @@ class RunBar:
     def total(self) -> int:
         return self.n_runs * self.generations
 
+    @property
+    def n_done(self) -> int:
+        """Generations finished over all runs (what the bar shows)."""
+        return min(sum(self.done.values()), self.total)
+
     def _draw(self, final: bool = False) -> None:
         """Update the bar; it is created at the second report (the first generation after
         numba's compilation), starting from the work already done, so that its rate and ETA
