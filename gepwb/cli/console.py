@@ -78,7 +78,7 @@ class RunBar:
         are those of the evolution itself."""
         if not self.console.show_progress:
             return
-        n = min(sum(self.done.values()), self.total)
+        n = self.n_done
         self._reports += 1
         if self._bar is None:
             if self._reports < 2 and not final:
