@@ -174,9 +174,10 @@ def build_toolbox(spec: GenomeSpec, config: GEPConfig, data: Data | None = None)
         """Apply every operator to offspring 1..P-1 in place; True where one changed."""
         og, oc = offspring.genes[1:], offspring.consts[1:]  # views: slot 0 is the elite
         changed = np.zeros(offspring.genes.shape[0], dtype=bool)
+        marks = changed[1:]
         stream.ensure(bound, 2 * bound)
         for name in VARIATION_ORDER:
-            getattr(tb, name)(og, oc, stream, changed[1:])
+            getattr(tb, name)(og, oc, stream, marks)
         return changed
 
     tb.register("vary", vary)
