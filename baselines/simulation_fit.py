@@ -3,7 +3,7 @@
 MATLAB's ``nlarx`` offers ``Focus', 'simulation'``: the parameters minimise the error of the
 model run on its *own* past outputs (the thesis's parallel model, §5.7), not the one-step error.
 :func:`refine_on_free_run` does this for any NARX map ``y(t) = f(theta, phi(t))`` by
-Levenberg-Marquardt (``scipy.optimize.least_squares(method="lm")``) on the simulation residuals,
+Levenberg-Marquardt (``scipy.optimize.least_squares``, :data:`METHODS`) on the simulation residuals,
 started from a one-step fit (:func:`fit_for_simulation`: short stretches first, then the whole
 record). Its Jacobian is exact, by forward sensitivities: with
 ``S(t) = dy_sim(t)/dtheta``,
@@ -28,6 +28,10 @@ from scipy.optimize import least_squares
 
 from gepwb.dynamic import Lags, input_regressors
 
+#: scipy.optimize.least_squares methods, tried in turn until one lowers the cost: MINPACK's LM
+#: (fast), then the trust-region reflective one, whose radius copes better with the sharp
+#: free-run cost of a model near its stability limit (where LM can stop at its start).
+METHODS = ("lm", "trf")
 #: Simulated outputs are clipped to mean +- CLIP standard deviations while fitting.
 CLIP = 20.0
 
@@ -99,12 +103,13 @@ def refine_on_free_run(fj: JacobianMap, theta0: np.ndarray, U: np.ndarray, y: np
     start = float(np.mean(r0**2))
     if not np.isfinite(start):
         return theta0.copy(), start, start
-    sol = least_squares(lambda th: run(th)[0], theta0, jac=lambda th: run(th)[1], method="lm",
-                        max_nfev=int(max_nfev), x_scale="jac")
-    final = float(np.mean(sol.fun**2))
-    if not (np.isfinite(final) and np.all(np.isfinite(sol.x))) or not final < start:
-        return theta0.copy(), start, start
-    return sol.x.copy(), start, final
+    for method in METHODS:
+        sol = least_squares(lambda th: run(th)[0], theta0, jac=lambda th: run(th)[1],
+                            method=method, max_nfev=int(max_nfev), x_scale="jac")
+        final = float(np.mean(sol.fun**2))
+        if np.isfinite(final) and np.all(np.isfinite(sol.x)) and final < start * (1 - 1e-6):
+            return sol.x.copy(), start, final
+    return theta0.copy(), start, start
 
 
 #: One-step LM evaluations of the warm start that a simulation fit starts from (a full one-step
