@@ -224,3 +224,33 @@ def test_verbose_times_the_stages(tmp_path: Path) -> None:
     assert "exporting the formula (SymPy, LaTeX, Python, C): done in" in res.stderr
     assert "writing the run folder v: done in" in res.stderr
     assert_clean_stderr(res.stderr)
+
+
+def test_finer_engine_flags_reach_the_engine_and_their_help_matches_its_defaults(
+        tmp_path: Path, capsys) -> None:
+    from gepwb.cli.main import main
+    from gepwb.cli.options import RATE_NAMES
+    from gepwb.engine.regressor import GEPRegressor
+
+    defaults = GEPRegressor().get_params()
+    assert set(RATE_NAMES) <= set(defaults)
+    with pytest.raises(SystemExit):
+        main(["evolve", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert f"(default: the engine's, {defaults['tournament_size']})" in text
+    assert f"(default: the engine's, {defaults['checkpoint_every']})" in text
+    lo, hi = defaults["constant_range"]
+    assert f"(default: the engine's, {lo:g},{hi:g})" in text
+    args = ["evolve", "--data", "steady_state_81", "--target", "torque_nm", "--features",
+            ",".join(FEATURES), *SMALL, "--tournament-size", "5", "--constant-range=-2,3",
+            "--rates", "mutation=0.2,one_point=0.5", "--quiet", "--out", str(tmp_path / "f")]
+    assert main(args) == 0
+    manifest = json.loads((tmp_path / "f" / "manifest.json").read_text())
+    reg = manifest["parameters"]["regressor"]
+    assert (reg["tournament_size"], reg["mutation"], reg["one_point"]) == (5, 0.2, 0.5)
+    assert reg["constant_range"] == [-2.0, 3.0]
+    assert "--rates mutation=0.2,one_point=0.5" in manifest["command"]
+    with pytest.raises(SystemExit) as stop:  # argparse refuses it
+        main([*args[:-1], str(tmp_path / "g"), "--rates", "mutaton=0.2"])
+    assert stop.value.code == 2 and "unknown rate 'mutaton'" in capsys.readouterr().err
+    assert not (tmp_path / "g").exists()

@@ -21,6 +21,10 @@ FITNESS_CHOICES = fitness_names()  # from the fitness records
 SELECTION_CHOICES = ("tournament", "roulette")
 EVALUATOR_CHOICES = ("auto", "numba", "numpy")
 BACKEND_CHOICES = ("loky", "threading", "multiprocessing", "dask")
+#: the operator rates of ``GEPRegressor`` that ``--rates`` may set (thesis Table 8.4)
+RATE_NAMES = ("mutation", "inversion", "is_transposition", "ris_transposition",
+              "gene_transposition", "one_point", "two_point", "gene_recombination",
+              "dc_mutation", "dc_inversion", "dc_transposition", "constant_mutation")
 FUNCTION_HELP = f"function set, names or aliases: {function_help()}"  # from the records
 
 
@@ -93,6 +97,54 @@ def add_engine_args(p: argparse.ArgumentParser, *, generations: int = 200, runs:
     g.add_argument("--checkpoint", default=None,
                    help="checkpoint file, written during the run and resumed from when present "
                    "(default: none)")
+    a = p.add_argument_group("GEP engine, finer settings (default: the engine's, thesis "
+                             "Table 8.4)")
+    a.add_argument("--tournament-size", type=positive_int, default=None,
+                   help="contestants per tournament (default: the engine's, 3)")
+    a.add_argument("--target-fitness", type=float, default=None,
+                   help="stop a run once its best loss reaches this (selection-range: once its "
+                   "score does) (default: run every generation)")
+    a.add_argument("--checkpoint-every", type=positive_int, default=None,
+                   help="generations between checkpoint writes (default: the engine's, 100)")
+    a.add_argument("--constant-range", type=float_pair, default=None, metavar="LO,HI",
+                   help="range the random numerical constants are drawn from; write "
+                   "--constant-range=-2,3 when LO is negative (default: the engine's, -10,10)")
+    a.add_argument("--rates", type=rate_list, default=None, metavar="NAME=P,...",
+                   help="operator rates, e.g. mutation=0.05,inversion=0.1; names: "
+                   f"{', '.join(RATE_NAMES)} (default: the thesis's Table 8.4 rates)")
+
+
+def float_pair(text: str) -> tuple[float, float]:
+    """``"-10,10"`` -> (-10.0, 10.0), LO < HI."""
+    try:
+        lo, hi = (float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected LO,HI, got {text!r}") from None
+    if not lo < hi:
+        raise argparse.ArgumentTypeError(f"expected LO < HI, got {text!r}")
+    return lo, hi
+
+
+def rate_list(text: str) -> dict[str, float]:
+    """``"mutation=0.05,inversion=0.1"`` -> {"mutation": 0.05, "inversion": 0.1}, each in
+    [0, 1] and named as a ``GEPRegressor`` rate."""
+    rates: dict[str, float] = {}
+    for item in (s.strip() for s in text.split(",") if s.strip()):
+        name, _, value = item.partition("=")
+        name = name.strip().replace("-", "_")
+        if name not in RATE_NAMES:
+            raise argparse.ArgumentTypeError(
+                f"unknown rate {name!r}; choose from {', '.join(RATE_NAMES)}")
+        try:
+            rates[name] = float(value)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"rate {name} needs a number, got {value!r}") \
+                from None
+        if not 0.0 <= rates[name] <= 1.0:
+            raise argparse.ArgumentTypeError(f"rate {name} must be in [0, 1], got {value}")
+    if not rates:
+        raise argparse.ArgumentTypeError("expected NAME=P,...")
+    return rates
 
 
 def add_output_args(p: argparse.ArgumentParser, *, progress: bool = True) -> None:
@@ -112,8 +164,13 @@ def add_output_args(p: argparse.ArgumentParser, *, progress: bool = True) -> Non
 
 
 def engine_kwargs(args: argparse.Namespace, functions: tuple[str, ...] | str) -> dict[str, Any]:
-    """The ``GEPRegressor`` parameters that the engine flags set."""
+    """The ``GEPRegressor`` parameters that the engine flags set (the finer settings only when
+    given, so the engine's own defaults stay the one source)."""
+    finer = {k: getattr(args, k, None) for k in ("tournament_size", "target_fitness",
+                                                 "checkpoint_every", "constant_range")}
     return {
+        **{k: v for k, v in finer.items() if v is not None},
+        **(getattr(args, "rates", None) or {}),
         "population": args.population,
         "generations": args.generations,
         "head": args.head,
@@ -149,4 +206,11 @@ def engine_flags(args: argparse.Namespace) -> list[str]:
         parts += ["--evaluator", args.evaluator]
     if args.checkpoint:
         parts += ["--checkpoint", args.checkpoint]
+    for flag in ("tournament_size", "target_fitness", "checkpoint_every"):
+        if getattr(args, flag, None) is not None:
+            parts += ["--" + flag.replace("_", "-"), str(getattr(args, flag))]
+    if getattr(args, "constant_range", None) is not None:
+        parts += ["--constant-range", ",".join(repr(v) for v in args.constant_range)]
+    if getattr(args, "rates", None):
+        parts += ["--rates", ",".join(f"{k}={v!r}" for k, v in args.rates.items())]
     return parts
