@@ -254,3 +254,10 @@ def test_finer_engine_flags_reach_the_engine_and_their_help_matches_its_defaults
         main([*args[:-1], str(tmp_path / "g"), "--rates", "mutaton=0.2"])
     assert stop.value.code == 2 and "unknown rate 'mutaton'" in capsys.readouterr().err
     assert not (tmp_path / "g").exists()
+
+
+def test_ann_normalisation_choices_are_the_models() -> None:
+    from baselines.ann import NORMALISATIONS
+    from gepwb.cli import baseline_ann
+
+    assert baseline_ann.NORMALISATIONS == NORMALISATIONS

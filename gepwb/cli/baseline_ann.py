@@ -15,12 +15,15 @@ from __future__ import annotations
 
 import argparse
 
-from baselines.ann import NORMALISATIONS
 from gepwb.cli.common import add_split_args, csv_list, positive_int
 from gepwb.cli.console import Console
 from gepwb.cli.options import Formatter, add_output_args
 from gepwb.cli.summary import emit, pick, score_text
 from gepwb.cli.summary import seconds_text as secs
+
+#: ``baselines.ann.NORMALISATIONS``, spelt here so that building the parser does not import
+#: scipy (a test checks that the two agree)
+NORMALISATIONS = ("thesis", "minmax")
 
 
 def hidden_range(text: str) -> range:
