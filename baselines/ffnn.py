@@ -127,7 +127,7 @@ class FFNNNARX(DynamicModel):
         n_restarts: int = 3,
         max_nfev: int = 500,
         focus: str = "simulation",
-        max_iter: int = 100,
+        max_iter: int = 50,
         random_state: int = 0,
     ) -> None:
         self.na = na

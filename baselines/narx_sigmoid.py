@@ -82,7 +82,7 @@ class SigmoidNARX(DynamicModel):
         n_restarts: int = 3,
         max_nfev: int = 200,
         focus: str = "simulation",
-        max_iter: int = 100,
+        max_iter: int = 50,
         random_state: int = 0,
     ) -> None:
         self.na = na

@@ -102,8 +102,11 @@ class Lags:
     def n_regressors(self) -> int:
         return int(self.na) + sum(self.nbs)
 
-    def names(self, inputs: Sequence[str] | str = "u", output: str = "y") -> list[str]:
-        """Regressor names in column order: ``y_lag1 .. y_lag<na>``, then each input's lags."""
+    def names(self, inputs: Sequence[str] | str | None = None, output: str = "y") -> list[str]:
+        """Regressor names in column order: ``y_lag1 .. y_lag<na>``, then each input's lags
+        (inputs named ``u``, or ``u1``, ``u2``, ... for several, unless named here)."""
+        if inputs is None:
+            inputs = ["u"] if self.n_inputs == 1 else [f"u{i + 1}" for i in range(self.n_inputs)]
         inputs = [inputs] if isinstance(inputs, str) else list(inputs)
         if len(inputs) != self.n_inputs:
             raise DataError(f"{len(inputs)} input names for {self.n_inputs} inputs")

@@ -217,3 +217,25 @@ def test_model_options_are_the_parameters_of_that_name():
                               "--hidden", "7", "--out", "o"])
     assert args.input == ["a", "b"]
     assert baseline_dynamic.model_params(args) == {"hidden": 7, "random_state": 0}
+
+
+def test_cli_several_inputs_and_focus(tmp_path, capsys):
+    rng = np.random.default_rng(4)
+    n = 500
+    a = np.repeat(rng.uniform(0, 1, n // 5), 5)
+    b = np.repeat(rng.uniform(0, 1, n // 10), 10)
+    y = lfilter([0.0, 0.5], [1.0, -0.7], a) + lfilter([0.0, 0.3], [1.0, -0.7], b)
+    path = tmp_path / "two.csv"
+    write_csv(path, ["a", "b", "y"], np.column_stack([a, b, y]))
+    out = tmp_path / "run"
+    code, _, err = cli(["baseline", "narx", "--data", str(path), "--input", "a,b", "--output",
+                        "y", "--na", "1", "--nb", "1", "--hidden", "0", "--focus", "prediction",
+                        "--out", str(out)], capsys)
+    assert code == 0, err
+    params = strict_json(out / "parameters.json")
+    assert params["regressors"] == ["y_lag1", "u1_lag1", "u2_lag1"]
+    metrics = strict_json(out / "metrics.json")
+    assert metrics["train"]["free_run"]["RMSE"] < 1e-6
+    assert len(metrics["train"]["residuals"]["one_step"]["cross_correlation"]) == 2
+    manifest = strict_json(out / "manifest.json")
+    assert manifest["parameters"]["focus"] == "prediction"

@@ -76,8 +76,7 @@ class GEPNARX(DynamicModel):
     def regressor_names(self, n_inputs: int = 1) -> list[str]:
         """The terminals' names: ``y_lag1 ..``, then ``u_lag<k>`` (``u1_lag<k>``, ``u2_lag<k>``
         .. for several inputs)."""
-        inputs = ["u"] if n_inputs == 1 else [f"u{i + 1}" for i in range(n_inputs)]
-        return Lags(self.na, self.nb, self.nk, n_inputs).names(inputs)
+        return Lags(self.na, self.nb, self.nk, n_inputs).names()
 
     # -- fitting and use ------------------------------------------------------------------------
     def fit(self, u: Any, y: Any) -> GEPNARX:
