@@ -102,8 +102,8 @@ def _user_ferreira(loss):
 
 
 MEASURES: dict[str, Measure] = {f.name: f for f in (
-    Measure("mse", _sq, _mean, _ferreira, "mean squared error (Eq. 8.4)"),
     Measure("rmse", _sq, _root_mean, _ferreira, "root mean squared error"),
+    Measure("mse", _sq, _mean, _ferreira, "mean squared error (Eq. 8.4)"),
     Measure("mae", _abs, _mean, _ferreira, "mean absolute error"),
     Measure("r2", _sq, _unexplained, _ferreira, "1 - R^2"),
     Measure("selection-range", _range_term, _range_loss, _range_fitness,
