@@ -36,9 +36,15 @@ import numpy as np
 import torch
 
 from baselines.common import check_int
-from baselines.ffnn import Standardiser, nguyen_widrow, thesis_grid
+from baselines.ffnn import (
+    Standardiser,
+    network_header,
+    nguyen_widrow,
+    restore_network,
+    thesis_grid,
+)
 from gepwb.data import DataError
-from gepwb.dynamic import Lags, input_regressors, regressors
+from gepwb.dynamic import input_regressors, regressors
 from gepwb.dynamic_model import DynamicModel
 from gepwb.errors import GepwbError, ModelError
 
@@ -272,16 +278,7 @@ class ElmanNARX(DynamicModel):
         return {
             "model": "ElmanNARX",
             "structure": f"{self.lags_.n_regressors}-{self.hidden}-1 tansig (context)/linear",
-            "na": self.lags_.na,
-            "nb": self.lags_.nb,
-            "nk": self.lags_.nk,
-            "n_inputs": self.lags_.n_inputs,
-            "hidden": int(self.hidden),
-            "regressors": self.lags_.names(),
-            "x_mean": self.x_scaler_.mean.tolist(),
-            "x_scale": self.x_scaler_.scale.tolist(),
-            "y_mean": float(self.y_scaler_.mean[0]),
-            "y_scale": float(self.y_scaler_.scale[0]),
+            **network_header(self),
             "W1": w["W1"].tolist(),
             "W3": w["W3"].tolist(),
             "b1": w["b1"].tolist(),
@@ -291,31 +288,18 @@ class ElmanNARX(DynamicModel):
             "context_init": self.context_init,
             "context_warmup": self._warmup(),
             "max_iter": int(self.max_iter),
-            "train_mse_scaled": self.train_mse_scaled_,
-            "restart_mse_scaled": self.restart_mse_scaled_,
-            "divergence_bound": self.bound_,
         }
 
     @classmethod
     def from_parameters_dict(cls, params: dict[str, Any]) -> ElmanNARX:
         """Rebuild a fitted model from :meth:`parameters_dict` output (e.g. parameters.json)."""
         try:
-            model = cls(na=int(params["na"]), nb=int(params["nb"]), nk=int(params["nk"]),
-                        hidden=int(params["hidden"]),
-                        context_init=str(params.get("context_init", "steady")))
+            model = restore_network(cls, params,
+                                    context_init=str(params.get("context_init", "steady")))
             if model.context_init not in CONTEXT_INITS:
                 raise ValueError(f"context_init {model.context_init!r}")
-            model.lags_ = Lags(model.na, model.nb, model.nk, int(params.get("n_inputs", 1)))
-            model.max_lag_ = model.lags_.max_lag
-            model.x_scaler_ = Standardiser(np.asarray(params["x_mean"], float),
-                                           np.asarray(params["x_scale"], float))
-            model.y_scaler_ = Standardiser(np.asarray([params["y_mean"]], float),
-                                           np.asarray([params["y_scale"]], float))
             model.weights_ = {k: np.asarray(params[k], float) for k in ("W1", "W3", "b1", "w2")}
             model.weights_["b2"] = float(params["b2"])
-            model.bound_ = float(params["divergence_bound"])
-            model.train_mse_scaled_ = params.get("train_mse_scaled")
-            model.restart_mse_scaled_ = params.get("restart_mse_scaled", [])
         except (KeyError, TypeError, ValueError) as exc:
             raise GepwbError(f"bad Elman parameters: {exc!r}") from None
         h, n = model.hidden, model.lags_.n_regressors

@@ -221,50 +221,61 @@ class FFNNNARX(DynamicModel):
         return {
             "model": "FFNNNARX",
             "structure": f"{self.lags_.n_regressors}-{self.hidden}-1 tansig/linear",
-            "na": self.lags_.na,
-            "nb": self.lags_.nb,
-            "nk": self.lags_.nk,
-            "n_inputs": self.lags_.n_inputs,
-            "hidden": int(self.hidden),
-            "regressors": self.lags_.names(),
-            "x_mean": self.x_scaler_.mean.tolist(),
-            "x_scale": self.x_scaler_.scale.tolist(),
-            "y_mean": float(self.y_scaler_.mean[0]),
-            "y_scale": float(self.y_scaler_.scale[0]),
-            "W1": w1.tolist(),
-            "b1": b1.tolist(),
-            "w2": w2.tolist(),
-            "b2": b2,
-            "train_mse_scaled": self.train_mse_scaled_,
-            "restart_mse_scaled": self.restart_mse_scaled_,
-            "nfev": self.nfev_,
-            "divergence_bound": self.bound_,
+            **network_header(self),
+            "W1": w1.tolist(), "b1": b1.tolist(), "w2": w2.tolist(), "b2": b2,
+            "focus": self.focus, "nfev": self.nfev_,
         }
 
     @classmethod
     def from_parameters_dict(cls, params: dict[str, Any]) -> FFNNNARX:
         """Rebuild a fitted model from :meth:`parameters_dict` output (e.g. parameters.json)."""
         try:
-            model = cls(na=int(params["na"]), nb=int(params["nb"]), nk=int(params["nk"]),
-                        hidden=int(params["hidden"]))
-            model.lags_ = Lags(model.na, model.nb, model.nk, int(params.get("n_inputs", 1)))
-            model.max_lag_ = model.lags_.max_lag
-            model.x_scaler_ = Standardiser(np.asarray(params["x_mean"], float),
-                                           np.asarray(params["x_scale"], float))
-            model.y_scaler_ = Standardiser(np.asarray([params["y_mean"]], float),
-                                           np.asarray([params["y_scale"]], float))
+            model = restore_network(cls, params)
             model.theta_ = np.concatenate([np.asarray(params["W1"], float).ravel(),
                                            np.asarray(params["b1"], float),
                                            np.asarray(params["w2"], float), [float(params["b2"])]])
-            model.bound_ = float(params["divergence_bound"])
-            model.train_mse_scaled_ = params.get("train_mse_scaled")
-            model.restart_mse_scaled_ = params.get("restart_mse_scaled", [])
             model.nfev_ = params.get("nfev")
         except (KeyError, TypeError, ValueError) as exc:
             raise GepwbError(f"bad FFNN parameters: {exc!r}") from None
         if model.theta_.size != model.hidden * (model.lags_.n_regressors + 2) + 1:
             raise GepwbError("bad FFNN parameters: weight shapes do not match na, nb, hidden")
         return model
+
+
+def _orders(value: Any) -> int | tuple[int, ...]:
+    return int(value) if np.ndim(value) == 0 else tuple(int(v) for v in value)
+
+
+def network_header(model: Any) -> dict[str, Any]:
+    """The parameters.json entries every standardised network shares (FFNN, Elman): orders,
+    hidden size, regressor names, the scalers, training costs and the divergence bound."""
+    lags = model.lags_
+    return {
+        "na": lags.na, "nb": lags.nb, "nk": lags.nk, "n_inputs": lags.n_inputs,
+        "hidden": int(model.hidden), "regressors": lags.names(),
+        "x_mean": model.x_scaler_.mean.tolist(), "x_scale": model.x_scaler_.scale.tolist(),
+        "y_mean": float(model.y_scaler_.mean[0]), "y_scale": float(model.y_scaler_.scale[0]),
+        "train_mse_scaled": model.train_mse_scaled_,
+        "restart_mse_scaled": model.restart_mse_scaled_,
+        "divergence_bound": model.bound_,
+    }
+
+
+def restore_network(cls: type, params: dict[str, Any], **extra: Any) -> Any:
+    """A model of ``cls`` with the :func:`network_header` entries of ``params`` restored (the
+    caller adds the weights); KeyError, TypeError or ValueError on bad entries."""
+    model = cls(na=int(params["na"]), nb=_orders(params["nb"]), nk=_orders(params["nk"]),
+                hidden=int(params["hidden"]), **extra)
+    model.lags_ = Lags(model.na, model.nb, model.nk, int(params.get("n_inputs", 1)))
+    model.max_lag_ = model.lags_.max_lag
+    model.x_scaler_ = Standardiser(np.asarray(params["x_mean"], float),
+                                   np.asarray(params["x_scale"], float))
+    model.y_scaler_ = Standardiser(np.asarray([params["y_mean"]], float),
+                                   np.asarray([params["y_scale"]], float))
+    model.bound_ = float(params["divergence_bound"])
+    model.train_mse_scaled_ = params.get("train_mse_scaled")
+    model.restart_mse_scaled_ = params.get("restart_mse_scaled", [])
+    return model
 
 
 #: The grid of Tables 8.11 and 8.12: nu = ny in {2, 3, 4}, hidden units 7-10.
