@@ -10,7 +10,8 @@ Every dynamic model (the baselines and GEP-NARX) is a :class:`DynamicModel`:
   diverged (``strict=True`` raises the :class:`~gepwb.errors.ModelError` naming that sample);
 - ``sweep(u, y, u_val=None, y_val=None, *, grid=None, **params)`` (a classmethod): one fitted
   model per entry of ``grid`` (parameter overrides; the thesis's table by default), one flat row
-  of scores each;
+  of scores each; ``select_orders(u, y, grid=None, **params)`` picks the entry that simulates a
+  hold-out tail of the training record best;
 - one name for the hidden size, ``hidden``; ``focus`` ("simulation" or "prediction") for what
   training minimises where a model offers both;
 - :class:`~gepwb.errors.NotFittedError` before ``fit``; predicting never changes the model.
@@ -37,6 +38,8 @@ from gepwb.metrics import mae, mape, mse, r, rmse
 from gepwb.params import ParamsMixin
 
 SCORE_NAMES = ("R", "MSE", "MAE", "MAPE", "RMSE")
+#: Share of the training record held out (its tail) when orders are selected.
+HOLDOUT = 0.25
 #: The scores a sweep row keeps of each block (Tables 8.7-8.12 report these).
 SWEEP_SCORES = ("R", "MSE", "MAPE")
 FOCUSES = ("simulation", "prediction")
@@ -164,6 +167,33 @@ class DynamicModel(ParamsMixin):
                 row[f"{split}_free_run_diverged"] = block["diverged"]
             rows.append(row)
         return rows
+
+
+    @classmethod
+    def select_orders(cls, u: Any, y: Any, *, grid: Iterable[Mapping[str, Any]] | None = None,
+                      holdout: float = HOLDOUT, **params: Any
+                      ) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+        """The grid entry (default :meth:`default_grid`) whose model, fitted on the training
+        record less its last ``holdout`` share, has the lowest free-run MSE on that tail.
+
+        Uses the training record only (a validation record stays for scoring). Returns the
+        chosen overrides and the :meth:`sweep` rows, whose ``validation_*`` scores are the
+        tail's. A diverged or unfittable candidate never wins.
+        """
+        U = dynamic.as_inputs(u)
+        y = np.asarray(y, dtype=float).ravel()
+        if not 0.0 < float(holdout) < 1.0:
+            raise GepwbError(f"holdout must be in (0, 1), got {holdout!r}")
+        cut = int(round(y.size * (1.0 - float(holdout))))
+        grid = list(cls.default_grid() if grid is None else grid)
+        rows = cls.sweep(U[:cut], y[:cut], U[cut:], y[cut:], grid=grid, **params)
+        scored = [(row["validation_free_run_MSE"], i) for i, row in enumerate(rows)
+                  if row["status"] == "ok" and not row["validation_free_run_diverged"]
+                  and row["validation_free_run_MSE"] is not None]
+        if not scored:
+            raise ModelError(f"no {cls.__name__} order in the grid simulates the hold-out "
+                             f"tail of the training record without diverging")
+        return dict(grid[min(scored)[1]]), rows
 
 
 # -- scoring ---------------------------------------------------------------------------------------

@@ -203,3 +203,14 @@ def test_steady_ann_not_fitted_and_pickled():
     model = SteadyANN(hidden=3, n_restarts=1, max_nfev=50).fit(X, y)
     again = pickle.loads(pickle.dumps(model))
     np.testing.assert_array_equal(again.predict(X), model.predict(X))
+
+
+def test_select_orders_on_a_hold_out_tail():
+    u, y = arx(800, 11)
+    y = y + 0.01 * np.random.default_rng(1).standard_normal(y.size)
+    grid = [{"na": 1, "nb": 1}, {"na": 2, "nb": 2}, {"na": 3, "nb": 1}]
+    chosen, rows = SigmoidNARX.select_orders(u, y, grid=grid, hidden=0, focus="prediction")
+    assert chosen == {"na": 2, "nb": 2}
+    assert rows[0]["validation_free_run_MSE"] > 10 * rows[1]["validation_free_run_MSE"]
+    with pytest.raises(GepwbError, match="holdout"):
+        SigmoidNARX.select_orders(u, y, grid=grid, holdout=1.5)

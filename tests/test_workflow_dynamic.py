@@ -239,3 +239,20 @@ def test_cli_several_inputs_and_focus(tmp_path, capsys):
     assert len(metrics["train"]["residuals"]["one_step"]["cross_correlation"]) == 2
     manifest = strict_json(out / "manifest.json")
     assert manifest["parameters"]["focus"] == "prediction"
+
+
+def test_cli_select_orders_uses_the_training_record_only(tmp_path, capsys):
+    tr = write_record(tmp_path / "tr.csv", *record(500, 1))
+    va = write_record(tmp_path / "va.csv", *record(300, 2))
+    base = ["baseline", "hammerstein", "--data", str(tr), "--input", "throttle_pct", "--output",
+            "torque_nm", "--order", "2", "--select-orders"]
+    outs = []
+    for extra in ([], ["--validate", str(va)]):
+        out = tmp_path / f"run{len(outs)}"
+        code, _, err = cli([*base, *extra, "--out", str(out)], capsys)
+        assert code == 0, err
+        outs.append(out)
+    p0, p1 = (strict_json(o / "parameters.json") for o in outs)
+    assert p0 == p1  # the validation record is never used to fit or to select
+    chosen = strict_json(outs[0] / "manifest.json")["parameters"]["selected_orders"]
+    assert chosen["na"] == chosen["nb"] >= 3  # the system (DEN, NUM) is 4th order

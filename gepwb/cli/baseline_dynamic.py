@@ -70,6 +70,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                        default=None, help="simulate an unstable identified model anyway")
         p.add_argument("--sweep", action="store_true",
                        help="also run the model's order / size sweep and write sweep.csv")
+        p.add_argument("--select-orders", dest="select_orders", action="store_true",
+                       help="choose the orders / size from the model's sweep grid by the "
+                       "free-run error on the last quarter of the training record (never on "
+                       "--validate); given --na/--nb/--hidden ... are kept")
         p.add_argument("--seed", type=int, default=0,
                        help="random seed, the model's random_state (default: 0)")
         p.add_argument("--json", action="store_true",
@@ -134,8 +138,14 @@ def run_model(name: str, args: argparse.Namespace) -> int:
         args.validate = str(resolve_data(args.validate))
     cls = _load(name)
     params = model_params(args)
-    model = build(cls, params)
     train = _read(args.data, args.input, args.output)
+    selected = None
+    if getattr(args, "select_orders", False):
+        free = [{k: v for k, v in g.items() if k not in params} for g in cls.default_grid()]
+        grid = [dict(t) for t in dict.fromkeys(tuple(g.items()) for g in free if g)] or [{}]
+        selected, _ = cls.select_orders(*train, grid=grid, **params)
+        params = {**params, **selected}
+    model = build(cls, params)
     validation = _read(args.validate, args.input, args.output) if args.validate else None
     sweep_rows = None
     if args.sweep:
@@ -145,7 +155,8 @@ def run_model(name: str, args: argparse.Namespace) -> int:
         model, train, validation, args.out,
         command=f"gepwb baseline {name}",
         parameters={"model": name, "input": ",".join(args.input), "output": args.output,
-                    "seed": int(args.seed), "sweep": bool(args.sweep), **model.get_params()},
+                    "seed": int(args.seed), "sweep": bool(args.sweep),
+                    "selected_orders": selected, **model.get_params()},
         data_files=data_files, sweep_rows=sweep_rows, output_name=args.output,
     )
     from gepwb.cli.summary import dynamic_lines, dynamic_payload, emit, seconds_text
