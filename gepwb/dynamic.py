@@ -115,10 +115,6 @@ class Lags:
             names += [lag_name(name, k) for k in ks]
         return names
 
-    def for_inputs(self, n_inputs: int) -> Lags:
-        """These orders for ``n_inputs`` inputs (one number per order broadcasts)."""
-        return Lags(self.na, self.nb, self.nk, n_inputs)
-
 
 # -- records -----------------------------------------------------------------------------------
 def as_inputs(u: object) -> np.ndarray:

@@ -161,10 +161,11 @@ class DynamicModel(ParamsMixin):
             row.update({"status": "ok", "fit_seconds": time.perf_counter() - t0,
                         **model.sweep_extras()})
             for split, uu, yy in records:
-                for mode, block in evaluate(model, uu, yy, split)["scores"].items():
+                scores = evaluate(model, uu, yy, split)["scores"]
+                for mode, block in scores.items():
                     for key in SWEEP_SCORES:
                         row[f"{split}_{mode}_{key}"] = block[key]
-                row[f"{split}_free_run_diverged"] = block["diverged"]
+                row[f"{split}_free_run_diverged"] = scores["free_run"]["diverged"]
             rows.append(row)
         return rows
 
