@@ -188,10 +188,10 @@ def build_toolbox(spec: GenomeSpec, config: GEPConfig, data: Data | None = None)
 
 def gep_loop(state: RunState, toolbox: base.Toolbox, ngen: int, halloffame: tools.HallOfFame,
              logbook: tools.Logbook, record: Callable[..., dict],
-             callbacks: list[Callable[[RunState], None]], reached: Callable[[RunState], bool]
-             ) -> RunState:
+             callbacks: list[Callable[[RunState], None]],
+             reached: Callable[[RunState], bool] | None = None) -> RunState:
     """Breed ``state`` until generation ``ngen`` or ``reached(state)``; eaSimple's steps."""
-    state.done = state.gen >= ngen or reached(state)
+    state.done = state.gen >= ngen or (reached is not None and reached(state))
     P = state.pop.genes.shape[0]
     while not state.done:
         pop = state.pop
@@ -205,7 +205,7 @@ def gep_loop(state: RunState, toolbox: base.Toolbox, ngen: int, halloffame: tool
         state.pop, state.gen, state.n_evals = offspring, state.gen + 1, state.n_evals + idx.size
         elite = update_hall_of_fame(halloffame, state)
         logbook.record(**record(state, elite, int(idx.size)))
-        state.done = state.gen >= ngen or reached(state)
+        state.done = state.gen >= ngen or (reached is not None and reached(state))
         for callback in callbacks:
             callback(state)
     return state
@@ -329,7 +329,7 @@ def run_gep(
     target = config.target_loss
 
     def reached(s: RunState) -> bool:
-        return target is not None and bool(s.pop.loss[s.extra["best"]] <= target)
+        return bool(s.pop.loss[s.extra["best"]] <= target)
 
     best = update_hall_of_fame(hof, state)
     for row in rows if rows is not None else [record(state, best, len(state.pop))]:
@@ -342,10 +342,10 @@ def run_gep(
     if on_generation is not None:
         callbacks.append(lambda s: on_generation(run_index, s.gen,
                                                        float(s.pop.loss[s.extra["best"]])))
+    stop = reached if target is not None else None
     if rows is None:
-        state.done = state.gen >= config.generations or reached(state)
+        state.done = state.gen >= config.generations or (stop is not None and stop(state))
         for callback in callbacks:
             callback(state)
-    state = gep_loop(state, toolbox, config.generations, hof, logbook, record, callbacks,
-                     reached)
+    state = gep_loop(state, toolbox, config.generations, hof, logbook, record, callbacks, stop)
     return package(spec, state, hof, logbook)

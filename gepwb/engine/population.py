@@ -18,7 +18,7 @@ import numpy as np
 from deap import base, creator
 
 
-@dataclass
+@dataclass(slots=True)
 class Population:
     """Chromosomes and their scores, individual i in row i of every array."""
 
