@@ -147,7 +147,7 @@ def test_report_small_budget(tmp_path):
     ok(proc)
     assert (out / "report.md").is_file() and (out / "report.md").stat().st_size > 200
     report = json.loads((out / "report.json").read_text())
-    assert list(out.glob("*.png")), "no figures"
+    assert list(out.glob("figure_*.svg")), "no figures"
     steady = rows_of(report, "steady")
     by = {(r["model"].lower(), r["target"]): r for r in steady}
     # the ANN fits the rig's smooth steady map almost exactly (README: test R 0.9999, 0.9998)

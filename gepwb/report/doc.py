@@ -48,7 +48,8 @@ class Table:
     key: str = ""
 
     def as_json(self) -> dict[str, Any]:
-        return {"caption": self.caption, "source": self.source, "columns": self.columns,
+        return {"caption": self.caption, "source": self.source, "digits": self.digits,
+                "columns": self.columns,
                 "rows": [[_json_cell(c) for c in row] for row in self.rows]}
 
 

@@ -62,6 +62,29 @@ def lines_equation(label: str, pairs: Sequence[tuple[str, sp.Basic]], *,
 LOGSIG = sp.Function("logsig")
 
 
+def _w_lines(w2, b2: float, digits: int, per_line: int = 5) -> tuple[list[str], list[str]]:
+    """W = sum_j w_j logsig(U_j) + b in the order j = 1..h, a few terms a line."""
+    terms = [(float(w), f"U_{{{j + 1}}}", f"<msub><mi>U</mi><mn>{j + 1}</mn></msub>")
+             for j, w in enumerate(w2)]
+    texs, mms = [], []
+    for start in range(0, len(terms), per_line):
+        tex, mm = ("W = ", "<mi>W</mi><mo>=</mo>") if start == 0 else (r"\quad ",
+                                                                       '<mspace width="2em"/>')
+        for k, (w, u_tex, u_mm) in enumerate(terms[start:start + per_line]):
+            sign = "-" if w < 0 else ("" if start == 0 and k == 0 else "+")
+            mag = sp.Float(abs(w), digits)
+            tex += rf"{sign} {to_latex(mag)} \cdot \operatorname{{logsig}}({u_tex}) "
+            mm += (f"<mo>{sign}</mo>" if sign else "") + (
+                f"{to_mathml(mag)}<mo>&#xB7;</mo><mi>logsig</mi><mo>(</mo>{u_mm}<mo>)</mo>")
+        if start + per_line >= len(terms):
+            sign = "-" if b2 < 0 else "+"
+            tex += f"{sign} {to_latex(sp.Float(abs(b2), digits))}"
+            mm += f"<mo>{sign}</mo>{to_mathml(sp.Float(abs(b2), digits))}"
+        texs.append(tex.strip())
+        mms.append(f"<mrow>{mm}</mrow>")
+    return texs, mms
+
+
 def ann_equation(model, feature_names: Sequence[str], target: str, label: str, *,
                  digits: int = 4, note: str = "") -> Equation:
     """The §8.2.1.3 closed form of a fitted SteadyANN on raw inputs (scalings folded in)."""
@@ -69,17 +92,18 @@ def ann_equation(model, feature_names: Sequence[str], target: str, label: str, *
 
     A, c, w2, b2, ys, y0 = raw_coefficients(model)
     xs = [sp.Symbol(n) for n in feature_names]
-    W, Us = sp.Symbol("W"), [sp.Symbol(f"U_{j + 1}") for j in range(A.shape[0])]
+    W = sp.Symbol("W")
     head = sp.Float(ys) * LOGSIG(W)
     if y0 != 0:
         head = head + sp.Float(y0)
-    w_expr = sp.Add(*[sp.Float(w2[j]) * LOGSIG(Us[j]) for j in range(A.shape[0])],
-                    sp.Float(b2), evaluate=False)
-    pairs: list[tuple[str, sp.Basic]] = [(target, head), ("W", w_expr)]
-    for j in range(A.shape[0]):
-        pairs.append((f"U_{j + 1}", sp.Add(*[sp.Float(A[j, k]) * xs[k]
-                                              for k in range(len(xs))], sp.Float(c[j]))))
-    return lines_equation(label, pairs, digits=digits, note=note)
+    pairs: list[tuple[str, sp.Basic]] = [(f"U_{j + 1}", sp.Add(
+        *[sp.Float(A[j, k]) * xs[k] for k in range(len(xs))], sp.Float(c[j])))
+        for j in range(A.shape[0])]
+    first = lines_equation(label, [(target, head)], digits=digits)
+    rest = lines_equation(label, pairs, digits=digits, note=note)
+    w_tex, w_mm = _w_lines(w2, b2, digits)
+    return Equation(label, first.latex + w_tex + rest.latex, first.mathml + w_mm + rest.mathml,
+                    note=note)
 
 
 def tree_size(formula) -> int:

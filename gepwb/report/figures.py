@@ -101,14 +101,14 @@ def free_runs(t: np.ndarray, u: np.ndarray, y: np.ndarray, sims: Mapping[str, np
             ax.text(0.01, 0.05, "diverged (NaN from the sample shown)", transform=ax.transAxes,
                     fontsize=8, color="tab:red")
         ax.set_ylabel(y_label)
-        ax.legend(loc="upper right", fontsize=7, ncol=2)
+        ax.legend(loc="upper left", bbox_to_anchor=(1.005, 1.0), fontsize=7)
         ax.tick_params(labelbottom=False)
         axes.append(ax)
     ax = fig.add_subplot(gs[n], sharex=axes[0] if axes else None)
     ax.step(t, u, where="post", color="tab:blue", lw=0.9)
     ax.set_ylabel(u_label)
     ax.set_xlabel("time [s]")
-    fig.subplots_adjust(left=0.08, right=0.98, top=0.98, bottom=0.08)
+    fig.subplots_adjust(left=0.07, right=0.78, top=0.98, bottom=0.08)
     return to_svg(fig)
 
 

@@ -38,9 +38,13 @@ def _run_tasks(tasks: list[tuple], jobs: int) -> list[Any]:
     """Run ``(function, kwargs)`` tasks, in order, on ``jobs`` workers (1: in this process)."""
     if jobs <= 1 or len(tasks) <= 1:
         return [f(**kw) for f, kw in tasks]
+    import warnings
+
     from joblib import Parallel, delayed
 
-    return Parallel(n_jobs=jobs, batch_size=1)(delayed(f)(**kw) for f, kw in tasks)
+    with warnings.catch_warnings():  # loky replacing an idle worker: harmless, results kept
+        warnings.filterwarnings("ignore", message="A worker stopped")
+        return Parallel(n_jobs=jobs, batch_size=1)(delayed(f)(**kw) for f, kw in tasks)
 
 
 def display_path(path: str | os.PathLike[str]) -> str:

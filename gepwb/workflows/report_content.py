@@ -41,7 +41,8 @@ def build_document(title: str, ctx: dict[str, Any], R: dict[str, Any], prov: dic
 def _clean(obj: Any) -> Any:
     """JSON-able copy: numpy to Python, complex to [re, im], fitted models dropped."""
     if isinstance(obj, dict):
-        return {str(k): _clean(v) for k, v in obj.items() if k != "model"}
+        return {str(k): _clean(v) for k, v in obj.items()
+                if not (k == "model" and not isinstance(v, str))}
     if isinstance(obj, (list, tuple)):
         return [_clean(v) for v in obj]
     if isinstance(obj, np.ndarray):
@@ -69,9 +70,40 @@ def _formula(res: dict[str, Any]) -> dict[str, Any]:
     return {}
 
 
+def flat_rows(R: dict[str, Any]) -> tuple[list[dict], list[dict]]:
+    """One flat row per steady (model, target) and per dynamic model, as `gepwb compare`
+    gives them: ``{split}_{score}`` and ``{split}_{one_step|free_run}_{score}``."""
+    from gepwb.workflows.report_dynamic import TABLE_8_13
+    from gepwb.workflows.report_steady import published
+
+    steady = []
+    for target, fits in R["steady"].items():
+        for kind, r in fits.items():
+            row: dict[str, Any] = {"model": kind, "target": target}
+            for split in ("train", "test"):
+                row.update({f"{split}_{k}": v for k, v in r[split].items()})
+                row.update({f"thesis_{split}_{k}": v
+                            for k, v in published(kind, target, split).items()})
+            steady.append(row)
+    dynamic = []
+    for kind, r in R.get("dyn", {}).items():
+        row = {"model": kind, "params": r["params"]}
+        for split, blocks in r["scores"].items():
+            for mode, block in blocks.items():
+                row.update({f"{split}_{mode}_{k}": block.get(k) for k in ("R", "MSE", "MAPE")})
+                if mode == "free_run":
+                    row[f"{split}_free_run_diverged"] = block.get("diverged", False)
+        for pub in ("train", "test"):  # the thesis's "test" is beside our validation
+            row.update({f"thesis_{pub}_{k}": v for k, v in TABLE_8_13.get((kind, pub), {}
+                                                                          ).items()})
+        dynamic.append(row)
+    return steady, dynamic
+
+
 def json_results(ctx: dict[str, Any], R: dict[str, Any], prov: dict[str, Any],
                  doc: Document) -> dict[str, Any]:
-    """report.json: tables, scores, formulas, audit evidence, budget, versions, hashes."""
+    """report.json: tables, flat score rows, every fit (scores, settings, predictions,
+    formula), the sweeps, the audit's evidence, budget, versions and data hashes."""
     steady = {key: {t: {k: {"train": r["train"], "test": r["test"], "params": r["params"],
                             "fit_seconds": r["fit_seconds"], "pred": r["pred"],
                             "formula": _formula(r)} for k, r in fits.items()}
@@ -96,7 +128,8 @@ def json_results(ctx: dict[str, Any], R: dict[str, Any], prov: dict[str, Any],
            "data": {k: {"path": p, "sha256": h} for k, (p, h) in prov["data"].items()},
            "tables": {t.key or f"table_{i}": t.as_json() for i, t in enumerate(doc.tables())},
            "figures": [f.name for f in doc.figures()],
-           "steady": steady, "dynamic": dyn, "sweeps": R.get("sweeps", {}),
+           "steady": flat_rows(R)[0], "dynamic": flat_rows(R)[1],
+           "fits": {**steady, **dyn}, "sweeps": R.get("sweeps", {}),
            "ranges": R["ranges"], "audit": audit,
            "formula_sizes": R.get("json_extra", {}).get("formula_sizes", {})}
     return _clean(out)

@@ -59,8 +59,8 @@ def audit_section(ctx: dict[str, Any], R: dict[str, Any], *, dynamic: bool = Tru
         f"{al['eq_8_1_max_slope_nm_per_rpm']:.1f} Nm/rpm); at 0.02 rpm steps it spans "
         f"{al['eq_8_1_fine_range'][0]:.1f}-{al['eq_8_1_fine_range'][1]:.1f} Nm, on the "
         f"250 rpm grid only {al['eq_8_1_grid_range'][0]:.1f}-{al['eq_8_1_grid_range'][1]:.1f}. "
-        "A term whose period is a few rpm takes arbitrary values on a 250 rpm grid: it "
-        "fits the grid and is no model of speed between the tests.",
+        "A term whose period is a few rpm is seen on a 250 rpm grid only through its alias: "
+        "it fits the grid and is no model of speed between the tests.",
         f"**Eq. 3.27 against the SymPy Lagrange derivation.** At {eq['rpm']:g} rpm the printed "
         f"equation's θ'' differs from the derived one by up to {eq['max_abs_diff_rad_s2']:.1f} "
         f"rad/s² (|θ''| up to {eq['max_abs_derived_rad_s2']:.0f}); the missing dc/dθ terms are "
@@ -85,8 +85,10 @@ def audit_section(ctx: dict[str, Any], R: dict[str, Any], *, dynamic: bool = Tru
                   key="table_7_2")
     notes = [f"{k}: {e['note']}" for k, e in R["unit_slips"].items() if not e["reproduced"]]
     fig = Figure("aliasing", f"Eq. 8.1 (T) along speed at SA = {al['sa']:g}, TP = {al['tp']:g}: "
-                 "it oscillates with a 2.1 rpm period (left); the test grid samples that "
-                 "oscillation at arbitrary phases (right).", figures.aliasing(al))
+                 "it oscillates with a 2.1 rpm period (left); 250 rpm is close to a whole number "
+                 "of periods, so the test grid sees only a slow alias of it (right, dots) while "
+                 "the formula sweeps the whole band between any two test speeds.",
+                 figures.aliasing(al))
     y = R["y_steady"]
     idx = np.arange(y["torque_nm"].size)
     panels = [{"title": "Eq. 8.1 as printed", "unit": "Nm", "y": y["torque_nm"],

@@ -113,7 +113,8 @@ def neural_sweep(ctx: dict[str, Any], kind: str, rows: list[dict], params: dict)
                  "the chosen model's below)",
                  ["structure", "thesis R", "train one-step R", "validation one-step R",
                   "validation free-run R", "validation free-run MAPE %"], out,
-                 source=_src(ctx, f"`{cls}.sweep(grid=[...], {kw})`"), key=f"table_{num}")
+                 source=_src(ctx, f"`{cls}.sweep(grid=[...], {kw})`"),
+                 key=f"table_{num.replace('.', '_')}")
 
 
 ORDER = ("ffnn", "rbf", "elman", "hammerstein", "narx", "gep")

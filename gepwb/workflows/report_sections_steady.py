@@ -24,7 +24,9 @@ def _src(ctx: dict[str, Any], model: str, data: str = "steady") -> str:
 
 
 def _call(kind: str, res: dict[str, Any]) -> str:
-    params = ", ".join(f"{k}={v!r}" for k, v in res["params"].items())
+    shown = {**res["params"], **{k: v for k, v in res["model"].get_params().items()
+                                 if k in ("hidden", "linker", "random_state")}}
+    params = ", ".join(f"{k}={v!r}" for k, v in shown.items())
     name = "SteadyANN" if kind == "ANN" else "GEPRegressor"
     return f"`{name}({params})`"
 
@@ -43,7 +45,7 @@ def thesis_eq_8_2_expr() -> sp.Expr:
     f = sp.Float
     with sp.evaluate(False):
         return ((sp.cos(TP + 2 * SA / n) * (f(9.9516) + sp.cos(f(-17.8228))))
-                * (sp.cos(sp.cos(TP) - (sp.log(sp.log(TP)) - f(3.62) * n)) + f(4.7926))
+                * (sp.cos(sp.cos(TP) - sp.log(sp.log(TP)) + f(3.62) * n) + f(4.7926))
                 * (sp.cos(SA + f(0.6181) * sp.cos(n * SA + f(7.6941))) + f(7.6941)))
 
 

@@ -1,0 +1,207 @@
+"""``gepwb report --quick``: the files it writes, self-containment, contents, numbers, bad input.
+
+The report is made once per module (about a minute) from the bundled datasets; every check
+reads the files it wrote. The numbers are checked against an independent recomputation from
+the CSVs and the predictions stored in report.json (plain numpy, not gepwb.metrics).
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import shutil
+import subprocess
+import sys
+from html.parser import HTMLParser
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def gepwb(*args: str, cwd: Path = ROOT, timeout: int = 600) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "gepwb.cli.main", *args], cwd=cwd,
+                          capture_output=True, text=True, timeout=timeout)
+
+
+@pytest.fixture(scope="module")
+def report(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("report") / "quick"
+    proc = gepwb("report", "--quick", "--out", str(out))
+    assert proc.returncode == 0, proc.stderr
+    return out
+
+
+class Loads(HTMLParser):
+    """Every attribute that could make the page load something, by element."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.refs: list[tuple[str, str, str]] = []
+        self.tags: dict[str, int] = {}
+        self.style = ""
+        self._in_style = False
+
+    def handle_starttag(self, tag, attrs):
+        self.tags[tag] = self.tags.get(tag, 0) + 1
+        self._in_style = tag == "style"
+        for name, value in attrs:
+            if name in ("src", "href", "xlink:href", "srcset", "poster", "data", "action",
+                        "formaction", "background") and value is not None:
+                self.refs.append((tag, name, value))
+            if name == "style" and value and "url(" in value:
+                self.refs.append((tag, name, value))
+
+    def handle_endtag(self, tag):
+        if tag == "style":
+            self._in_style = False
+
+    def handle_data(self, data):
+        if self._in_style:
+            self.style += data
+
+
+def test_html_is_self_contained(report):
+    p = Loads()
+    p.feed((report / "report.html").read_text(encoding="utf-8"))
+    for tag in ("script", "link", "img", "iframe", "object", "embed", "image"):
+        assert tag not in p.tags, f"<{tag}> in the page"
+    for tag, name, value in p.refs:
+        if tag == "a" and name == "href":
+            assert not value.lower().startswith("javascript:")
+        else:  # only references inside the page (matplotlib's <use xlink:href="#...">)
+            assert value.startswith("#"), (tag, name, value)
+    assert "url(" not in p.style and "@import" not in p.style
+    assert p.tags.get("svg", 0) >= 6 and p.tags.get("math", 0) >= 10
+
+
+def test_html_and_markdown_carry_the_tables_equations_and_thesis_numbers(report):
+    page = (report / "report.html").read_text(encoding="utf-8")
+    md = (report / "report.md").read_text(encoding="utf-8")
+    for text in (page, md):
+        for heading in ("Steady state", "Dynamics", "Thesis audit", "Honest data",
+                        "Provenance"):
+            assert heading in text
+        for table in ("8.1", "8.2", "8.5", "8.6", "8.7", "8.8", "8.10", "8.11", "8.12",
+                      "8.13"):
+            assert f"Table {table} " in text
+        for published in ("0.99505", "0.9869", "0.97317", "151.31", "42.596", "0.99172"):
+            assert published in text, published
+        assert "thesis configuration" in text and "roulette" in text
+        assert "UNSTABLE" in text and "one-step" in text and "free-run" in text
+    assert md.count("$$") >= 20
+    for name in re.findall(r"\]\((figure_[\w]+\.svg)\)", md):
+        assert (report / name).read_text().startswith("<svg")
+    assert len(re.findall(r"\]\((figure_[\w]+\.svg)\)", md)) >= 6
+    assert "<mfrac>" in page and "logsig" in page  # formulas laid out, ANN closed form
+
+
+def _r(a, b):
+    return float(np.corrcoef(a, b)[0, 1])
+
+
+def test_json_numbers_agree_with_an_independent_recomputation(report):
+    from gepwb.data import file_sha256, read_csv
+
+    rep = json.loads((report / "report.json").read_text())
+    data = rep["data"]
+    ds = read_csv(ROOT / data["steady"]["path"])
+    assert data["steady"]["sha256"] == file_sha256(ROOT / data["steady"]["path"])
+    test = np.asarray(rep["split"]["test"])
+    assert test.size == 18 and len(rep["split"]["train"]) == 63
+    for target, fits in rep["fits"]["steady"].items():
+        y = ds.column(target)[test]
+        for fit in fits.values():
+            pred = np.asarray(fit["pred"])[test]
+            got = fit["test"]
+            assert got["R"] == pytest.approx(_r(y, pred), rel=1e-9)
+            assert got["MSE"] == pytest.approx(np.mean((y - pred) ** 2), rel=1e-9)
+            assert got["MAPE"] == pytest.approx(100 * np.mean(np.abs((y - pred) / y)), rel=1e-9)
+    tables = rep["tables"]
+    for key in ("table_8_1", "table_8_2", "table_8_5", "table_8_6", "table_8_7", "table_8_8",
+                "table_8_10", "table_8_11", "table_8_12", "table_8_13", "honest_data"):
+        assert key in tables, key
+        assert "seed" in tables[key]["source"] or "no seed" in tables[key]["source"]
+    row = next(r for r in tables["table_8_2"]["rows"] if r[:2] == ["T", "test"])
+    assert row[5] == 0.99505 and row[7] == 1.74
+    assert rep["budget"]["quick"] is True and rep["versions"]["numpy"]
+    rows = {(r["model"], r["target"]): r for r in rep["steady"]}
+    assert rows[("ANN", "torque_nm")]["thesis_test_R"] == 0.99505
+    assert rows[("GEP", "torque_nm")]["test_R"] == rep["fits"]["steady"]["torque_nm"]["GEP"][
+        "test"]["R"]
+    assert {r["model"] for r in rep["dynamic"]} == {"hammerstein", "narx", "ffnn", "rbf",
+                                                    "elman", "gep"}
+    # Table 8.1 as measured from the CSV
+    t81 = {r[0]: r for r in tables["table_8_1"]["rows"]}
+    assert t81["torque_nm"][3] == ds.column("torque_nm").min()
+    assert t81["torque_nm"][4] == ds.column("torque_nm").max()
+
+
+def test_audit_evidence_is_computed(report):
+    rep = json.loads((report / "report.json").read_text())
+    audit = rep["audit"]
+    a = np.array([1.0, -1.1935, 0.1138, 0.0635, -0.0791])  # Table 8.6, A = 1 + sum a_i q^-i
+    assert audit["table_8_6"]["thesis"]["max_abs_root"] == pytest.approx(
+        max(abs(np.roots(a))), rel=1e-9)
+    assert audit["table_8_6"]["thesis"]["stable"] is False
+    assert audit["two_level"]["n_levels"] == 2 and audit["two_level"]["rank_1_u_u2"] == 2
+    assert "U12" in audit["u12_error"]
+    assert audit["thesis_formulas"]["ann_torque"]["max"] < 30.0
+    assert audit["aliasing"]["periods_rpm"]["sin(2.99 n)"] == pytest.approx(2 * np.pi / 2.99)
+    assert audit["eq_3_27"]["energy_drift_printed"] > 1e3 * audit["eq_3_27"][
+        "energy_drift_derived"]
+
+
+def test_bad_input_is_one_line_and_writes_nothing(tmp_path):
+    out = tmp_path / "r"
+    proc = gepwb("report", "--quick", "--steady", str(tmp_path / "missing.csv"),
+                 "--out", str(out))
+    assert proc.returncode == 2
+    assert proc.stderr.strip().startswith("gepwb: error:") and proc.stderr.count("\n") == 1
+    assert not out.exists()
+
+
+# ----------------------------------------------------------------------------- a real browser
+CHROMIUM = next((c for c in ("chromium", "chromium-browser", "google-chrome")
+                 if shutil.which(c)), None)
+needs_chromium = pytest.mark.skipif(
+    CHROMIUM is None, reason="no headless Chromium on PATH (Debian: apt-get install chromium)")
+
+
+def _screenshot(page: Path, png: Path, size: str) -> np.ndarray:
+    proc = subprocess.run([CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu",
+                           "--hide-scrollbars", f"--window-size={size}",
+                           f"--screenshot={png}", page.as_uri()],
+                          capture_output=True, text=True, timeout=180)
+    assert png.is_file(), proc.stderr[-2000:]
+    from matplotlib.image import imread
+
+    img = imread(png)
+    return img[..., :3].mean(axis=2) if img.ndim == 3 else img
+
+
+def _ink_height(gray: np.ndarray) -> int:
+    rows = np.flatnonzero((gray < 0.6).any(axis=1))
+    return int(rows[-1] - rows[0] + 1) if rows.size else 0
+
+
+@needs_chromium
+def test_chromium_renders_the_page_and_lays_out_the_mathml(report, tmp_path):
+    shot = _screenshot(report / "report.html", tmp_path / "page.png", "1280,6000")
+    dark = float(np.mean(shot < 0.5))
+    assert shot.std() > 0.05 and 0.005 < dark < 0.5, (shot.std(), dark)
+    # one equation with a fraction, alone on a page: laid out as MathML it is taller than
+    # the same symbols set as one line of text (a browser without MathML shows one line)
+    page = (report / "report.html").read_text(encoding="utf-8")
+    maths = re.findall(r"<math [^>]*>.*?</math>", page, flags=re.S)
+    eq = next(m for m in maths if "<mfrac>" in m)
+    text = re.sub(r"<[^>]+>", " ", eq)
+    style = "<style>body{font-size:40px;margin:20px;background:#fff}</style>"
+    (tmp_path / "math.html").write_text(f"<!DOCTYPE html><meta charset=utf-8>{style}{eq}")
+    (tmp_path / "text.html").write_text(f"<!DOCTYPE html><meta charset=utf-8>{style}"
+                                        f"<p style='white-space:nowrap'>{text}</p>")
+    h_math = _ink_height(_screenshot(tmp_path / "math.html", tmp_path / "m.png", "3000,800"))
+    h_text = _ink_height(_screenshot(tmp_path / "text.html", tmp_path / "t.png", "3000,800"))
+    assert h_text > 0 and h_math > 1.4 * h_text, (h_math, h_text)
