@@ -18,6 +18,16 @@ import numpy as np
 from deap import base, creator
 
 
+def _copy_individual(ind: Any, memo: dict) -> Any:
+    """The hall of fame's copy of an individual: its arrays and fitness, without the generic
+    ``copy.deepcopy`` walk (DEAP copies each individual it keeps)."""
+    new = np.ndarray.copy(ind)
+    new.scores = ind.scores.copy()
+    new.fitness = type(ind.fitness)()
+    new.fitness.wvalues = ind.fitness.wvalues
+    return new
+
+
 @dataclass(slots=True)
 class Population:
     """Chromosomes and their scores, individual i in row i of every array."""
@@ -59,7 +69,8 @@ class Population:
         if not hasattr(creator, "GepwbFitnessMax"):
             creator.create("GepwbFitnessMax", base.Fitness, weights=(1.0,))
         if not hasattr(creator, "GepwbChromosome"):
-            creator.create("GepwbChromosome", np.ndarray, fitness=creator.GepwbFitnessMax)
+            creator.create("GepwbChromosome", np.ndarray, fitness=creator.GepwbFitnessMax,
+                           __deepcopy__=_copy_individual)
         ind = creator.GepwbChromosome(self.genes[i].ravel())  # DEAP copies the iterable
         # one array for the rest (intercept, slope, loss, constants): cheap for DEAP to copy
         ind.scores = np.concatenate(([self.a[i], self.b[i], self.loss[i]], self.consts[i].ravel()))
