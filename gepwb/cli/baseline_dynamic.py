@@ -31,6 +31,8 @@ MODELS: dict[str, tuple[str, str, str]] = {
     "elman": ("baselines.elman", "ElmanNARX", "Elman recurrent network (§8.2.5)"),
 }
 
+#: Input delays --select-orders tries (unless --nk is given).
+SELECT_DELAYS = (0, 1)
 #: Namespace attribute listing the options of the "model parameters" group.
 _MODEL_OPTIONS = "_model_options"
 
@@ -71,9 +73,10 @@ def register(sub: argparse._SubParsersAction) -> None:
         p.add_argument("--sweep", action="store_true",
                        help="also run the model's order / size sweep and write sweep.csv")
         p.add_argument("--select-orders", dest="select_orders", action="store_true",
-                       help="choose the orders / size from the model's sweep grid by the "
-                       "free-run error on the last quarter of the training record (never on "
-                       "--validate); given --na/--nb/--hidden ... are kept")
+                       help="choose the orders / size from the model's sweep grid, and the "
+                       "delay nk from 0 and 1, by the free-run error on the last quarter of the "
+                       "training record (never on --validate); given --na/--nk/--hidden ... are "
+                       "kept")
         p.add_argument("--seed", type=int, default=0,
                        help="random seed, the model's random_state (default: 0)")
         p.add_argument("--json", action="store_true",
@@ -143,6 +146,8 @@ def run_model(name: str, args: argparse.Namespace) -> int:
     if getattr(args, "select_orders", False):
         free = [{k: v for k, v in g.items() if k not in params} for g in cls.default_grid()]
         grid = [dict(t) for t in dict.fromkeys(tuple(g.items()) for g in free if g)] or [{}]
+        if "nk" not in params:  # the input delay too: 0 (direct feed-through) or 1
+            grid = [{**g, "nk": nk} for g in grid for nk in SELECT_DELAYS]
         selected, _ = cls.select_orders(*train, grid=grid, **params)
         params = {**params, **selected}
     model = build(cls, params)
