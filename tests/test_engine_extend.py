@@ -160,3 +160,14 @@ def test_derived_exports_follow_the_sympy_builder(registry):
     assert derive_c(lambda a, b: sp.atan2(a, b), 2) == "(atan2({0}, {1}))"
     rec = gepwb.register_primitive("asinh", 1, numpy=np.arcsinh, sympy=sp.asinh)
     assert rec.py == "(np.arcsinh({0}))" and rec.c == "(asinh({0}))" and rec.interval is None
+
+
+def test_registered_records_reach_parallel_workers(registry):
+    gepwb.register_primitive("sinh", 1, numpy=np.sinh, sympy=sp.sinh)
+    gepwb.register_fitness("logcosh", term=lambda e: np.log(np.cosh(e)))
+    X, y = _data()
+    kw = dict(functions="add,mul,sinh", fitness="logcosh", generations=10, population=16,
+              n_runs=2, random_state=3)
+    one = gepwb.GEPRegressor(n_jobs=1, **kw).fit(X, y)
+    two = gepwb.GEPRegressor(n_jobs=2, **kw).fit(X, y)  # loky workers: records by value
+    assert one.runs_ == two.runs_ and one.best_ == two.best_

@@ -151,6 +151,24 @@ def unregister_fitness(name: str) -> None:
     _VERSION[0] += 1
 
 
+class ByValue:
+    """A user's measure carried to a worker by value (see ``primitives.ByValue``)."""
+
+    def __init__(self, record: Measure) -> None:
+        self.record = record
+
+    def __reduce__(self):
+        m = self.record
+        return (_restore, (m.name, m.term, m.loss, m.select, m.doc, m.short))
+
+
+def _restore(name, term, loss, select, doc, short) -> Measure:
+    if name not in MEASURES:
+        MEASURES[name] = Measure(name, term, loss, select, doc, short)
+        _VERSION[0] += 1
+    return MEASURES[name]
+
+
 def fitness_names() -> tuple[str, ...]:
     return tuple(MEASURES)
 

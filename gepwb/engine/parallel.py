@@ -31,6 +31,25 @@ def best_run(results: list[RunResult]) -> int:
     return int(np.argmin(losses))
 
 
+def user_records(spec: GenomeSpec, config: GEPConfig) -> list:
+    """The user-registered primitives and fitness of a run, to carry to workers by value
+    (built-ins travel by name)."""
+    from gepwb.engine import fitness, primitives
+
+    out: list = [primitives.ByValue(p) for p in spec.functions
+                 if p.name not in primitives.BUILTIN_NAMES]
+    if config.fitness.measure.short:
+        out.append(fitness.ByValue(config.fitness.measure))
+    return out
+
+
+def _worker_run(carried: list, spec: GenomeSpec, config: GEPConfig, data: Data,
+                seed: np.random.SeedSequence) -> RunResult:
+    """run_gep in a worker; ``carried`` comes first so its records are registered before the
+    genome that names them is unpickled."""
+    return run_gep(spec, config, data, seed)
+
+
 def run_many(
     spec: GenomeSpec,
     config: GEPConfig,
@@ -65,9 +84,11 @@ def run_many(
                 progress(k + 1)
         return out
     kwargs = {"backend": backend} if backend else {}
+    carried = user_records(spec, config)
     with parallel_config(**kwargs):
         jobs = Parallel(n_jobs=n_jobs, return_as="generator")(
-            delayed(run_gep)(spec, c, data, s) for c, s in zip(configs, seeds, strict=True)
+            delayed(_worker_run)(carried, spec, c, data, s)
+            for c, s in zip(configs, seeds, strict=True)
         )
         out = []
         for k, res in enumerate(jobs):

@@ -304,6 +304,26 @@ def primitive(name: str) -> Primitive:
                          "(register it with gepwb.register_primitive first)") from None
 
 
+class ByValue:
+    """Carries a user's record to a worker process by value (``cloudpickle``, as joblib's loky
+    and dask use, pickles its functions); unpickling registers it there if it is missing, so
+    the records that follow by name resolve."""
+
+    def __init__(self, record: Primitive) -> None:
+        self.record = record
+
+    def __reduce__(self):
+        from dataclasses import fields
+
+        return (_restore, ({f.name: getattr(self.record, f.name) for f in fields(Primitive)},))
+
+
+def _restore(values: dict) -> Primitive:
+    if values["name"] not in PRIMITIVES:
+        add_primitive(Primitive(**values))
+    return PRIMITIVES[values["name"]]
+
+
 def aliases() -> dict[str, str]:
     """Aliases accepted from users (``--functions +,-,*,/,sqrt``), from the records."""
     return {a: p.name for p in PRIMITIVES.values() for a in p.aliases}
