@@ -209,7 +209,7 @@ def write_report(out_dir: str | os.PathLike[str], *, steady_csv: str,
     with staged_dir(out_dir) as stage:
         write_manifest(stage, command=command, parameters={
             "seed": seed, "test_size": test_size, "quick": budget.quick, "jobs": jobs,
-            **{k: display_path(p) for k, p in paths.items()}}, data_file=steady_csv)
+            **{k: display_path(p) for k, p in paths.items()}}, data_file=display_path(steady_csv))
         for fig in doc.figures():  # beside report.md: a run folder holds no sub-folders
             atomic_write_text(stage / f"figure_{fig.name}.svg", fig.svg + "\n")
         atomic_write_text(stage / "report.html", html.render(doc))

@@ -117,6 +117,8 @@ def neural_sweep(ctx: dict[str, Any], kind: str, rows: list[dict], params: dict)
                  key=f"table_{num.replace('.', '_')}")
 
 
+SHORT = {"hammerstein": "Hammerstein", "narx": "NARX sigmoidnet", "ffnn": "FFNN",
+         "rbf": "RBF", "elman": "Elman", "gep": "GEP NARX"}
 ORDER = ("ffnn", "rbf", "elman", "hammerstein", "narx", "gep")
 
 
@@ -178,7 +180,7 @@ def dynamic_figures(R: dict[str, Any]) -> list[Figure]:
                "Hammerstein, NARX sigmoidnet and GEP NARX"),
               ("free_run_neural", ["ffnn", "rbf", "elman"], "FFNN, RBF and Elman networks"))
     for name, kinds, what in groups:
-        sims = {LABELS[k]: dyn[k]["validation_free_run"] for k in kinds if k in dyn}
+        sims = {SHORT[k]: dyn[k]["validation_free_run"] for k in kinds if k in dyn}
         out.append(Figure(name, f"Free-run simulation on the square-wave validation record: "
                                 f"{what} (dashed) against the measured torque, the throttle "
                                 "input underneath (as the thesis's Figs. 8.19, 8.27, 8.33).",
