@@ -52,7 +52,11 @@ def test_hand_worked_bounds():
     assert near(iv.sin((0, math.pi)), (0, 1)) and near(iv.cos((0, math.pi)), (-1, 1))
     assert near(iv.sin((0.1, 0.2)), (math.sin(0.1), math.sin(0.2)))
     assert iv.exp((0, 1000))[1] == math.inf  # overflow: no finite upper bound
-    assert near(iv.ln((-math.e, 1)), (math.log(EPS), 1))  # |x| <= EPS gives 0, inside
+    assert iv.ln((-math.e, 1)) == iv.UNBOUNDED  # reaches |x| <= EPS: undefined there
+    assert near(iv.ln((0.5, math.e)), (math.log(0.5), 1))
+    assert iv.sin((0.0, math.inf)) == iv.UNBOUNDED  # sin(inf) is NaN
+    lo, hi = iv.mul((np.array([-2.0, 1.0]), np.array([3.0, 2.0])), (-1.0, 4.0))
+    assert near((lo[0], hi[0]), (-8, 12)) and near((lo[1], hi[1]), (-2, 8))  # arrays
     assert iv.pow_((0, 2), (-1, 1)) == iv.UNBOUNDED
     assert near(iv.pow_((2, 4), (0.5, 2)), (math.sqrt(2), 16))
     assert iv.add((math.nan, 1), (0, 1)) == iv.UNBOUNDED

@@ -21,9 +21,11 @@ the training target:
   corners and centre, :mod:`scipy.stats.qmc`) of the evaluator's own output decides:
   ``"sampled"`` when every sample is finite and inside the band, else ``"failed"``.
 
-Interval functions are the primitive records' (``Primitive.interval``, one ``(lo, hi)`` pair of
-floats per argument), applied element by element; a primitive without one (a user's) makes the
-interval unknown, so sampling decides.
+Interval functions are the primitive records' (``Primitive.interval``): the built-ins'
+(:mod:`gepwb.engine.intervals`) take arrays, so a whole population's nodes are bounded by one
+call per (head position, primitive); a user's record, one ``(lo, hi)`` pair of floats per
+argument, is applied element by element; a primitive without one makes the interval unknown, so
+sampling decides.
 
 The same interval evaluation runs on a whole population of Karva chromosomes at once
 (:func:`population_intervals`), so evolution can give no fitness to an individual whose output
@@ -91,7 +93,9 @@ def interval_function(name: str) -> IntervalFn | None:
     None for a primitive without one (a user's, say)."""
     prim = PRIMITIVES.get(name)
     fn = getattr(prim, "interval", None) if prim is not None else None
-    return _elementwise(fn) if fn is not None else None
+    if fn is None:
+        return None
+    return fn if getattr(fn, "vectorised", False) else _elementwise(fn)
 
 
 def apply_interval(name: str, args: Sequence[Interval]) -> Interval:
@@ -131,13 +135,13 @@ class _Walk:
 
 
 def _tree_interval(t: Tree, box: Interval, walk: _Walk) -> Interval:
-    if t[0] == "x":
-        return np.array(box[0][t[1]]), np.array(box[1][t[1]])
+    if t[0] == "x":  # 1-element arrays: numpy's array loops, as for a population
+        return np.array([box[0][t[1]]]), np.array([box[1][t[1]]])
     if t[0] == "c":
-        return np.array(t[1]), np.array(t[1])
+        return np.array([t[1]], dtype=float), np.array([t[1]], dtype=float)
     args = [_tree_interval(c, box, walk) for c in t[2]]
     k = _PROTECTED_ARG.get(t[1])
-    if k is not None and bool(_can_trigger(args[k])):
+    if k is not None and bool(_can_trigger(args[k]).any()):
         walk.protections_inactive = False
     if interval_function(t[1]) is None:
         walk.unknown.add(t[1])
@@ -164,9 +168,9 @@ def formula_interval(formula: Formula, lo: Sequence[float], hi: Sequence[float])
     box = (np.asarray(lo, dtype=float), np.asarray(hi, dtype=float))
     walk = _Walk()
     genes = [_tree_interval(g, box, walk) for g in formula.genes]
-    out = _link_and_scale(genes, formula.linker, np.array(formula.intercept),
-                          np.array(formula.slope))
-    return {"bounds": (float(out[0]), float(out[1])), "unknown": sorted(walk.unknown),
+    out = _link_and_scale(genes, formula.linker, np.array([formula.intercept], dtype=float),
+                          np.array([formula.slope], dtype=float))
+    return {"bounds": (float(out[0][0]), float(out[1][0])), "unknown": sorted(walk.unknown),
             "protections_inactive": walk.protections_inactive}
 
 

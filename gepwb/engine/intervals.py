@@ -1,170 +1,204 @@
 """Interval bounds of the built-in primitives: input intervals -> an interval holding every output.
 
-Each function takes one ``(lo, hi)`` pair of floats per argument and returns the ``(lo, hi)``
-of the primitive's protected form (the semantics of :mod:`gepwb.engine.primitives`) over every
-input in the box. Bounds are widened outward by one ulp (``numpy.nextafter``), which covers the
-rounding of the endpoint computations. ``(-inf, inf)`` means "no finite bound" (a divisor
-interval that reaches |b| <= EPS, exp of a large number, |a|^b with a near 0 and b < 0). An
-input interval holding NaN, or with lo > hi, gives ``(-inf, inf)`` too.
+Each function takes one ``(lo, hi)`` pair per argument and returns the ``(lo, hi)`` of the
+primitive's protected form (the semantics of :mod:`gepwb.engine.primitives`) over every input in
+the box. The pairs may be floats or numpy arrays of the same shape (a whole population's nodes
+at once: the envelope gate of evolution calls them so); with floats in, floats come out.
+Bounds are widened outward by one ulp (``numpy.nextafter``), which covers the rounding of the
+endpoint computations.
 
-These are the building blocks of envelope certification: a formula's output bound over an
-input box is these functions composed along its tree.
+``(-inf, inf)`` means "no finite bound or undefined": a divisor interval that reaches
+``|b| <= EPS``, a logarithm whose argument reaches ``|x| <= EPS`` (the formula is undefined
+there; the evaluator's protected 0 only hides the pole), ``exp`` of a large number, ``|a|^b`` with
+``a`` reaching 0 and ``b < 0``, ``sin``/``cos`` of a non-finite interval. An input interval
+holding NaN, or with lo > hi, gives ``(-inf, inf)`` too.
+
+These are the building blocks of envelope certification (:mod:`gepwb.engine.envelope`).
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from functools import wraps
 
 import numpy as np
 
 Interval = tuple[float, float]
 UNBOUNDED: Interval = (-math.inf, math.inf)
 EPS = 1e-10  # the protection threshold (kept equal to primitives.EPS by a test)
+_INF = math.inf
 
 
-def _out(lo: float, hi: float) -> Interval:
-    """Round outward by one ulp; any NaN makes the interval unbounded."""
-    if math.isnan(lo) or math.isnan(hi):
-        return UNBOUNDED
-    return float(np.nextafter(lo, -math.inf)), float(np.nextafter(hi, math.inf))
+def _vectorised(fn: Callable) -> Callable:
+    """Arrays in (floats converted), NaN-safe; floats out when every input was a float."""
 
-
-def _ok(*xs: Interval) -> bool:
-    return all(not (math.isnan(a) or math.isnan(b)) and a <= b for a, b in xs)
-
-
-def _abs(x: Interval) -> Interval:
-    lo, hi = x
-    if lo >= 0:
+    @wraps(fn)
+    def run(*args):
+        scalar = all(np.ndim(a[0]) == 0 and np.ndim(a[1]) == 0 for a in args)
+        arrs = [(np.asarray(a[0], dtype=float), np.asarray(a[1], dtype=float)) for a in args]
+        shape = np.broadcast_shapes(*(x.shape for a in arrs for x in a))
+        # contiguous copies: numpy's SIMD loops then serve every call alike (a strided or
+        # broadcast view takes another loop, whose last bit may differ for pow, sin, ...)
+        arrs = [(np.broadcast_to(a[0], shape).copy(), np.broadcast_to(a[1], shape).copy())
+                for a in arrs]
+        with np.errstate(all="ignore"):
+            lo, hi = fn(*arrs)
+        if scalar:
+            return float(lo), float(hi)
         return lo, hi
-    if hi <= 0:
-        return -hi, -lo
-    return 0.0, max(-lo, hi)
+
+    run.vectorised = True  # the envelope module calls it on arrays directly
+    return run
 
 
-def _corners(values: list[float]) -> Interval:
-    if any(math.isnan(v) for v in values):
-        return UNBOUNDED
-    return _out(min(values), max(values))
+def _ok(*xs) -> np.ndarray:
+    """True where every interval is a proper one (no NaN, lo <= hi)."""
+    good = np.ones(np.shape(xs[0][0]), dtype=bool)
+    for lo, hi in xs:
+        good &= ~(np.isnan(lo) | np.isnan(hi)) & (lo <= hi)
+    return good
 
 
-def add(a: Interval, b: Interval) -> Interval:
-    return _out(a[0] + b[0], a[1] + b[1]) if _ok(a, b) else UNBOUNDED
+def _out(lo, hi, good=True) -> tuple[np.ndarray, np.ndarray]:
+    """Round outward by one ulp; NaN, or ``good`` False, makes the interval unbounded."""
+    bad = ~np.asarray(good, dtype=bool) | np.isnan(lo) | np.isnan(hi)
+    return (np.where(bad, -_INF, np.nextafter(lo, -_INF)),
+            np.where(bad, _INF, np.nextafter(hi, _INF)))
 
 
-def sub(a: Interval, b: Interval) -> Interval:
-    return _out(a[0] - b[1], a[1] - b[0]) if _ok(a, b) else UNBOUNDED
+def _abs(lo, hi) -> tuple[np.ndarray, np.ndarray]:
+    """The interval of |x|."""
+    straddle = (lo < 0) & (hi > 0)
+    m = np.where(straddle, 0.0, np.minimum(np.abs(lo), np.abs(hi)))
+    return m, np.maximum(np.abs(lo), np.abs(hi))
 
 
-def mul(a: Interval, b: Interval) -> Interval:
-    if not _ok(a, b):
-        return UNBOUNDED
-    return _corners([a[0] * b[0], a[0] * b[1], a[1] * b[0], a[1] * b[1]])
+def _corners(vals: list[np.ndarray], good=True) -> tuple[np.ndarray, np.ndarray]:
+    stack = np.stack(vals)
+    nan = np.isnan(stack).any(axis=0)
+    return _out(stack.min(axis=0), stack.max(axis=0), np.asarray(good) & ~nan)
 
 
-def inv(x: Interval) -> Interval:
+@_vectorised
+def add(a, b):
+    return _out(a[0] + b[0], a[1] + b[1], _ok(a, b))
+
+
+@_vectorised
+def sub(a, b):
+    return _out(a[0] - b[1], a[1] - b[0], _ok(a, b))
+
+
+def _mul(a, b, good):
+    return _corners([a[0] * b[0], a[0] * b[1], a[1] * b[0], a[1] * b[1]], good)
+
+
+@_vectorised
+def mul(a, b):
+    return _mul(a, b, _ok(a, b))
+
+
+def _inv(x):
+    good = _ok(x) & ~((x[0] <= EPS) & (x[1] >= -EPS))
+    return _corners([1.0 / x[0], 1.0 / x[1]], good), good
+
+
+@_vectorised
+def inv(x):
     """1 / x, and 1 where |x| <= EPS: unbounded as soon as x reaches that band."""
-    if not _ok(x) or (x[0] <= EPS and x[1] >= -EPS):
-        return UNBOUNDED
-    return _corners([1.0 / x[0], 1.0 / x[1]])
+    return _inv(x)[0]
 
 
-def div(a: Interval, b: Interval) -> Interval:
+@_vectorised
+def div(a, b):
     """a / b, and 1 where |b| <= EPS: unbounded when the divisor interval reaches the band."""
-    if not _ok(a, b):
-        return UNBOUNDED
-    rb = inv(b)
-    return UNBOUNDED if rb == UNBOUNDED else mul(a, rb)
+    rb, good = _inv(b)
+    return _mul(a, rb, good & _ok(a))
 
 
-def pow_(a: Interval, b: Interval) -> Interval:
+@_vectorised
+def pow_(a, b):
     """|a|^b: b ln|a| is bilinear in (b, ln|a|), so the extremes lie at the corners."""
-    if not _ok(a, b):
-        return UNBOUNDED
-    m, big = _abs(a)
-    if m == 0.0 and b[0] < 0:
-        return UNBOUNDED
-    with np.errstate(all="ignore"):
-        vals = [float(np.power(x, e)) for x in (m, big) for e in (b[0], b[1])]
-    if m == 0.0 and b[0] <= 0.0 <= b[1]:
-        vals.append(1.0)  # 0^0
-    return _corners(vals)
+    m, big = _abs(*a)
+    good = _ok(a, b) & ~((m == 0.0) & (b[0] < 0))
+    vals = [np.power(x, e) for x in (m, big) for e in (b[0], b[1])]
+    zero_zero = (m == 0.0) & (b[0] <= 0.0) & (b[1] >= 0.0)
+    vals.append(np.where(zero_zero, 1.0, vals[0]))  # 0^0 = 1
+    return _corners(vals, good)
 
 
-def _monotone(f, x: Interval) -> Interval:
-    if not _ok(x):
-        return UNBOUNDED
-    with np.errstate(all="ignore"):
-        return _out(float(f(x[0])), float(f(x[1])))
+def _monotone(f, x):
+    return _out(f(x[0]), f(x[1]), _ok(x))
 
 
-def exp(x: Interval) -> Interval:
+@_vectorised
+def exp(x):
     return _monotone(np.exp, x)
 
 
-def tanh(x: Interval) -> Interval:
+@_vectorised
+def tanh(x):
     return _monotone(np.tanh, x)
 
 
-def cube(x: Interval) -> Interval:
+@_vectorised
+def cube(x):
     return _monotone(lambda v: v * v * v, x)
 
 
-def sqrt(x: Interval) -> Interval:
-    return _monotone(np.sqrt, _abs(x)) if _ok(x) else UNBOUNDED
+@_vectorised
+def sqrt(x):
+    return _out(*(np.sqrt(v) for v in _abs(*x)), _ok(x))
 
 
-def sq(x: Interval) -> Interval:
-    if not _ok(x):
-        return UNBOUNDED
-    m, big = _abs(x)
-    return _out(m * m, big * big)
+@_vectorised
+def sq(x):
+    m, big = _abs(*x)
+    return _out(m * m, big * big, _ok(x))
 
 
-def _log(f, x: Interval) -> Interval:
-    """f(|x|) where |x| > EPS, 0 elsewhere."""
-    if not _ok(x):
-        return UNBOUNDED
-    m, big = _abs(x)
-    if big <= EPS:
-        return _out(0.0, 0.0)
-    lo, hi = float(f(max(m, np.nextafter(EPS, math.inf)))), float(f(big))
-    if m <= EPS:  # the protected value 0 is reached too
-        lo, hi = min(lo, 0.0), max(hi, 0.0)
-    return _out(lo, hi)
+def _log(f, x):
+    """f(|x|): unbounded (undefined) where the argument interval reaches |x| <= EPS."""
+    m, big = _abs(*x)
+    return _out(f(m), f(big), _ok(x) & (m > EPS))
 
 
-def ln(x: Interval) -> Interval:
+@_vectorised
+def ln(x):
     return _log(np.log, x)
 
 
-def log10(x: Interval) -> Interval:
+@_vectorised
+def log10(x):
     return _log(np.log10, x)
 
 
-def _periodic(f, x: Interval, peak: float) -> Interval:
+def _periodic(f, x, peak: float):
     """sin or cos: endpoints, plus +1 / -1 where a crest (``peak`` + 2 k pi) or a trough lies
-    inside the interval."""
-    if not _ok(x) or not (math.isfinite(x[0]) and math.isfinite(x[1])):
-        return (-1.0, 1.0)
+    inside the interval; (-1, 1) for an interval 2 pi wide or more; unbounded for a non-finite
+    one (sin(inf) is NaN)."""
     lo, hi = x
-    if hi - lo >= 2 * math.pi:
-        return (-1.0, 1.0)
-    vals = [float(f(lo)), float(f(hi))]
+    good = _ok(x) & np.isfinite(lo) & np.isfinite(hi)
+    vals = [f(lo), f(hi)]
     two_pi = 2 * math.pi
     for target, value in ((peak, 1.0), (peak + math.pi, -1.0)):
         # widened by a few ulps of the argument: a crest just outside still counts
-        k_lo = math.ceil((lo - target) / two_pi - 1e-12)
-        k_hi = math.floor((hi - target) / two_pi + 1e-12)
-        if k_lo <= k_hi:
-            vals.append(value)
-    lo_v, hi_v = _corners(vals)
-    return max(lo_v, -1.0), min(hi_v, 1.0)
+        k_lo = np.ceil((lo - target) / two_pi - 1e-12)
+        k_hi = np.floor((hi - target) / two_pi + 1e-12)
+        vals.append(np.where(k_lo <= k_hi, value, vals[0]))
+    clo, chi = _corners(vals, good)
+    wide = good & (hi - lo >= two_pi)
+    clo = np.where(good, np.maximum(np.where(wide, -1.0, clo), -1.0), -_INF)
+    chi = np.where(good, np.minimum(np.where(wide, 1.0, chi), 1.0), _INF)
+    return clo, chi
 
 
-def sin(x: Interval) -> Interval:
+@_vectorised
+def sin(x):
     return _periodic(np.sin, x, math.pi / 2)
 
 
-def cos(x: Interval) -> Interval:
+@_vectorised
+def cos(x):
     return _periodic(np.cos, x, 0.0)
