@@ -205,3 +205,43 @@ def test_chromium_renders_the_page_and_lays_out_the_mathml(report, tmp_path):
     h_math = _ink_height(_screenshot(tmp_path / "math.html", tmp_path / "m.png", "3000,800"))
     h_text = _ink_height(_screenshot(tmp_path / "text.html", tmp_path / "t.png", "3000,800"))
     assert h_text > 0 and h_math > 1.4 * h_text, (h_math, h_text)
+
+
+def _same(a, b, where: str = "") -> None:
+    """Equal, floats to 1e-4 relative. Not bit-identical: a BLAS call in a one-thread worker
+    rounds the last digits differently from the same call in the multi-threaded parent, and a
+    Levenberg-Marquardt fit stopped after a few evaluations (the quick NARX sweep) carries that
+    to ~1e-6; a wrong seed or task order would differ in the first digits."""
+    if isinstance(a, dict):
+        assert a.keys() == b.keys(), where
+        for k in a:
+            _same(a[k], b[k], f"{where}/{k}")
+    elif isinstance(a, list):
+        assert len(a) == len(b), where
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
+            _same(x, y, f"{where}[{i}]")
+    elif isinstance(a, float) and isinstance(b, float):
+        assert a == pytest.approx(b, rel=1e-4, abs=1e-8), where
+    else:
+        assert a == b, where
+
+
+def _without_timing(obj):
+    if isinstance(obj, dict):
+        return {k: _without_timing(v) for k, v in obj.items() if k != "fit_seconds"}
+    if isinstance(obj, list):
+        return [_without_timing(v) for v in obj]
+    return obj
+
+
+@pytest.mark.slow
+def test_two_workers_give_the_same_report(report, tmp_path):
+    out = tmp_path / "two"
+    proc = gepwb("report", "--quick", "--jobs", "2", "--out", str(out), timeout=900)
+    assert proc.returncode == 0, proc.stderr
+    one = json.loads((report / "report.json").read_text())
+    two = json.loads((out / "report.json").read_text())
+    for key in ("steady", "dynamic", "sweeps", "audit", "ranges", "formula_sizes"):
+        _same(_without_timing(one[key]), _without_timing(two[key]), key)
+    assert one["fits"]["steady"]["torque_nm"]["GEP"]["formula"] == two["fits"]["steady"][
+        "torque_nm"]["GEP"]["formula"]
