@@ -52,6 +52,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--na", type=nonneg_int, default=2, help="past outputs y(t-1..t-na)")
     g.add_argument("--nb", type=nonneg_int, default=2, help="input terms u(t-nk..t-nk-nb+1)")
     g.add_argument("--nk", type=nonneg_int, default=1, help="input delay in samples")
+    g.add_argument("--focus", choices=("simulation", "prediction", "k-step"),
+                   default="simulation",
+                   help="training error the formula is chosen and refined on: free run "
+                   "(simulation), one-step (prediction, the thesis's fit) or k-step-ahead")
+    g.add_argument("--k-steps", type=int, default=10, metavar="K",
+                   help="horizon of --focus k-step (multiple shooting over windows of K)")
     add_engine_args(p, generations=1000, runs=2, functions="+,-,*,/,sq,tanh")
     add_output_args(p)
     p.add_argument("--out", required=True, help="run folder to write")
@@ -63,7 +69,8 @@ def command_line(args: argparse.Namespace) -> str:
     if args.validate:
         parts += ["--validate", str(args.validate)]
     parts += ["--input", args.input, "--output", args.output, "--na", str(args.na),
-              "--nb", str(args.nb), "--nk", str(args.nk), *engine_flags(args), "--out", args.out]
+              "--nb", str(args.nb), "--nk", str(args.nk), "--focus", args.focus,
+              "--k-steps", str(args.k_steps), *engine_flags(args), "--out", args.out]
     return shlex.join(parts)
 
 
@@ -78,7 +85,8 @@ def run(args: argparse.Namespace) -> int:
             result = evolve_narx(
                 data=args.data, validate=args.validate, input_col=args.input,
                 output_col=args.output, out=args.out,
-                orders={"na": args.na, "nb": args.nb, "nk": args.nk},
+                orders={"na": args.na, "nb": args.nb, "nk": args.nk, "focus": args.focus,
+                        "k": args.k_steps},
                 engine=engine_kwargs(args, args.functions), scheduler=args.scheduler,
                 command=command_line(args), on_generation=bar.on_generation,
                 on_start=lambda: compile_note(console, args.evaluator),

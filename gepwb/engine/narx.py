@@ -4,9 +4,21 @@ The lagged signals are ordinary named terminals (``y_lag1``, ``u_lag1``, ... fro
 :func:`gepwb.dynamic.lag_name`; thesis Eq. 8.17), so the engine is the steady-state
 :class:`~gepwb.engine.regressor.GEPRegressor`: ``GEPNARX`` holds one, built from every engine
 parameter it is given (``GEPNARX(na=2, generations=3000, linker="mul", fitness="mae")``), and
-fits it on the regressor table of :func:`gepwb.dynamic.regressors`. The formula is fitted
-one-step-ahead (series-parallel, on measured past outputs); the prediction modes (one-step,
-k-step, free run with divergence detection) are :class:`gepwb.dynamic_model.DynamicModel`'s.
+fits it on the regressor table of :func:`gepwb.dynamic.regressors`. The prediction modes
+(one-step, k-step, free run with divergence detection) are
+:class:`gepwb.dynamic_model.DynamicModel`'s.
+
+``focus`` is what the fit minimises on the training record (:mod:`gepwb.engine.narx_fitness`):
+
+- ``"prediction"``: the thesis's one-step (series-parallel) fit, the engine's fitness only;
+- ``"simulation"`` (default): the free-run error. The engine's vectorised evaluator scores a
+  chromosome over every row at once, which only the one-step error allows, so the evolution is
+  a one-step warm start: every ``rescore_every`` generations the ``archive_size`` best distinct
+  chromosomes of each run are archived; at the end every archived formula is simulated on the
+  training record, a diverging one is dropped, and the ``refine`` best are refined by least
+  squares on the free-run error (constants, intercept, slope; Jacobian columns simulated in
+  one batch). The lowest free-run error wins;
+- ``"k-step"``: the same with the ``k``-step-ahead (multiple-shooting) error.
 
 Learned: ``formula_`` (the champion :class:`~gepwb.engine.karva.Formula`), ``best_loss_``,
 ``runs_`` and ``n_evaluations_`` of the evolution; the fitted engine itself is not kept, so a
@@ -23,14 +35,18 @@ import numpy as np
 from gepwb.data import DataError
 from gepwb.dynamic import Lags, regressors
 from gepwb.dynamic_model import DynamicModel
+from gepwb.engine import narx_fitness as nf
 from gepwb.engine.regressor import GEPRegressor
-from gepwb.errors import GepwbError
+from gepwb.errors import GepwbError, ModelError
 
 #: Engine defaults of GEP-NARX where they differ from GEPRegressor's.
 NARX_ENGINE_DEFAULTS: dict[str, Any] = {
     "generations": 1000, "functions": "+,-,*,/,sq,tanh", "n_runs": 2, "random_state": 0,
 }
 LAG_PARAMS = ("na", "nb", "nk")
+#: GEP-NARX's own parameters besides the orders (the simulation-focused selection)
+FOCUS_PARAMS = ("focus", "k", "rescore_every", "archive_size", "refine")
+OWN_PARAMS = LAG_PARAMS + FOCUS_PARAMS
 
 
 class GEPNARX(DynamicModel):
@@ -43,10 +59,17 @@ class GEPNARX(DynamicModel):
 
     _fitted_attribute = "formula_"
 
-    def __init__(self, *, na: int = 2, nb: int = 2, nk: int = 1, **engine: Any) -> None:
+    def __init__(self, *, na: int = 2, nb: int = 2, nk: int = 1, focus: str = "simulation",
+                 k: int = 10, rescore_every: int = 50, archive_size: int = 5, refine: int = 3,
+                 **engine: Any) -> None:
         self.na = na
         self.nb = nb
         self.nk = nk
+        self.focus = focus
+        self.k = k
+        self.rescore_every = rescore_every
+        self.archive_size = archive_size
+        self.refine = refine
         try:
             self.regressor = GEPRegressor(**{**NARX_ENGINE_DEFAULTS, **engine})
         except TypeError:
@@ -55,22 +78,22 @@ class GEPNARX(DynamicModel):
 
     # -- parameters: the orders plus every engine parameter -----------------------------------
     def get_params(self, deep: bool = True) -> dict[str, Any]:
-        return {**{k: getattr(self, k) for k in LAG_PARAMS}, **self.regressor.get_params()}
+        return {**{k: getattr(self, k) for k in OWN_PARAMS}, **self.regressor.get_params()}
 
     def set_params(self, **params: Any) -> GEPNARX:
-        engine = {k: v for k, v in params.items() if k not in LAG_PARAMS}
+        engine = {k: v for k, v in params.items() if k not in OWN_PARAMS}
         try:
             self.regressor.set_params(**engine)
         except ValueError as exc:
             raise GepwbError(str(exc).replace("GEPRegressor", "GEPNARX")) from None
-        for k in LAG_PARAMS:
+        for k in OWN_PARAMS:
             if k in params:
                 setattr(self, k, params[k])
         return self
 
     def __repr__(self) -> str:
         shown = [f"{k}={v!r}" for k, v in self.get_params().items()
-                 if k in LAG_PARAMS or k in NARX_ENGINE_DEFAULTS]
+                 if k in OWN_PARAMS or k in NARX_ENGINE_DEFAULTS]
         return f"GEPNARX({', '.join(shown)})"
 
     def regressor_names(self, n_inputs: int = 1) -> list[str]:
@@ -80,20 +103,55 @@ class GEPNARX(DynamicModel):
 
     # -- fitting and use ------------------------------------------------------------------------
     def fit(self, u: Any, y: Any) -> GEPNARX:
-        """Evolve the one-step map on the regressor table of (u, y)."""
+        """Evolve the map on the regressor table of (u, y); select it by ``focus``."""
+        if self.focus not in nf.FOCUS_CHOICES:
+            raise GepwbError(f"focus must be one of {', '.join(nf.FOCUS_CHOICES)}, "
+                             f"got {self.focus!r}")
+        for name in ("k", "rescore_every", "archive_size"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+                raise GepwbError(f"{name} must be an integer >= 1, got {v!r}")
+        if isinstance(self.refine, bool) or not isinstance(self.refine, (int, np.integer)) \
+                or self.refine < 0:
+            raise GepwbError(f"refine must be an integer >= 0, got {self.refine!r}")
         lags, U, y = self._fit_lags(u, y)
         names = self.regressor_names(lags.n_inputs)
         phi, target = regressors(U, y, lags)
         if np.ptp(target) == 0:
             raise DataError("the output is constant: there is nothing to model")
         engine = GEPRegressor(**self.regressor.get_params())
-        engine.fit(phi, target, feature_names=names)
         self._set_record_state(lags, y)
         self.feature_names_in_ = names
-        self.formula_ = engine.best_
-        self.best_loss_ = float(engine.best_loss_)
-        self.runs_ = list(engine.runs_)
-        self.n_evaluations_ = int(engine.n_evaluations_)
+        if self.focus == "prediction":
+            engine.fit(phi, target, feature_names=names)
+            self.formula_ = engine.best_
+            self.best_loss_ = float(engine.best_loss_)
+            self.runs_ = list(engine.runs_)
+            self.n_evaluations_ = int(engine.n_evaluations_)
+            self.training_error_ = nf.formula_error(self.formula_, "prediction", U, y, lags,
+                                                    self.bound_)
+            return self
+        archive, runs = nf.evolve_archive(engine, phi, target, names, int(self.rescore_every),
+                                       int(self.archive_size))
+        scored = sorted((nf.formula_error(f, self.focus, U, y, lags, self.bound_, self.k), i)
+                        for i, f in enumerate(archive))
+        finite = [(e, i) for e, i in scored if np.isfinite(e)]
+        if not finite:
+            raise ModelError(f"every evolved GEP-NARX formula diverges in "
+                             f"{'free run' if self.focus == 'simulation' else 'k-step'} "
+                             f"on the training record")
+        best_err, best = finite[0][0], archive[finite[0][1]]
+        for _, i in finite[: int(self.refine)]:
+            f, e = nf.optimise_constants(archive[i], self.focus, U, y, lags, self.bound_,
+                                         k=int(self.k))
+            if e < best_err:
+                best_err, best = e, f
+        self.formula_ = best
+        self.training_error_ = float(best_err)
+        self.best_loss_ = float(best_err)
+        self.runs_ = runs
+        self.n_evaluations_ = int(sum(r["n_evaluations"] for r in runs))
+        self.n_archived_ = len(archive)
         return self
 
     def _f(self, phi: np.ndarray) -> np.ndarray:

@@ -181,9 +181,11 @@ def run_dynamic(
     data_files: Mapping[str, str | os.PathLike[str]] | None = None,
     sweep_rows: Sequence[Mapping[str, Any]] | None = None,
     output_name: str = "y",
+    extra_text: Any = None,
 ) -> dict[str, Any]:
     """Fit ``model`` on ``train``, score one-step and free run on train (and validation), and
-    write the run folder at ``out_dir``. Returns ``{"metrics", "parameters", "out_dir"}``."""
+    write the run folder at ``out_dir``. Returns ``{"metrics", "parameters", "out_dir"}``.
+    ``extra_text(model)``, if given, maps more file names of the folder to their text."""
     u_tr, y_tr = _record("train", train)
     records = {"train": (u_tr, y_tr)}
     if validation is not None:
@@ -195,6 +197,7 @@ def run_dynamic(
                        "residuals": residual_tests_block(*records[split], res, m)}
                for split, res in results.items()}
     params_out = model.parameters_dict()
+    texts = dict(extra_text(model)) if extra_text is not None else {}
     files = {k: {"path": str(v), "sha256": file_sha256(v)} for k, v in (data_files or {}).items()}
     with staged_dir(out_dir) as stage:
         write_manifest(stage, command=command, parameters=parameters, extra={
@@ -208,6 +211,8 @@ def run_dynamic(
             rows += _prediction_rows(split, y, results[split])
         write_csv(stage / "predictions.csv", PREDICTION_COLUMNS, rows)
         write_json(stage / "parameters.json", params_out)
+        for name, text in texts.items():
+            atomic_write_bytes(stage / name, text.encode("utf-8"))
         for split, (u, y) in records.items():
             res = results[split]
             png = dynamic_plot_png(y, res["one_step"], res["free_run"], ylabel=output_name,

@@ -42,6 +42,109 @@ def regressor_rows(model: Any, u: np.ndarray, y: np.ndarray
     return None if lags is None else regressors(u, y, lags)
 
 
+def _signal_names(model: Any) -> tuple[list[str], list[list[int]]]:
+    """The model's input argument names (``u``, or ``u1``, ``u2``, ...) and their delays."""
+    lags = model.lags_
+    names = ["u"] if lags.n_inputs == 1 else [f"u{i + 1}" for i in range(lags.n_inputs)]
+    return names, lags.input_lags
+
+
+def difference_equation_tex(model: Any, inputs: list[str], output: str) -> str:
+    """``formula.tex`` of a NARX run: y(t) = f(y(t-1), ..., u(t-nk), ...) in LaTeX."""
+    import sympy as sp
+
+    from gepwb.export import to_sympy
+    from gepwb.export.latex_export import name_latex
+
+    t = sp.Symbol("t")
+    lags, formula = model.lags_, model.formula_
+    expr = to_sympy(formula, exact=False)
+    ours, delays = _signal_names(model)
+    sub: dict[str, Any] = {f"y_lag{i}": sp.Function(name_latex(output))(t - i)
+                           for i in range(1, lags.na + 1)}
+    for code, real, ks in zip(ours, inputs, delays, strict=True):
+        sub.update({(f"{code}_lag{k}" if k else code): sp.Function(name_latex(real))(t - k)
+                    for k in ks})
+    expr = expr.subs({s: sub[s.name] for s in expr.free_symbols if s.name in sub})
+    expr = expr.xreplace({n: sp.Float(n, 6) for n in expr.atoms(sp.Float)})
+    regs = ", ".join(model.feature_names_in_)
+    return (f"% GEP-NARX difference equation (thesis Eq. 8.17); regressors {regs}; constants "
+            f"to 6 digits (formula.json holds them exactly)\n"
+            f"{name_latex(output)}(t) = {sp.latex(expr)}\n")
+
+
+def simulate_source(model: Any) -> str:
+    """Python source of ``simulate(*, y_init, <inputs>)`` for formula.py: the free run of the
+    one-step ``model``, NaN from the sample where it leaves the finite numbers or the bound."""
+    lags = model.lags_
+    ours, delays = _signal_names(model)
+    kwargs = [f"y_lag{i}=y[t - {i}]" for i in range(1, lags.na + 1)]
+    for code, ks in zip(ours, delays, strict=True):
+        kwargs += [f"{code}_lag{k}={code}[t - {k}]" if k else f"{code}={code}[t]" for k in ks]
+    args = ", ".join(ours)
+    lines = [
+        "", "", f"MAX_LAG = {lags.max_lag}", f"BOUND = {float(model.bound_)!r}",
+        f"INPUTS = {tuple(ours)!r}", "", "",
+        f"def simulate(*, y_init, {args}):",
+        '    """Free run (parallel model): y(t) from its own past outputs, started from the first',
+        "    MAX_LAG values of y_init; as long as the inputs; NaN from the sample where it",
+        '    diverges (non-finite or |y| > BOUND)."""',
+    ]
+    lines += [f"    {c} = np.asarray({c}, dtype=float).ravel()" for c in ours]
+    lines += [
+        "    y0 = np.asarray(y_init, dtype=float).ravel()",
+        "    if y0.size < MAX_LAG:",
+        '        raise ValueError(f"simulate needs {MAX_LAG} initial outputs")',
+        f"    y = np.full({ours[0]}.size, np.nan)",
+        "    y[:MAX_LAG] = y0[:MAX_LAG]",
+        "    for t in range(MAX_LAG, y.size):",
+        f"        v = float(model({', '.join(kwargs)}))",
+        "        if not np.isfinite(v) or abs(v) > BOUND:",
+        "            break",
+        "        y[t] = v",
+        "    return y",
+    ]
+    return "\n".join(lines) + "\n"
+
+
+def simulate_c_source(model: Any) -> str:
+    """C99 ``simulate`` for formula.c: the free run of ``model`` over n samples in place."""
+    lags = model.lags_
+    ours, delays = _signal_names(model)
+    args = [f"y[t - {i}]" for i in range(1, lags.na + 1)]
+    for code, ks in zip(ours, delays, strict=True):
+        args += [f"{code}[t - {k}]" for k in ks]
+    params = ", ".join(f"const double *{c}" for c in ours)
+    return "\n".join([
+        "", f"#define GEPWB_MAX_LAG {lags.max_lag}",
+        f"#define GEPWB_BOUND {float(model.bound_)!r}", "",
+        "/* Free run: y[0..GEPWB_MAX_LAG-1] hold the initial outputs; fills the rest of y from",
+        "   the inputs; returns n, or the sample where it diverged (from there y is NAN). */",
+        f"int simulate(int n, double *y, {params})", "{",
+        "    for (int t = GEPWB_MAX_LAG; t < n; ++t) {",
+        f"        const double v = model({', '.join(args)});",
+        "        if (!isfinite(v) || fabs(v) > GEPWB_BOUND) {",
+        "            for (int s = t; s < n; ++s) y[s] = NAN;",
+        "            return t;", "        }", "        y[t] = v;", "    }", "    return n;", "}",
+        ""])
+
+
+def narx_files(model: Any, inputs: list[str], output: str) -> dict[str, str]:
+    """The formula files of a fitted GEP-NARX run folder (as a static run's, for a difference
+    equation): formula.json, formula.txt, formula.tex, formula.py (``model`` one step,
+    ``simulate`` free run) and formula.c."""
+    from gepwb.export import formula_to_json, to_c, to_python, to_sympy_string
+
+    f = model.formula_
+    c_src = to_c(f)
+    if "#include <math.h>" not in c_src:
+        c_src = "#include <math.h>\n" + c_src
+    return {"formula.json": formula_to_json(f), "formula.txt": to_sympy_string(f) + "\n",
+            "formula.tex": difference_equation_tex(model, inputs, output),
+            "formula.py": to_python(f) + simulate_source(model),
+            "formula.c": c_src + simulate_c_source(model)}
+
+
 def read_record(data: str | os.PathLike[str], u_col: str, y_col: str
                 ) -> tuple[Path, tuple[np.ndarray, np.ndarray]]:
     """The file ``data`` names (a path or a bundled name) and its input and output columns."""
@@ -56,7 +159,7 @@ def evolve_narx(
     input_col: str,
     output_col: str,
     out: str | os.PathLike[str],
-    orders: Mapping[str, int],
+    orders: Mapping[str, Any],
     engine: Mapping[str, Any],
     validate: str | os.PathLike[str] | None = None,
     scheduler: str | None = None,
@@ -64,7 +167,10 @@ def evolve_narx(
     on_generation: Callable[[int, int, float], None] | None = None,
     on_start: Callable[[], None] | None = None,
 ) -> NarxResult:
-    """Evolve y(t) = f(y(t-1..na), u(t-nk..t-nk-nb+1)) on ``data``; write the run folder."""
+    """Evolve y(t) = f(y(t-1..na), u(t-nk..t-nk-nb+1)) on ``data``; write the run folder.
+
+    ``orders`` holds ``na``, ``nb``, ``nk`` and optionally GEP-NARX's ``focus`` and ``k``
+    (:class:`gepwb.engine.narx.GEPNARX`)."""
     from gepwb.engine.narx import GEPNARX
     from gepwb.workflows.dynamic_run import run_dynamic
 
@@ -84,7 +190,8 @@ def evolve_narx(
     t0 = time.perf_counter()
     with dask_client(engine.get("backend"), scheduler, int(engine.get("n_jobs", 1))):
         result = run_dynamic(model, train, validation, out, command=command, parameters=params,
-                             data_files=files, output_name=output_col)
+                             data_files=files, output_name=output_col,
+                             extra_text=lambda m: narx_files(m, [input_col], output_col))
     return NarxResult(model=model, metrics=result["metrics"],
                       seconds=time.perf_counter() - t0, folder=Path(result["out_dir"]),
                       data_files=files, train_rows=regressor_rows(model, *train))

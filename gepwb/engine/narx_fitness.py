@@ -1,0 +1,255 @@
+"""Simulation-focused fitness of GEP-NARX: free-run and k-step errors of evolved formulas.
+
+The engine's evaluators score a chromosome over every regressor row at once, which only the
+one-step (series-parallel) error allows: a free run (the thesis's parallel model, §5.7) feeds
+each output back, so sample t waits for sample t-1. This module therefore works on decoded
+formulas, with the formula's tree compiled once into numpy source whose *constants are
+arguments* (:func:`compile_formula`). One call evaluates the formula for a whole batch of
+constant vectors at once, so
+
+- :func:`free_run_batch` simulates B parameter vectors of one formula together, time step by
+  time step (one numpy call on (B,) arrays per sample); a member that turns non-finite or
+  leaves the divergence bound (:func:`gepwb.dynamic.divergence_bound`) is NaN from there on;
+- :func:`k_step_batch` is the multiple-shooting prediction y(t | t-k): every window of k
+  samples, started from measured outputs, evaluated in parallel as rows (k numpy calls);
+- :func:`optimise_constants` fits the formula's constants, intercept and slope to the
+  simulation (or k-step) error by ``scipy.optimize.least_squares``; the Jacobian's columns
+  (one perturbed parameter each) are simulated in the same batch as the residual.
+
+The errors are mean squared errors over the samples from ``max_lag`` on (thesis Eq. 8.4); a
+diverged candidate's error is ``inf``, so it never wins a comparison.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from gepwb import dynamic
+from gepwb.dynamic import Lags
+from gepwb.engine.karva import Formula, Tree
+from gepwb.engine.primitives import EPS, PRIMITIVES
+
+if TYPE_CHECKING:
+    from gepwb.engine.regressor import GEPRegressor
+
+#: the training-error measures a GEP-NARX can be selected and refined on
+FOCUS_CHOICES = ("simulation", "prediction", "k-step")
+
+#: f(theta, *columns) with theta a list of arrays (constants, then intercept and slope)
+BatchMap = Callable[..., np.ndarray]
+
+
+@dataclass(frozen=True)
+class CompiledFormula:
+    """A formula with its constants lifted out: ``fn(theta, *regressors)``."""
+
+    fn: BatchMap
+    theta: np.ndarray  # the formula's own constants (tree order), intercept, slope
+    source: str
+
+
+def _constants(tree: Tree) -> list[float]:
+    if tree[0] == "c":
+        return [float(tree[1])]
+    if tree[0] == "x":
+        return []
+    return [v for child in tree[2] for v in _constants(child)]
+
+
+def _render(tree: Tree, counter: list[int], used: set[str]) -> str:
+    if tree[0] == "x":
+        return f"_x[{int(tree[1])}]"
+    if tree[0] == "c":
+        counter[0] += 1
+        return f"_th[{counter[0] - 1}]"
+    used.add(tree[1])
+    return "(" + PRIMITIVES[tree[1]].py.format(*(_render(c, counter, used)
+                                                 for c in tree[2])) + ")"
+
+
+def compile_formula(formula: Formula) -> CompiledFormula:
+    """numpy source of ``formula`` with every constant, the intercept and the slope read from
+    ``theta`` (so one call serves a batch of parameter vectors), in the evaluator's order."""
+    counter, used = [0], set()
+    genes = [_render(g, counter, used) for g in formula.genes]
+    op = " + " if formula.linker == "add" else " * "
+    linked = genes[0]
+    for g in genes[1:]:
+        linked = f"({linked}{op}{g})"
+    n = counter[0]
+    src = f"def _f(_th, *_x):\n    return _th[{n}] + _th[{n + 1}] * ({linked})\n"
+    ns: dict[str, object] = {"np": np, "EPS": EPS}
+    for name in sorted(used):
+        if PRIMITIVES[name].py_helper:
+            exec(PRIMITIVES[name].py_helper, ns)  # noqa: S102 - our own records' helper source
+    exec(compile(src, "<gepwb narx formula>", "exec"), ns)  # noqa: S102
+    theta = np.array([v for g in formula.genes for v in _constants(g)]
+                     + [formula.intercept, formula.slope], dtype=float)
+    return CompiledFormula(ns["_f"], theta, src)  # type: ignore[arg-type]
+
+
+def with_theta(formula: Formula, theta: np.ndarray) -> Formula:
+    """The formula with its constants, intercept and slope replaced by ``theta``."""
+    it = iter(float(v) for v in theta[:-2])
+
+    def rebuild(t: Tree) -> Tree:
+        if t[0] == "c":
+            return ("c", next(it))
+        if t[0] == "x":
+            return t
+        return ("f", t[1], tuple(rebuild(c) for c in t[2]))
+
+    genes = tuple(rebuild(g) for g in formula.genes)
+    return Formula(genes, formula.linker, formula.feature_names, float(theta[-2]),
+                   float(theta[-1]))
+
+
+def free_run_batch(fn: BatchMap, thetas: np.ndarray, U: np.ndarray, y_init: np.ndarray,
+                   lags: Lags, bound: float) -> np.ndarray:
+    """Free runs of B parameter vectors (rows of ``thetas``), shape (B, samples); the first
+    ``max_lag`` samples are ``y_init``, a diverged member NaN from where it left ``bound``."""
+    thetas = np.atleast_2d(thetas)
+    B, m, na = thetas.shape[0], lags.max_lag, int(lags.na)
+    u_part = dynamic.input_regressors(U, lags)
+    ys = np.full((B, u_part.shape[0] + m), np.nan)
+    ys[:, :m] = np.asarray(y_init, dtype=float)[:m]
+    th = list(thetas.T)
+    alive = np.ones(B, dtype=bool)
+    with np.errstate(all="ignore"):
+        for t in range(m, ys.shape[1]):
+            cols = [ys[:, t - i] for i in range(1, na + 1)]
+            cols += [np.full(B, v) for v in u_part[t - m]]
+            v = np.broadcast_to(fn(th, *cols), (B,))
+            alive &= np.isfinite(v) & (np.abs(v) <= bound)
+            ys[:, t] = np.where(alive, v, np.nan)
+            if not alive.any():
+                break
+    return ys
+
+
+def k_step_batch(fn: BatchMap, thetas: np.ndarray, U: np.ndarray, y: np.ndarray, lags: Lags,
+                 k: int) -> np.ndarray:
+    """y(t | t-k) for B parameter vectors, shape (B, samples) (:func:`gepwb.dynamic.k_step`
+    with every window of k samples evaluated in parallel as rows)."""
+    thetas = np.atleast_2d(thetas)
+    th = [c[:, None] for c in thetas.T]
+    m, n, na = lags.max_lag, y.size, int(lags.na)
+    u_part = dynamic.input_regressors(U, lags).T
+    rows = np.arange(m, n)
+    B = thetas.shape[0]
+    horizons = [np.broadcast_to(y, (B, n))]
+    with np.errstate(all="ignore"):
+        for j in range(1, min(int(k), n) + 1):
+            cols = [horizons[max(j - i, 0)][:, rows - i] for i in range(1, na + 1)]
+            pred = np.array(horizons[0], dtype=float)
+            pred[:, m:] = np.broadcast_to(fn(th, *cols, *u_part), (B, rows.size))
+            horizons.append(pred)
+    return horizons[-1]
+
+
+def predictions(focus: str, fn: BatchMap, thetas: np.ndarray, U: np.ndarray, y: np.ndarray,
+                lags: Lags, bound: float, k: int) -> np.ndarray:
+    """The training-record predictions a focus scores: free run, k-step or one-step."""
+    if focus == "simulation":
+        return free_run_batch(fn, thetas, U, y, lags, bound)
+    return k_step_batch(fn, thetas, U, y, lags, 1 if focus == "prediction" else k)
+
+
+def errors(pred: np.ndarray, y: np.ndarray, lags: Lags, bound: float) -> np.ndarray:
+    """MSE of each row of ``pred`` from ``max_lag`` on; inf where a row is non-finite or
+    leaves ``bound`` (a diverged candidate)."""
+    r = np.atleast_2d(pred)[:, lags.max_lag:] - y[lags.max_lag:]
+    with np.errstate(all="ignore"):
+        ok = np.all(np.isfinite(r), axis=1) & np.all(np.abs(pred) <= bound, axis=1)
+        mse = np.mean(np.where(np.isfinite(r), r, 0.0) ** 2, axis=1)
+    return np.where(ok, mse, np.inf)
+
+
+def formula_error(formula: Formula, focus: str, U: np.ndarray, y: np.ndarray, lags: Lags,
+                  bound: float, k: int = 10) -> float:
+    """The training error of one formula under ``focus`` (inf when it diverges)."""
+    c = compile_formula(formula)
+    pred = predictions(focus, c.fn, c.theta[None, :], U, y, lags, bound, k)
+    return float(errors(pred, y, lags, bound)[0])
+
+
+def optimise_constants(formula: Formula, focus: str, U: np.ndarray, y: np.ndarray, lags: Lags,
+                       bound: float, *, k: int = 10, max_iterations: int = 30
+                       ) -> tuple[Formula, float]:
+    """Fit the constants, intercept and slope of ``formula`` to its ``focus`` error on the
+    training record (trust-region least squares, Jacobian by forward differences simulated in
+    one batch). Returns the better of the result and the formula as given, with its error."""
+    from scipy.optimize import least_squares
+
+    c = compile_formula(formula)
+    m = lags.max_lag
+    penalty = float(bound)
+
+    def resid_batch(thetas: np.ndarray) -> np.ndarray:
+        r = predictions(focus, c.fn, thetas, U, y, lags, bound, k)[:, m:] - y[m:]
+        return np.where(np.isfinite(r), r, penalty)
+
+    def jac(theta: np.ndarray) -> np.ndarray:
+        h = 1e-7 * np.maximum(np.abs(theta), 1.0)
+        batch = np.vstack([theta, theta + np.diag(h)])
+        r = resid_batch(batch)
+        return ((r[1:] - r[0]) / h[:, None]).T
+
+    start = float(errors(predictions(focus, c.fn, c.theta[None, :], U, y, lags, bound, k),
+                         y, lags, bound)[0])
+    try:
+        sol = least_squares(lambda th: resid_batch(th[None, :])[0], c.theta, jac=jac,
+                            method="trf", max_nfev=max_iterations, x_scale="jac")
+        theta = sol.x
+    except (ValueError, FloatingPointError, np.linalg.LinAlgError):
+        return formula, start
+    err = float(errors(predictions(focus, c.fn, theta[None, :], U, y, lags, bound, k),
+                       y, lags, bound)[0])
+    if err < start:
+        return with_theta(formula, theta), err
+    return formula, start
+
+
+def evolve_archive(engine: GEPRegressor, phi: np.ndarray, target: np.ndarray,
+                   names: list[str], every: int, size: int
+                   ) -> tuple[list[Formula], list[dict[str, Any]]]:
+    """The one-step warm start: ``engine``'s runs on the regressor table (seeds as
+    :func:`gepwb.engine.parallel.run_seeds`, so the same seed gives the same archive), with
+    the ``size`` best distinct formulas of each run's population archived every ``every``
+    generations and at the end. Returns the archive (first-seen order) and one row per run."""
+    from gepwb.engine.algorithm import Data, run_gep
+    from gepwb.engine.karva import decode
+    from gepwb.engine.parallel import run_seeds
+
+    spec = engine._spec(names)
+    config = engine._config(target.size)
+    data = Data(np.ascontiguousarray(phi.T), np.ascontiguousarray(target))
+    archive: dict[Formula, None] = {}
+
+    def keep(state: Any) -> None:
+        if not (state.done or state.gen % every == 0):
+            return
+        pop = state.pop
+        order = np.argsort(-pop.fit, kind="stable")
+        taken = 0
+        for i in order:
+            if taken >= size or not np.isfinite(pop.fit[i]):
+                break
+            f = decode(spec, pop.genes[i], pop.consts[i], config.linker, pop.a[i], pop.b[i])
+            if f not in archive:
+                archive[f] = None
+                taken += 1
+
+    runs = []
+    for i, seed in enumerate(run_seeds(engine.random_state, int(engine.n_runs))):
+        res = run_gep(spec, config, data, seed, on_generation=engine.on_generation,
+                      run_index=i, callbacks=[keep])
+        archive.setdefault(decode(spec, res.genes, res.consts, config.linker, res.intercept,
+                                  res.slope), None)
+        runs.append({"run": i, "loss": res.loss, "fitness": res.fitness,
+                     "generations": res.generations, "n_evaluations": res.n_evaluations})
+    return list(archive), runs

@@ -1,0 +1,131 @@
+"""GEP-NARX fitted for simulation: a known nonlinear NARX system is recovered in free run, and
+the run folder's formula.py simulates exactly what predictions.csv holds."""
+
+from __future__ import annotations
+
+import csv
+import importlib.util
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from gepwb.dynamic import Lags
+from gepwb.engine import narx_fitness as nf
+from gepwb.engine.narx import GEPNARX
+
+
+def system(n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """y(t) = 0.5 y(t-1) - 0.1 y(t-2) + 0.8 u(t-1) - 0.2 u(t-1)^2, u a random staircase."""
+    rng = np.random.default_rng(seed)
+    u = np.repeat(rng.uniform(-1, 1, n // 8 + 1), 8)[:n]
+    y = np.zeros(n)
+    for t in range(2, n):
+        y[t] = 0.5 * y[t - 1] - 0.1 * y[t - 2] + 0.8 * u[t - 1] - 0.2 * u[t - 1] ** 2
+    return u, y
+
+
+def write(path, u, y) -> None:
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["u", "y"])
+        w.writerows(zip(u.tolist(), y.tolist(), strict=True))
+
+
+def test_evolve_narx_recovers_a_nonlinear_system_in_free_run(tmp_path):
+    u, y = system(500, 0)
+    uv, yv = system(400, 1)
+    write(tmp_path / "train.csv", u, y)
+    write(tmp_path / "val.csv", uv, yv)
+    out = tmp_path / "run"
+    cmd = [sys.executable, "-m", "gepwb.cli.main", "evolve-narx", "--data",
+           str(tmp_path / "train.csv"), "--validate", str(tmp_path / "val.csv"), "--input", "u",
+           "--output", "y", "--na", "2", "--nb", "1", "--nk", "1", "--functions", "+,-,*",
+           "--generations", "300", "--seed", "0", "--out", str(out)]
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=240)
+    assert done.returncode == 0, done.stderr
+    for name in ("formula.json", "formula.txt", "formula.tex", "formula.py", "formula.c",
+                 "predictions.csv", "metrics.json", "parameters.json", "manifest.json"):
+        assert (out / name).is_file(), name
+    assert "y(t) =" in (out / "formula.tex").read_text()
+    assert "y{\\left(t - 1 \\right)}" in (out / "formula.tex").read_text()
+    metrics = json.loads((out / "metrics.json").read_text())
+    # free-run RMSE on the validation record from sample max_lag on, recomputed here
+    with open(out / "predictions.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert list(rows[0]) == ["row", "split", "y_true", "y_one_step", "y_free_run"]
+    val = [r for r in rows if r["split"] == "validation"]
+    assert len(val) == yv.size
+    free = np.array([float(r["y_free_run"]) for r in val])
+    assert np.allclose([float(r["y_true"]) for r in val], yv)
+    assert np.array_equal(free[:2], yv[:2])
+    rmse = float(np.sqrt(np.mean((free[2:] - yv[2:]) ** 2)))
+    assert rmse < 0.01 * float(np.std(yv))
+    assert metrics["validation"]["free_run"]["RMSE"] == pytest.approx(rmse, rel=1e-6, abs=1e-12)
+    # formula.py: simulate() reproduces the free run, model() one step
+    spec = importlib.util.spec_from_file_location("narx_formula", out / "formula.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    sim = mod.simulate(y_init=yv[:2], u=uv)
+    assert sim.shape == yv.shape and np.array_equal(sim[:2], yv[:2])
+    assert np.max(np.abs(sim - free)) < 1e-6
+    one = np.array([float(r["y_one_step"]) for r in val])
+    step = mod.model(y_lag1=yv[1:-1], y_lag2=yv[:-2], u_lag1=uv[1:-1])
+    assert np.max(np.abs(step - one[2:])) < 1e-6
+
+
+def test_free_run_batch_matches_the_models_own_simulation():
+    u, y = system(300, 3)
+    m = GEPNARX(na=2, nb=1, generations=20, functions="+,-,*,/", focus="prediction",
+                random_state=1).fit(u, y)
+    c = nf.compile_formula(m.formula_)
+    thetas = np.vstack([c.theta, c.theta * 1.01])
+    batch = nf.free_run_batch(c.fn, thetas, u, y, m.lags_, m.bound_)
+    own = m.simulate(u, y)
+    finite = np.isfinite(own)
+    assert np.allclose(batch[0][finite], own[finite], rtol=1e-9, atol=1e-12)
+    assert np.array_equal(np.isfinite(batch[0]), finite)
+    # k-step batch with k=1 is the one-step prediction, k=2 the dynamic module's k-step
+    for k in (1, 2):
+        ks = nf.k_step_batch(c.fn, c.theta[None, :], u, y, m.lags_, k)[0]
+        assert np.allclose(ks, m.predict(u, y, steps_ahead=k), rtol=1e-9, atol=1e-12)
+
+
+def test_diverging_candidates_never_win():
+    u, y = system(300, 4)
+    lags = Lags(2, 1, 1)
+    # y(t) = 1 + 3 y(t-1): explodes in free run although its one-step error is finite
+    from gepwb.engine.karva import Formula
+
+    f = Formula((("x", 0),), "add", ("y_lag1", "y_lag2", "u_lag1"), 1.0, 3.0)
+    bound = 1e3 * max(np.abs(y).max(), 1.0)
+    assert nf.formula_error(f, "simulation", u, y, lags, bound) == np.inf
+    assert np.isfinite(nf.formula_error(f, "prediction", u, y, lags, bound))
+
+
+@pytest.mark.parametrize("focus", ["simulation", "k-step"])
+def test_focus_refines_constants_on_the_chosen_error(focus):
+    u, y = system(300, 5)
+    lags = Lags(2, 1, 1)
+    from gepwb.engine.karva import Formula
+
+    # the right structure with wrong constants: refinement finds the system's
+    true = [("f", "mul", (("c", 0.4), ("x", 0))), ("f", "mul", (("c", -0.2), ("x", 1))),
+            ("f", "mul", (("c", 0.7), ("x", 2))),
+            ("f", "mul", (("c", -0.1), ("f", "mul", (("x", 2), ("x", 2)))))]
+    f = Formula(tuple(true), "add", ("y_lag1", "y_lag2", "u_lag1"), 0.0, 1.0)
+    bound = 1e3
+    before = nf.formula_error(f, focus, u, y, lags, bound, k=5)
+    g, after = nf.optimise_constants(f, focus, u, y, lags, bound, k=5)
+    assert after < 1e-12 < before
+    assert after == pytest.approx(nf.formula_error(g, focus, u, y, lags, bound, k=5))
+
+
+def test_focus_is_checked():
+    from gepwb.errors import GepwbError
+
+    u, y = system(100, 6)
+    with pytest.raises(GepwbError, match="focus"):
+        GEPNARX(focus="sideways", generations=2).fit(u, y)
