@@ -138,6 +138,9 @@ def compute(paths: dict[str, str], *, budget: Budget, seed: int, test_size: int,
         R["u12_error"] = "no error"
     except ModelError as exc:
         R["u12_error"] = str(exc)
+    tr, _ = report_steady.split(ds.n_rows, test_size, seed)
+    R["envelopes"] = {f"{kind}/{t}": report_steady.envelope(fits[kind], paths["steady"], tr)
+                      for t, fits in R["steady"].items() for kind in ("GEP", "GEP-thesis")}
     R["ranges"] = report_steady.ranges(paths["steady"])
     R["bench_ranges"] = (report_steady.ranges(paths["bench_steady"]) if bench else
                          [{"min": None, "max": None}] * len(R["ranges"]))

@@ -130,6 +130,6 @@ def json_results(ctx: dict[str, Any], R: dict[str, Any], prov: dict[str, Any],
            "figures": [f.name for f in doc.figures()],
            "steady": flat_rows(R)[0], "dynamic": flat_rows(R)[1],
            "fits": {**steady, **dyn}, "sweeps": R.get("sweeps", {}),
-           "ranges": R["ranges"], "audit": audit,
+           "ranges": R["ranges"], "audit": audit, "envelopes": R.get("envelopes", {}),
            "formula_sizes": R.get("json_extra", {}).get("formula_sizes", {})}
     return _clean(out)

@@ -91,25 +91,37 @@ def gep_ann_table(ctx: dict[str, Any], steady: dict) -> Table:
                   "thesis MSE", "thesis MAE*"], rows, source=_src(ctx, calls), key="table_8_5")
 
 
-def _gep_equation(kind: str, target: str, res: dict[str, Any]):
+def _envelope_text(env: dict[str, Any] | None) -> str:
+    if env is None:
+        return ""
+    lo, hi = env["output_bounds"]
+    bounds = "unbounded" if lo is None or hi is None else f"{lo:.4g} to {hi:.4g}"
+    how = ("interval arithmetic (certified)" if env["verdict"] == "certified" else
+           f"{env['n_samples']} sampled points ({env['verdict']})")
+    return (f" Envelope over the training box (SA, TP, n): output {bounds} by {how}; "
+            f"target band {env['target_band'][0]:.4g} to {env['target_band'][1]:.4g}.")
+
+
+def _gep_equation(kind: str, target: str, res: dict[str, Any], env: dict | None = None):
     model = res["model"]
     expr = model.sympy(exact=False)
     size = tree_size(model.best_)
     note = (f"{size} nodes in {len(model.best_.genes)} genes (linker {model.best_.linker}); "
             f"test R {res['test']['R']:.5g}, test MAPE {res['test']['MAPE']:.4g} %. "
             "Protected operators (division by ~0 gives 1, ln|x|, sqrt|x|) are shown "
-            "in plain form.")
+            "in plain form." + _envelope_text(env))
     return equation(f"{KIND_LABEL[kind]} — {TARGETS[target][0]} [{TARGETS[target][1]}]",
                     TARGETS[target][0], expr, note=note), size
 
 
-def formulas(ctx: dict[str, Any], steady: dict) -> tuple[list[Any], dict[str, Any]]:
+def formulas(ctx: dict[str, Any], steady: dict, envelopes: dict[str, Any]
+             ) -> tuple[list[Any], dict[str, Any]]:
     blocks: list[Any] = [Heading(3, "The formulas")]
     sizes: dict[str, Any] = {}
     for target, fits in steady.items():
         sym, unit = TARGETS[target][:2]
         for kind in ("GEP", "GEP-thesis"):
-            eq, size = _gep_equation(kind, target, fits[kind])
+            eq, size = _gep_equation(kind, target, fits[kind], envelopes.get(f"{kind}/{target}"))
             sizes[f"{kind}/{target}"] = size
             blocks.append(eq)
         ann = fits["ANN"]["model"]
@@ -187,7 +199,7 @@ def section(ctx: dict[str, Any], R: dict[str, Any]) -> list[Any]:
              "the size of a plain mean absolute error (1.57 Nm with MSE 3.57), although "
              "Eq. 8.5 defines a relative error."),
     ]
-    eq_blocks, sizes = formulas(ctx, steady)
+    eq_blocks, sizes = formulas(ctx, steady, R.get("envelopes", {}))
     R.setdefault("json_extra", {})["formula_sizes"] = sizes
     blocks += eq_blocks
     blocks.append(thesis_on_our_data(ctx, R["thesis_formulas"]))

@@ -80,6 +80,18 @@ def fit_steady(csv: str, target: str, kind: str, params: dict[str, Any], seed: i
             "train": _scores(y[tr], pred[tr]), "test": _scores(y[te], pred[te])}
 
 
+def envelope(res: dict[str, Any], csv: str, train_idx: np.ndarray) -> dict[str, Any]:
+    """The GEP formula's envelope over the box of the training inputs
+    (:func:`gepwb.engine.envelope.check_envelope`, band of the training target)."""
+    from gepwb.engine.envelope import check_envelope, envelope_record, target_band
+
+    ds = read_csv(csv, require=[*FEATURES, res["target"]])
+    X = ds.matrix(list(FEATURES))[train_idx]
+    band = target_band(ds.column(res["target"])[train_idx])
+    return envelope_record(check_envelope(res["model"].best_, X.min(axis=0), X.max(axis=0),
+                                          band, seed=res["seed"]))
+
+
 def ranges(csv: str) -> list[dict[str, Any]]:
     """Table 8.1: min and max of each column in our data beside the printed ones."""
     ds = read_csv(csv, require=list(TABLE_8_1))
