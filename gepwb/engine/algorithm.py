@@ -86,6 +86,9 @@ class GEPConfig:
     backend: str = "auto"
     checkpoint: str | None = None
     checkpoint_every: int = 100
+    #: GEP+ (envelope gate, constant optimisation, archive; gepwb.engine.guards): None runs
+    #: the bare loop, as Ferreira's benchmark does
+    guards: Any = None
 
     def __post_init__(self) -> None:
         if self.population < 2:
@@ -118,6 +121,7 @@ class RunResult:
     n_evaluations: int
     generations: int
     logbook: Any = None  # the deap.tools.Logbook itself
+    archive: Any = None  # pareto.Archive of (genes, consts, a, b) with guards, else None
 
 
 #: Ferreira's order of application (2001, §3.3; 2006 for the Dc operators)
@@ -167,7 +171,12 @@ def build_toolbox(spec: GenomeSpec, config: GEPConfig, data: Data | None = None)
     tb.register("cross_one_point", ops.one_point_recombination, spec, rate=r.one_point)
     tb.register("cross_two_point", ops.two_point_recombination, spec, rate=r.two_point)
     tb.register("cross_gene", ops.gene_recombination, spec, rate=r.gene_recombination)
-    tb.register("select", make_selector(config.selection, config.tournament_size))
+    if config.selection == "nsga2":  # needs the population: run_gep sets tb.select.state
+        from gepwb.engine.pareto import NSGA2Selector
+
+        tb.select = NSGA2Selector(spec, config.tournament_size)
+    else:
+        tb.register("select", make_selector(config.selection, config.tournament_size))
     bound = ops.UniformStream.bound(spec, config.population - 1)
 
     def vary(offspring: Population, stream: ops.UniformStream) -> np.ndarray:
@@ -295,7 +304,7 @@ def start(spec: GenomeSpec, config: GEPConfig, toolbox: base.Toolbox, seed: Any,
 
 
 def package(spec: GenomeSpec, state: RunState, halloffame: tools.HallOfFame,
-            logbook: tools.Logbook) -> RunResult:
+            logbook: tools.Logbook, archive: Any = None) -> RunResult:
     """The champion (the hall of fame's first) and the run's figures."""
     champ = halloffame[0]
     a, b, loss = (float(v) for v in champ.scores[:3])
@@ -304,7 +313,7 @@ def package(spec: GenomeSpec, state: RunState, halloffame: tools.HallOfFame,
         consts=champ.scores[3:].reshape(spec.n_genes, spec.n_constants),
         fitness=float(champ.fitness.values[0]), loss=loss, intercept=a, slope=b,
         history=[dict(r) for r in logbook], n_evaluations=int(state.n_evals),
-        generations=int(state.gen), logbook=logbook)
+        generations=int(state.gen), logbook=logbook, archive=archive)
 
 
 def run_gep(
@@ -322,8 +331,15 @@ def run_gep(
     archive of the population) are called after every generation, generation 0 included;
     they must not change the state if the run is to stay reproducible."""
     toolbox = build_toolbox(spec, config, data)
+    guarded: list[Callable[[RunState], None]] = []
+    if config.guards is not None:
+        from gepwb.engine.guards import install
+
+        guarded = install(toolbox, spec, config, data)
     fp = ckpt.fingerprint(spec, config, data.XT, data.y, seed) if config.checkpoint else ""
     state, rows = start(spec, config, toolbox, seed, fp)
+    if hasattr(toolbox.select, "state"):
+        toolbox.select.state = state
     logbook, hof = tools.Logbook(), tools.HallOfFame(1, similar=np.array_equal)
     record = recorder(tracker(spec, config, data))
     target = config.target_loss
@@ -334,18 +350,20 @@ def run_gep(
     best = update_hall_of_fame(hof, state)
     for row in rows if rows is not None else [record(state, best, len(state.pop))]:
         logbook.record(**row)
-    callbacks = list(callbacks)
+    callbacks = guarded + list(callbacks)
     if config.checkpoint:
         callbacks.append(checkpointer(config.checkpoint, config.checkpoint_every, fp, logbook))
     if progress is not None:
         callbacks.append(lambda s: progress(s.gen))
     if on_generation is not None:
+        # the Logbook row's loss (constant optimisation may improve the best after the row)
         callbacks.append(lambda s: on_generation(run_index, s.gen,
-                                                       float(s.pop.loss[s.extra["best"]])))
+                                                       float(logbook[-1]["train_loss"])))
     stop = reached if target is not None else None
     if rows is None:
         state.done = state.gen >= config.generations or (stop is not None and stop(state))
         for callback in callbacks:
             callback(state)
     state = gep_loop(state, toolbox, config.generations, hof, logbook, record, callbacks, stop)
-    return package(spec, state, hof, logbook)
+    recorder_ = getattr(toolbox, "pareto", None)
+    return package(spec, state, hof, logbook, None if recorder_ is None else recorder_.archive)

@@ -23,6 +23,7 @@ LM needs at least as many residuals as parameters; a chromosome with more parame
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -30,7 +31,10 @@ from typing import Any
 import numpy as np
 
 from gepwb.engine.evaluate import expressed_lengths, individual_outputs, population_outputs
+from gepwb.engine.fitness import seq_sum
 from gepwb.engine.genome import GenomeSpec
+
+_MINPACK_LOCK = threading.Lock()
 
 
 @dataclass(frozen=True)
@@ -148,9 +152,10 @@ def _scale(out: np.ndarray, y: np.ndarray, y_mean: float,
     with np.errstate(all="ignore"):
         fm = out.mean(axis=1)
         fc = out - fm[:, None]
-        var = np.einsum("ij,ij->i", fc, fc)
+        # sequential sums, not BLAS: a threaded dot product need not give the same bits twice
+        var = seq_sum(fc * fc)
         ok = np.isfinite(var) & (var > 1e-300)
-        b = np.where(ok, (fc @ y_c) / np.where(ok, var, 1.0), 0.0)
+        b = np.where(ok, seq_sum(fc * y_c[None, :]) / np.where(ok, var, 1.0), 0.0)
         a = np.where(np.isfinite(fm), y_mean - b * fm, 0.0)
     return a, b
 
@@ -186,8 +191,9 @@ def optimise_constants(
         return OptResult(consts, rmse_after=before, intercept=float(a0[0]), slope=float(b0[0]),
                          n_evaluations=prob.n_evaluations, skipped=why, **base)
     # MINPACK's maxfev counts residual calls; the Jacobian is ours, so 1 call per iteration
-    sol = least_squares(prob.fun, theta0, jac=prob.jac, method="lm",
-                        max_nfev=max_iterations + 1, xtol=1e-15, ftol=1e-15, gtol=1e-15)
+    with _MINPACK_LOCK:  # MINPACK keeps global state: runs on threads must take turns
+        sol = least_squares(prob.fun, theta0, jac=prob.jac, method="lm",
+                            max_nfev=max_iterations + 1, xtol=1e-15, ftol=1e-15, gtol=1e-15)
     r1, a1, b1 = prob.residuals_many(sol.x[None])
     after = _rmse(r1[0])
     if not (np.all(np.isfinite(sol.x)) and after < before):

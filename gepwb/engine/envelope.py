@@ -106,18 +106,24 @@ def apply_interval(name: str, args: Sequence[Interval]) -> Interval:
     reaching ``|x| <= 1e-10``: the formula has a pole or is undefined there), or where the
     primitive has no interval function.
     """
-    shape = np.broadcast(*(np.asarray(a[0]) for a in args)).shape
-    lo, hi = np.full(shape, -np.inf), np.full(shape, np.inf)
+    args = [(np.asarray(a[0], dtype=float), np.asarray(a[1], dtype=float)) for a in args]
+    shape = args[0][0].shape
+    if any(x.shape != shape for a in args for x in a):
+        shape = np.broadcast_shapes(*(x.shape for a in args for x in a))
+        args = [(np.broadcast_to(a[0], shape), np.broadcast_to(a[1], shape)) for a in args]
     fn = interval_function(name)
     if fn is None:
-        return lo, hi
-    args = [(np.broadcast_to(a[0], shape), np.broadcast_to(a[1], shape)) for a in args]
-    good = np.ones(shape, dtype=bool)
-    for a in args:
+        return np.full(shape, -np.inf), np.full(shape, np.inf)
+    good = np.isfinite(args[0][0]) & np.isfinite(args[0][1])
+    for a in args[1:]:
         good &= np.isfinite(a[0]) & np.isfinite(a[1])
     k = _PROTECTED_ARG.get(name)
     if k is not None:
         good &= ~_can_trigger(args[k])
+    if good.all() and shape:  # nothing for the pole rule to decide
+        with np.errstate(all="ignore"):
+            return fn(*args)
+    lo, hi = np.full(shape, -np.inf), np.full(shape, np.inf)
     if good.any():  # the pole rule decides the rest without calling the record
         with np.errstate(all="ignore"):
             glo, ghi = fn(*((a[0][good], a[1][good]) for a in args))

@@ -35,8 +35,12 @@ def _vectorised(fn: Callable) -> Callable:
 
     @wraps(fn)
     def run(*args):
-        scalar = all(np.ndim(a[0]) == 0 and np.ndim(a[1]) == 0 for a in args)
         arrs = [(np.asarray(a[0], dtype=float), np.asarray(a[1], dtype=float)) for a in args]
+        shape = arrs[0][0].shape
+        if shape and all(x.shape == shape and x.flags.c_contiguous for a in arrs for x in a):
+            with np.errstate(all="ignore"):  # the population's fast path: no copies
+                return fn(*arrs)
+        scalar = all(a[0].ndim == 0 and a[1].ndim == 0 for a in arrs)
         shape = np.broadcast_shapes(*(x.shape for a in arrs for x in a))
         # contiguous copies: numpy's SIMD loops then serve every call alike (a strided or
         # broadcast view takes another loop, whose last bit may differ for pow, sin, ...)

@@ -309,3 +309,26 @@ def read_pareto_csv(path: str | os.PathLike[str]) -> list[dict[str, Any]]:
         return [{"complexity": int(r["complexity"]), "train_loss": float(r["train_loss"]),
                  "validation_loss": float(r["validation_loss"]), "formula": r["formula"],
                  "chosen": int(r["chosen"])} for r in reader]
+
+
+class NSGA2Selector:
+    """``select(fit, k, rng)`` for the GEP loop over (loss, complexity): the population is
+    ranked by NSGA-II's order (:func:`select_nsga2` of all P: fronts, then crowding distance),
+    and each of the ``k`` parents wins a tournament of ``tournament_size`` on that rank (the
+    crowded-comparison tournament of Deb et al. 2002). ``state`` (the run's RunState) is set by
+    the loop's owner before the first call; the draws come from ``rng`` alone."""
+
+    def __init__(self, spec: GenomeSpec, tournament_size: int = 2) -> None:
+        self.spec, self.tournament_size, self.state = spec, max(int(tournament_size), 1), None
+
+    def __call__(self, fit: np.ndarray, k: int, rng: np.random.Generator) -> np.ndarray:
+        if self.state is None:
+            raise RuntimeError("NSGA2Selector.state must be set before selection")
+        pop = self.state.pop
+        comp = population_complexity(
+            expressed_lengths(self.spec, pop.genes[..., : self.spec.coding_length]))
+        order = select_nsga2(pop.loss, comp, fit.size)
+        rank = np.empty(fit.size, dtype=np.int64)
+        rank[order] = np.arange(fit.size)
+        draws = rng.integers(0, fit.size, size=(k, self.tournament_size))
+        return draws[np.arange(k), np.argmin(rank[draws], axis=1)]

@@ -24,8 +24,10 @@ from gepwb.data import DataError
 from gepwb.engine.algorithm import Data, GenerationHook, GEPConfig, OperatorRates
 from gepwb.engine.fitness import FitnessSpec
 from gepwb.engine.genome import GenomeSpec
+from gepwb.engine.guards import GuardConfig
 from gepwb.engine.karva import Formula, decode
 from gepwb.engine.parallel import best_run, run_many
+from gepwb.engine.pareto import carve_validation
 from gepwb.engine.primitives import DEFAULT_FUNCTIONS
 from gepwb.errors import check_is_fitted
 from gepwb.params import ParamsMixin
@@ -33,6 +35,7 @@ from gepwb.params import ParamsMixin
 # the defaults of the parameters that map to a config dataclass are that dataclass's own
 _CONFIG, _RATES, _FITNESS = GEPConfig(), OperatorRates(), FitnessSpec()
 _GENOME = {f.name: f.default for f in fields(GenomeSpec)}
+_GUARDS = GuardConfig()
 
 
 def _check_xy(X: Any, y: Any | None = None) -> tuple[np.ndarray, np.ndarray | None]:
@@ -76,6 +79,18 @@ class GEPRegressor(ParamsMixin):
     called after each generation (see :func:`gepwb.engine.parallel.run_many`). Neither changes
     the result. A fitted model pickles (``pickle``, ``joblib.dump``); primitives are stored by
     name, so one registered by the user must be registered again before loading.
+
+    GEP+ (:mod:`gepwb.engine.guards`): ``envelope`` ("final": the final model is checked over
+    the box of the training inputs, or ``bounds``, by interval arithmetic and else a dense
+    sample, and a formula that blows up there never wins; "gate": evolution also gives no
+    fitness to an individual whose interval bound is unbounded or outside the target band;
+    "off"); ``constant_optimisation`` (Levenberg-Marquardt on the constants of the
+    ``optimise_best`` best every ``optimise_every`` generations, ``optimise_iterations`` each);
+    ``selection="nsga2"`` (over loss and complexity); ``select_final`` ("validation": the
+    simplest archived model within ``tolerance`` of the best loss on ``validation_fraction``
+    of the training rows; "best": the lowest training loss). Fitted: ``pareto_`` (the
+    non-dominated models in complexity and training loss, ``chosen`` on the final one),
+    ``envelope_`` (its verdict), ``notes_``.
     """
 
     def __init__(
@@ -118,24 +133,60 @@ class GEPRegressor(ParamsMixin):
         checkpoint_every: int = _CONFIG.checkpoint_every,
         progress: bool | Callable[[int], None] = False,
         on_generation: GenerationHook | None = None,
+        envelope: str | bool = _GUARDS.envelope,
+        bounds: Any = _GUARDS.bounds,
+        constant_optimisation: bool = _GUARDS.constant_optimisation,
+        optimise_best: int = _GUARDS.optimise_best,
+        optimise_every: int = _GUARDS.optimise_every,
+        optimise_iterations: int = _GUARDS.optimise_iterations,
+        select_final: str = _GUARDS.select_final,
+        validation_fraction: float = _GUARDS.validation_fraction,
+        tolerance: float = _GUARDS.tolerance,
     ) -> None:
         params = locals()
         for name in self._param_names():  # scikit-learn: store the parameters as given
             setattr(self, name, params[name])
 
     # ------------------------------------------------------------------ configuration
-    def _config(self, n_cases: int) -> GEPConfig:
+    def _config(self, n_cases: int, guards: GuardConfig | None = None) -> GEPConfig:
         """The config dataclasses from the parameters of the same names (``fitness`` is
-        FitnessSpec's ``name``, ``eval_backend`` GEPConfig's ``backend``)."""
+        FitnessSpec's ``name``, ``eval_backend`` GEPConfig's ``backend``); ``guards`` (from
+        :meth:`_guards`; None: the bare loop) is passed through."""
         rates = OperatorRates(**{f.name: getattr(self, f.name) for f in fields(OperatorRates)
                                  if f.name != "transposon_lengths"},
                               transposon_lengths=tuple(int(t) for t in self.transposon_lengths))
         fit = FitnessSpec(self.fitness, **{f.name: getattr(self, f.name)
                                            for f in fields(FitnessSpec) if f.name != "name"})
         same = {f.name: getattr(self, f.name) for f in fields(GEPConfig)
-                if f.name not in ("rates", "fitness", "target_loss", "backend")}
+                if f.name not in ("rates", "fitness", "target_loss", "backend", "guards")}
         return GEPConfig(**same, rates=rates, fitness=fit, backend=self.eval_backend,
-                         target_loss=self._target_loss(fit, n_cases))
+                         target_loss=self._target_loss(fit, n_cases), guards=guards)
+
+    def _guards(self, box: tuple[np.ndarray, np.ndarray]) -> GuardConfig:
+        """GuardConfig from the parameters of the same names, with the envelope ``box``."""
+        vals = {f.name: getattr(self, f.name) for f in fields(GuardConfig)}
+        vals["bounds"] = (tuple(map(float, box[0])), tuple(map(float, box[1])))
+        return GuardConfig(**vals)
+
+    def _box(self, Xa: np.ndarray, names: Sequence[str]) -> tuple[np.ndarray, np.ndarray]:
+        """The envelope: ``bounds`` (``"name=lo:hi,..."``, a mapping name -> (lo, hi), or
+        ((lo, ...), (hi, ...))), else the training inputs' bounding box."""
+        from gepwb.engine.envelope import box_from_data, parse_bounds
+
+        b = self.bounds
+        try:
+            if b is None:
+                return box_from_data(Xa)
+            if isinstance(b, str):
+                return parse_bounds(b, names)
+            if isinstance(b, dict):
+                return parse_bounds(",".join(f"{k}={v[0]}:{v[1]}" for k, v in b.items()), names)
+            lo, hi = (np.asarray(v, dtype=float) for v in b)
+        except (ValueError, TypeError) as exc:
+            raise DataError(f"bad bounds: {exc}") from None
+        if lo.shape != (len(names),) or hi.shape != lo.shape or not np.all(lo <= hi):
+            raise DataError(f"bounds need one (low <= high) pair per feature ({len(names)})")
+        return lo, hi
 
     def _target_loss(self, fit: FitnessSpec, n_cases: int) -> float | None:
         """``target_fitness`` is in the fitness's own terms: a loss to reach for the error
@@ -180,8 +231,18 @@ class GEPRegressor(ParamsMixin):
                 raise DataError("X_test has a different number of columns from X")
             XT_test = np.ascontiguousarray(Xt.T)
         spec = self._spec(names)
-        config = self._config(ya.size)
-        data = Data(np.ascontiguousarray(Xa.T), ya, XT_test, y_t)
+        box = self._box(Xa, names)
+        try:
+            config = self._config(ya.size, self._guards(box))
+        except ValueError as exc:
+            raise DataError(str(exc)) from None
+        train, val, note = np.arange(ya.size), np.zeros(0, dtype=np.int64), ""
+        if config.guards.select_final == "validation":  # carved from the training rows
+            seed = 0 if self.random_state is None else int(self.random_state)
+            train, val, note = carve_validation(ya.size, config.guards.validation_fraction,
+                                                seed=seed)
+        self.notes_ = [note] if note else []
+        data = Data(np.ascontiguousarray(Xa[train].T), ya[train], XT_test, y_t)
         bar, callback, hook = self._progress_callback()
         try:
             results = run_many(spec, config, data, self.random_state, self.n_runs,
@@ -189,26 +250,59 @@ class GEPRegressor(ParamsMixin):
         finally:
             if bar is not None:
                 bar.close()
-        k = best_run(results)
-        best = results[k]
         self.spec_ = spec
         self.feature_names_in_ = np.array(names, dtype=object)
         self.n_features_in_ = len(names)
-        self.best_ = decode(spec, best.genes, best.consts, self.linker, best.intercept,
-                            best.slope)
-        self.best_genes_ = best.genes
-        self.best_constants_ = best.consts
-        self.best_loss_ = best.loss
-        self.best_fitness_ = best.fitness
-        self.best_run_ = k
-        self.history_ = best.history
-        self.logbook_ = best.logbook
+        self._choose(spec, config, results, Xa, ya, val, box)
         self.runs_ = [{"run": i, "loss": r.loss, "fitness": r.fitness,
                        "generations": r.generations, "n_evaluations": r.n_evaluations}
                       for i, r in enumerate(results)]
         self.n_evaluations_ = int(sum(r.n_evaluations for r in results))
-        self.n_generations_ = best.generations
+        self.n_generations_ = results[self.best_run_].generations
         return self
+
+    def _choose(self, spec: GenomeSpec, config: GEPConfig, results: list, Xa: np.ndarray,
+                ya: np.ndarray, val: np.ndarray, box: tuple[np.ndarray, np.ndarray]) -> None:
+        """The final model from the runs' merged archive (gepwb.engine.guards.final_model):
+        ``best_``, ``pareto_`` (non-dominated in complexity and training loss, ``chosen`` on
+        the final one), ``envelope_`` (its envelope verdict) and the run's figures."""
+        from gepwb.engine.envelope import target_band
+        from gepwb.engine.fitness import selection_fitness
+        from gepwb.engine.guards import final_model, merged_archive, validation_losses
+
+        guards = config.guards
+        cands = merged_archive(spec, self.linker, [r.archive for r in results])
+        use_val = val.size > 0
+        if use_val:
+            validation_losses(cands, config.fitness, Xa[val], ya[val])
+        if cands:
+            j, self.envelope_, notes = final_model(cands, box[0], box[1], target_band(ya),
+                                                   guards.tolerance, use_val,
+                                                   guards.envelope != "off")
+            chosen = cands[j]
+            self.notes_ = self.notes_ + notes
+            k, self.best_, self.best_loss_ = chosen.run, chosen.formula, chosen.train_loss
+            self.best_genes_, self.best_constants_ = chosen.genes, chosen.consts
+        else:  # every individual of every run was gated out: keep the hall of fame's
+            k = best_run(results)
+            best = results[k]
+            self.best_ = decode(spec, best.genes, best.consts, self.linker, best.intercept,
+                                best.slope)
+            self.best_genes_, self.best_constants_ = best.genes, best.consts
+            self.best_loss_, j = best.loss, -1
+            from gepwb.engine.envelope import check_envelope
+
+            self.envelope_ = check_envelope(self.best_, box[0], box[1], target_band(ya))
+            self.notes_ = self.notes_ + ["no archived model: every one was gated out"]
+        n_train = ya.size - val.size
+        self.best_fitness_ = float(selection_fitness(config.fitness, np.array([self.best_loss_]),
+                                                     n_train)[0])
+        self.pareto_ = [{"complexity": c.complexity, "train_loss": c.train_loss,
+                         "validation_loss": c.validation_loss, "formula": c.formula,
+                         "run": c.run, "chosen": i == j} for i, c in enumerate(cands)]
+        self.best_run_ = k
+        self.history_ = results[k].history
+        self.logbook_ = results[k].logbook
 
     def _progress_callback(self) -> tuple[Any, Callable | None, GenerationHook | None]:
         """(tqdm bar, progress callable, on_generation hook) for ``fit``: the bar counts

@@ -1,0 +1,192 @@
+"""GEP+ around the bare loop: envelope gate, constant optimisation, archive, final choice.
+
+The bare generational loop (:mod:`gepwb.engine.algorithm`, Ferreira's algorithm, what
+``gepwb bench ferreira`` measures) runs unchanged when ``GEPConfig.guards`` is None. With a
+:class:`GuardConfig` (``GEPRegressor``'s default), :func:`install` adds, in this order:
+
+- the **envelope gate** (:func:`gepwb.engine.envelope.gated_evaluator`): an individual whose
+  output interval over the box of the training inputs (or the user's ``bounds``) is unbounded
+  or leaves the band ``[min(y) - range(y), max(y) + range(y)]`` gets no fitness (Keijzer 2003);
+- **constant optimisation** (:class:`gepwb.engine.constant_opt.LamarckianStep`, Levenberg-
+  Marquardt on the expressed constants of the best few, written back, under the gate since the
+  re-scoring goes through the gated ``evaluate``), a per-generation callback;
+- the **archive** (:class:`gepwb.engine.pareto.ParetoRecorder`) of the non-dominated
+  (complexity, training loss) models of every generation, returned with the run;
+- **NSGA-II selection** (``selection="nsga2"``): :class:`gepwb.engine.pareto.NSGA2Selector`.
+
+After the runs, :func:`final_model` picks the model: the simplest archived one whose validation
+loss (rows carved from the training rows, never the test set) is within ``tolerance`` of the best,
+then checks it on a dense sample of the box (:func:`gepwb.engine.envelope.check_envelope`): one
+that blows up never wins; the next candidate is taken instead.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from gepwb.engine import envelope as env
+from gepwb.engine import pareto
+from gepwb.engine.constant_opt import ConstantOptConfig, LamarckianStep
+from gepwb.engine.genome import GenomeSpec
+from gepwb.engine.karva import Formula, decode
+
+SELECT_FINAL = ("validation", "best")
+#: "gate": interval gate in evolution and the final check; "final": the final check only;
+#: "off": no check decides (the verdict is still recorded)
+ENVELOPE_MODES = ("gate", "final", "off")
+
+
+@dataclass(frozen=True)
+class GuardConfig:
+    """The GEP+ settings (defaults chosen by measurement, see /tmp/notes/wire.md).
+
+    ``envelope``: "gate" (evolution gives no fitness to an individual whose interval bound
+    over the box is unbounded or outside the band, and the final candidates are checked),
+    "final" (only the final candidates are checked: interval bound, else a dense sample; a
+    blow-up never wins) or "off" (True and False mean "gate" and "off"). The default is
+    "final" because the gate costs about 5x the run's time here (measured, wire.md);
+    ``bounds``: the box as
+    ``((lo, ...), (hi, ...))`` (None: the training inputs' bounding box);
+    ``constant_optimisation`` with its budget ``optimise_best`` individuals every
+    ``optimise_every`` generations, ``optimise_iterations`` LM iterations each;
+    ``select_final``: "validation" (carve ``validation_fraction`` of the training rows, keep
+    the simplest archived model within ``tolerance`` of the best validation loss) or "best"
+    (the lowest training loss, no carve-out).
+    """
+
+    envelope: str | bool = "final"
+    bounds: tuple[tuple[float, ...], tuple[float, ...]] | None = None
+    constant_optimisation: bool = True
+    optimise_best: int = 2
+    optimise_every: int = 10
+    optimise_iterations: int = 10
+    select_final: str = "validation"
+    validation_fraction: float = 0.2
+    tolerance: float = pareto.DEFAULT_TOLERANCE
+
+    def __post_init__(self) -> None:
+        if isinstance(self.envelope, (bool, np.bool_)):
+            object.__setattr__(self, "envelope", "gate" if self.envelope else "off")
+        if self.envelope not in ENVELOPE_MODES:
+            raise ValueError(f"envelope must be one of {', '.join(ENVELOPE_MODES)} (or a bool), "
+                             f"got {self.envelope!r}")
+        if self.select_final not in SELECT_FINAL:
+            raise ValueError(f"select_final must be one of {', '.join(SELECT_FINAL)}, got "
+                             f"{self.select_final!r}")
+        if not 0.0 < self.validation_fraction < 1.0:
+            raise ValueError("validation_fraction must be in (0, 1)")
+        if self.tolerance < 0:
+            raise ValueError("tolerance must be non-negative")
+        if min(self.optimise_best, self.optimise_every, self.optimise_iterations) < 0 or \
+                self.optimise_every == 0:
+            raise ValueError("constant optimisation budget must be positive")
+
+
+def box(guards: GuardConfig, XT: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The envelope: the user's bounds, else the bounding box of the training inputs."""
+    if guards.bounds is not None:
+        lo, hi = (np.asarray(b, dtype=float) for b in guards.bounds)
+        if lo.shape != (XT.shape[0],) or hi.shape != lo.shape or np.any(lo > hi):
+            raise ValueError(f"bounds need one (low <= high) per feature ({XT.shape[0]})")
+        return lo, hi
+    return XT.min(axis=1), XT.max(axis=1)
+
+
+def install(toolbox: Any, spec: GenomeSpec, config: Any, data: Any) -> list[Callable]:
+    """Gate ``toolbox.evaluate`` (in place) and return the per-generation callbacks, the
+    archive recorder last; ``toolbox.pareto`` is that recorder."""
+    guards: GuardConfig = config.guards
+    lo, hi = box(guards, data.XT)
+    if guards.envelope == "gate":
+        toolbox.register("evaluate", env.gated_evaluator(
+            toolbox.evaluate, spec, config.linker, lo, hi, env.target_band(data.y)))
+    callbacks: list[Callable] = []
+    if guards.constant_optimisation and guards.optimise_best > 0 and spec.uses_constants:
+        co = ConstantOptConfig(n_best=guards.optimise_best, every=guards.optimise_every,
+                               max_iterations=guards.optimise_iterations,
+                               linear_scaling=config.fitness.linear_scaling)
+        callbacks.append(LamarckianStep(spec, co, data.XT, data.y, config.linker,
+                                        toolbox.evaluate, config.backend))
+    toolbox.pareto = pareto.ParetoRecorder(spec)
+    callbacks.append(toolbox.pareto)
+    return callbacks
+
+
+# ----------------------------------------------------------------------------- final choice
+
+
+@dataclass
+class Candidate:
+    """An archived model of one run."""
+
+    formula: Formula
+    complexity: int
+    train_loss: float
+    run: int
+    genes: np.ndarray
+    consts: np.ndarray
+    validation_loss: float = float("nan")
+
+
+def merged_archive(spec: GenomeSpec, linker: str, archives: Sequence[Any]) -> list[Candidate]:
+    """The non-dominated (complexity, training loss) models over every run's archive."""
+    merged = pareto.empty_archive()
+    for k, arch in enumerate(archives):
+        if arch is None:
+            continue
+        merged = pareto.update_archive(merged, arch.complexity, arch.loss,
+                                       [(k, item) for item in arch.items])
+    out = []
+    for c, f, (k, (g, cs, a, b)) in zip(merged.complexity, merged.loss, merged.items,
+                                        strict=True):
+        out.append(Candidate(decode(spec, g, cs, linker, a, b), int(c), float(f), k, g, cs))
+    return out
+
+
+def validation_losses(cands: list[Candidate], fitness: Any, X_val: np.ndarray,
+                      y_val: np.ndarray) -> None:
+    """Each candidate's loss (the run's measure, its own scaling) on the validation rows."""
+    from gepwb.engine.fitness import losses
+
+    for c in cands:
+        with np.errstate(all="ignore"):
+            pred = np.asarray(c.formula.evaluate(X_val), dtype=float)
+        c.validation_loss = float(losses(fitness, pred[None, :], y_val)[0])
+
+
+def final_model(cands: list[Candidate], lo: np.ndarray, hi: np.ndarray,
+                band: tuple[float, float], tolerance: float, use_validation: bool,
+                check: bool) -> tuple[int, env.EnvelopeResult | None, list[str]]:
+    """Index of the final model in ``cands``, its envelope verdict and notes.
+
+    The choice (:func:`gepwb.engine.pareto.final_choice`) is repeated without a candidate that
+    fails the dense-sample check (``check``), until one passes; if none does, the first choice
+    is kept and a note says so.
+    """
+    comp = np.array([c.complexity for c in cands], dtype=float)
+    tl = np.array([c.train_loss for c in cands], dtype=float)
+    vl = np.array([c.validation_loss for c in cands], dtype=float) if use_validation else None
+    alive = np.ones(len(cands), dtype=bool)
+    notes: list[str] = []
+    first = None
+    while alive.any():
+        sub = np.flatnonzero(alive)
+        try:
+            j = sub[pareto.final_choice(comp[sub], tl[sub], None if vl is None else vl[sub],
+                                        tolerance)]
+        except ValueError:  # no finite loss left
+            break
+        first = j if first is None else first
+        result = env.check_envelope(cands[j].formula, lo, hi, band)
+        if not check or result.ok:
+            return int(j), result, notes
+        notes.append(f"archived model of complexity {cands[j].complexity} blows up inside the "
+                     f"envelope ({result.verdict}); the next candidate was taken")
+        alive[j] = False
+    j = int(first) if first is not None else int(np.argmin(tl))
+    notes.append("no archived model passed the envelope check; kept the first choice")
+    return j, env.check_envelope(cands[j].formula, lo, hi, band), notes
