@@ -18,7 +18,7 @@ from gepwb.engine.fitness import fitness_names
 from gepwb.engine.primitives import function_help
 
 FITNESS_CHOICES = fitness_names()  # from the fitness records
-SELECTION_CHOICES = ("tournament", "roulette")
+SELECTION_CHOICES = ("tournament", "roulette", "nsga2")
 EVALUATOR_CHOICES = ("auto", "numba", "numpy")
 BACKEND_CHOICES = ("loky", "threading", "multiprocessing", "dask")
 #: the operator rates of ``GEPRegressor`` that ``--rates`` may set (thesis Table 8.4)
@@ -76,7 +76,7 @@ def add_engine_args(p: argparse.ArgumentParser, *, generations: int = 200, runs:
     g.add_argument("--fitness", choices=FITNESS_CHOICES, default="rmse",
                    help="loss minimised on the training rows")
     g.add_argument("--selection", choices=SELECTION_CHOICES, default="tournament",
-                   help="parent selection")
+                   help="parent selection (nsga2: over loss and formula size)")
     g.add_argument("--no-linear-scaling", action="store_true",
                    help="fit the raw formula, without the least-squares intercept + slope * "
                    "formula map")
@@ -109,6 +109,21 @@ def add_engine_args(p: argparse.ArgumentParser, *, generations: int = 200, runs:
     a.add_argument("--constant-range", type=float_pair, default=None, metavar="LO,HI",
                    help="range the random numerical constants are drawn from; write "
                    "--constant-range=-2,3 when LO is negative (default: the engine's, -10,10)")
+    a.add_argument("--envelope", choices=("gate", "final", "off"), default=None,
+                   help="envelope check over the training inputs' box (or --bounds): final = "
+                   "the final formula never blows up there, gate = evolution also drops "
+                   "individuals with unbounded interval bounds (about 5x slower), off "
+                   "(default: the engine's, final)")
+    a.add_argument("--bounds", default=None, metavar="NAME=LO:HI,...",
+                   help="the envelope box, every feature named (default: the training inputs' "
+                   "bounding box)")
+    a.add_argument("--constant-opt", action=argparse.BooleanOptionalAction, default=None,
+                   help="Levenberg-Marquardt on the constants of the best individuals "
+                   "(default: the engine's, on)")
+    a.add_argument("--select-final", choices=("validation", "best"), default=None,
+                   help="final model: the simplest within 2%% of the best loss on a validation "
+                   "carve-out of the training rows, or the best training loss (default: the "
+                   "engine's, validation)")
     a.add_argument("--rates", type=rate_list, default=None, metavar="NAME=P,...",
                    help="operator rates, e.g. mutation=0.05,inversion=0.1; names: "
                    f"{', '.join(RATE_NAMES)} (default: the thesis's Table 8.4 rates)")
@@ -167,7 +182,10 @@ def engine_kwargs(args: argparse.Namespace, functions: tuple[str, ...] | str) ->
     """The ``GEPRegressor`` parameters that the engine flags set (the finer settings only when
     given, so the engine's own defaults stay the one source)."""
     finer = {k: getattr(args, k, None) for k in ("tournament_size", "target_fitness",
-                                                 "checkpoint_every", "constant_range")}
+                                                 "checkpoint_every", "constant_range",
+                                                 "envelope", "bounds", "select_final")}
+    if getattr(args, "constant_opt", None) is not None:
+        finer["constant_optimisation"] = args.constant_opt
     return {
         **{k: v for k, v in finer.items() if v is not None},
         **(getattr(args, "rates", None) or {}),
@@ -206,9 +224,12 @@ def engine_flags(args: argparse.Namespace) -> list[str]:
         parts += ["--evaluator", args.evaluator]
     if args.checkpoint:
         parts += ["--checkpoint", args.checkpoint]
-    for flag in ("tournament_size", "target_fitness", "checkpoint_every"):
+    for flag in ("tournament_size", "target_fitness", "checkpoint_every", "envelope", "bounds",
+                 "select_final"):
         if getattr(args, flag, None) is not None:
             parts += ["--" + flag.replace("_", "-"), str(getattr(args, flag))]
+    if getattr(args, "constant_opt", None) is not None:
+        parts.append("--constant-opt" if args.constant_opt else "--no-constant-opt")
     if getattr(args, "constant_range", None) is not None:
         parts += ["--constant-range", ",".join(repr(v) for v in args.constant_range)]
     if getattr(args, "rates", None):

@@ -286,6 +286,18 @@ def write_pareto_csv(
     Formulas are quoted as CSV needs (SymPy strings hold commas); floats are written in their
     shortest round-trip form, so ``float(cell)`` gives back the same number (NaN as ``nan``).
     """
+    return atomic_write_text(path, pareto_csv_text(complexity, train_loss, validation_loss,
+                                                   formulas, chosen))
+
+
+def pareto_csv_text(
+    complexity: Sequence[int],
+    train_loss: Sequence[float],
+    validation_loss: Sequence[float],
+    formulas: Sequence[str],
+    chosen: int,
+) -> str:
+    """The text of ``pareto.csv`` (see :func:`write_pareto_csv`)."""
     n = len(formulas)
     if not (len(complexity) == len(train_loss) == len(validation_loss) == n):
         raise ValueError("pareto columns must have the same length")
@@ -297,7 +309,7 @@ def write_pareto_csv(
     for i in range(n):
         writer.writerow([int(complexity[i]), format_float(train_loss[i]),
                          format_float(validation_loss[i]), formulas[i], int(i == chosen)])
-    return atomic_write_text(path, buf.getvalue())
+    return buf.getvalue()
 
 
 def read_pareto_csv(path: str | os.PathLike[str]) -> list[dict[str, Any]]:

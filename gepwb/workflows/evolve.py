@@ -232,6 +232,7 @@ def write_evolve_folder(out: str | os.PathLike[str], model: Any, *, command: str
                                  X=None if X is None else np.asarray(X)[tr], y=y[tr])
         formula_py = try_export(failed, "formula.py", to_python, best)
         formula_c = try_export(failed, "formula.c", to_c, best)
+    pareto_text, envelope_json = _pareto_and_envelope(model, failed, to_sympy_string)
     params = dict(parameters)
     params["regressor"] = {k: _jsonable(v) for k, v in model.get_params().items()
                            if k not in ("progress", "on_generation")}
@@ -250,9 +251,44 @@ def write_evolve_folder(out: str | os.PathLike[str], model: Any, *, command: str
                 "runs": [{k: _jsonable(v) for k, v in r.items()}
                          for r in getattr(model, "runs_", []) or []],
                 "formula": formula_txt,
-            }},
-            extra_text={"formula.json": formula_to_json(best)},
+                "notes": list(getattr(model, "notes_", []) or []),
+            }, **({"envelope.json": envelope_json} if envelope_json is not None else {})},
+            extra_text={"formula.json": formula_to_json(best),
+                        **({"pareto.csv": pareto_text} if pareto_text is not None else {})},
             title=f"GEP: {target}",
         )
     raise_for_failed(failed, folder)
     return folder
+
+
+def _pareto_and_envelope(model: Any, failed: dict[str, str],
+                         to_string: Callable[[Any], str]) -> tuple[str | None, dict | None]:
+    """``pareto.csv`` (every archived model, formulas in formula.txt's SymPy form, ``chosen``
+    on the final one) and ``envelope.json`` of a fitted GEPRegressor (None without them)."""
+    from gepwb.engine.envelope import envelope_record
+    from gepwb.engine.pareto import pareto_csv_text
+
+    front = list(getattr(model, "pareto_", []) or [])
+    chosen = [i for i, row in enumerate(front) if row["chosen"]]
+    text = None
+    if front and chosen:
+        try:
+            text = pareto_csv_text([r["complexity"] for r in front],
+                                   [r["train_loss"] for r in front],
+                                   [r["validation_loss"] for r in front],
+                                   [to_string(r["formula"]) for r in front], chosen[0])
+        except Exception as exc:  # an export that fails must not lose the fit
+            failed["pareto.csv"] = f"{type(exc).__name__}: {exc}"
+    result = getattr(model, "envelope_", None)
+    return text, None if result is None else _finite_json(envelope_record(result))
+
+
+def _finite_json(obj: Any) -> Any:
+    """JSON has no inf or NaN: those become null."""
+    if isinstance(obj, float):
+        return obj if np.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _finite_json(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_finite_json(v) for v in obj]
+    return obj
