@@ -49,9 +49,15 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="independent validation record, CSV or bundled name (e.g. square_wave)")
     g.add_argument("--input", required=True, help="input column u, e.g. throttle_pct")
     g.add_argument("--output", required=True, help="output column y, e.g. torque_nm")
-    g.add_argument("--na", type=nonneg_int, default=2, help="past outputs y(t-1..t-na)")
-    g.add_argument("--nb", type=nonneg_int, default=2, help="input terms u(t-nk..t-nk-nb+1)")
-    g.add_argument("--nk", type=nonneg_int, default=1, help="input delay in samples")
+    g.add_argument("--na", type=nonneg_int, default=None,
+                   help="past outputs y(t-1..t-na) (default: chosen, see below)")
+    g.add_argument("--nb", type=nonneg_int, default=None,
+                   help="input terms u(t-nk..t-nk-nb+1) (default: chosen)")
+    g.add_argument("--nk", type=nonneg_int, default=None,
+                   help="input delay in samples (default: chosen). Orders not given are "
+                   "chosen from na, nb in 1..3 and nk in 0, 1 by the free-run error of a "
+                   "polynomial NARX on the last quarter of the training record (never on "
+                   "--validate)")
     g.add_argument("--focus", choices=("simulation", "prediction", "k-step"),
                    default="simulation",
                    help="training error the formula is chosen and refined on: free run "
@@ -68,8 +74,10 @@ def command_line(args: argparse.Namespace) -> str:
     parts = ["gepwb", "evolve-narx", "--data", str(args.data)]
     if args.validate:
         parts += ["--validate", str(args.validate)]
-    parts += ["--input", args.input, "--output", args.output, "--na", str(args.na),
-              "--nb", str(args.nb), "--nk", str(args.nk), "--focus", args.focus,
+    parts += ["--input", args.input, "--output", args.output]
+    parts += [x for k in ("na", "nb", "nk") if getattr(args, k) is not None
+              for x in (f"--{k}", str(getattr(args, k)))]
+    parts += ["--focus", args.focus,
               "--k-steps", str(args.k_steps), *engine_flags(args), "--out", args.out]
     return shlex.join(parts)
 
@@ -97,6 +105,7 @@ def run(args: argparse.Namespace) -> int:
     finally:
         console.close_bar(completed=False)
     model = result.model
+    args.na, args.nb, args.nk = model.na, model.nb, model.nk  # as given or chosen
     losses = [r.get("loss") for r in getattr(model, "runs_", [])]
     best = int(min(range(len(losses)), key=lambda i: (losses[i] is None, losses[i] or 0.0))
                if losses else 0)

@@ -96,6 +96,25 @@ class GEPNARX(DynamicModel):
                  if k in OWN_PARAMS or k in NARX_ENGINE_DEFAULTS]
         return f"GEPNARX({', '.join(shown)})"
 
+    @classmethod
+    def select_orders(cls, u: Any, y: Any, *, grid: Any = None, holdout: float = 0.25,
+                      **params: Any) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+        """Orders (na, nb, nk) from ``grid`` (default :data:`narx_fitness.ORDER_GRID`, filtered
+        to the orders given in ``params``) by the free-run error on the last ``holdout`` of the
+        training record of a degree-2 polynomial NARX surrogate fitted on the rest
+        (:func:`gepwb.engine.narx_fitness.select_orders`): one least-squares fit per entry
+        instead of one evolution. The training record only; a diverging entry never wins."""
+        if not 0.0 < float(holdout) < 1.0:
+            raise GepwbError(f"holdout must be in (0, 1), got {holdout!r}")
+        given = {k: params[k] for k in LAG_PARAMS if params.get(k) is not None}
+        entries = [{**dict(g), **given} for g in (nf.ORDER_GRID if grid is None else grid)]
+        entries = [dict(t) for t in dict.fromkeys(tuple(sorted(g.items())) for g in entries)]
+        chosen, rows = nf.select_orders(u, y, float(holdout), tuple(entries))
+        if not np.isfinite(min(r["tail_free_run_MSE"] for r in rows)):
+            raise ModelError("no order in the grid simulates the hold-out tail of the "
+                             "training record without diverging")
+        return chosen, rows
+
     def regressor_names(self, n_inputs: int = 1) -> list[str]:
         """The terminals' names: ``y_lag1 ..``, then ``u_lag<k>`` (``u1_lag<k>``, ``u2_lag<k>``
         .. for several inputs)."""

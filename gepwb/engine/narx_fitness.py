@@ -253,3 +253,52 @@ def evolve_archive(engine: GEPRegressor, phi: np.ndarray, target: np.ndarray,
         runs.append({"run": i, "loss": res.loss, "fitness": res.fitness,
                      "generations": res.generations, "n_evaluations": res.n_evaluations})
     return list(archive), runs
+
+
+#: the orders GEP-NARX's order selection tries: na, nb in 1..3, delay nk 0 or 1
+ORDER_GRID = tuple({"na": na, "nb": nb, "nk": nk}
+                   for nk in (1, 0) for na in (1, 2, 3) for nb in (1, 2, 3))
+
+
+def _poly_features(phi: np.ndarray) -> np.ndarray:
+    """1, every regressor and every product of two (degree-2 polynomial NARX terms)."""
+    phi = np.atleast_2d(phi)
+    n = phi.shape[1]
+    cols = [np.ones(phi.shape[0]), *phi.T]
+    cols += [phi[:, i] * phi[:, j] for i in range(n) for j in range(i, n)]
+    return np.column_stack(cols)
+
+
+def surrogate_error(U: np.ndarray, y: np.ndarray, lags: Lags, cut: int) -> float:
+    """Free-run MSE on ``y[cut:]`` of a degree-2 polynomial NARX with ``lags``, fitted by
+    least squares (one step) on ``y[:cut]``; inf when it diverges or cannot be fitted."""
+    try:
+        U_fit, y_fit = dynamic.check_record(U[:cut], y[:cut], lags)
+        U_tail, y_tail = dynamic.check_record(U[cut:], y[cut:], lags)
+    except Exception:  # noqa: BLE001 - a record too short for these orders: not a candidate
+        return float("inf")
+    phi, target = dynamic.regressors(U_fit, y_fit, lags)
+    mu, sd = phi.mean(axis=0), phi.std(axis=0) + 1e-12
+    theta, *_ = np.linalg.lstsq(_poly_features((phi - mu) / sd), target, rcond=None)
+    bound = dynamic.divergence_bound(y_fit)
+    ys, at = dynamic.free_run(lambda row: float((_poly_features((row - mu) / sd) @ theta)[0]),
+                              U_tail, y_tail, lags, bound=bound)
+    if at is not None:
+        return float("inf")
+    m = lags.max_lag
+    return float(np.mean((ys[m:] - y_tail[m:]) ** 2))
+
+
+def select_orders(U: np.ndarray, y: np.ndarray, holdout: float = 0.25,
+                  grid: tuple[dict[str, int], ...] = ORDER_GRID) -> tuple[dict[str, int],
+                                                                        list[dict]]:
+    """The grid entry whose degree-2 polynomial NARX surrogate, fitted on the training record
+    less its last ``holdout`` share, simulates that tail best (the training record only).
+    A cheap stand-in for fitting GEP once per entry; ties go to the earlier (smaller) entry."""
+    U = dynamic.as_inputs(U)
+    y = np.asarray(y, dtype=float).ravel()
+    cut = int(round(y.size * (1.0 - holdout)))
+    rows = [{**g, "tail_free_run_MSE": surrogate_error(
+        U, y, Lags(g["na"], g["nb"], g["nk"], U.shape[1]), cut)} for g in grid]
+    best = min(range(len(rows)), key=lambda i: (rows[i]["tail_free_run_MSE"], i))
+    return dict(grid[best]), rows

@@ -170,7 +170,8 @@ def evolve_narx(
     """Evolve y(t) = f(y(t-1..na), u(t-nk..t-nk-nb+1)) on ``data``; write the run folder.
 
     ``orders`` holds ``na``, ``nb``, ``nk`` and optionally GEP-NARX's ``focus`` and ``k``
-    (:class:`gepwb.engine.narx.GEPNARX`)."""
+    (:class:`gepwb.engine.narx.GEPNARX`); an order given as None is chosen on the training
+    record (:meth:`GEPNARX.select_orders`), never on ``validate``."""
     from gepwb.engine.narx import GEPNARX
     from gepwb.workflows.dynamic_run import run_dynamic
 
@@ -181,7 +182,11 @@ def evolve_narx(
     validation = None
     if validate is not None:
         files["validation"], validation = read_record(validate, input_col, output_col)
-    model = GEPNARX(**dict(orders), **engine, on_generation=on_generation)
+    orders = dict(orders)
+    if any(orders.get(k) is None for k in ("na", "nb", "nk")):  # chosen on the training record
+        chosen, _ = GEPNARX.select_orders(*train, **orders)
+        orders.update(chosen)
+    model = GEPNARX(**orders, **engine, on_generation=on_generation)
     params = {"input": input_col, "output": output_col,
               **{k: v for k, v in model.get_params().items()
                  if k not in ("progress", "on_generation")}}
