@@ -129,3 +129,30 @@ def test_focus_is_checked():
     u, y = system(100, 6)
     with pytest.raises(GepwbError, match="focus"):
         GEPNARX(focus="sideways", generations=2).fit(u, y)
+
+
+def test_orders_are_chosen_on_the_training_record():
+    u, y = system(600, 7)
+    chosen, rows = GEPNARX.select_orders(u, y)
+    assert chosen["nk"] == 1 and chosen["na"] >= 2 and chosen["nb"] >= 1
+    assert min(r["tail_free_run_MSE"] for r in rows) < 1e-12
+    # a given order is kept, the others chosen
+    kept, rows = GEPNARX.select_orders(u, y, na=3)
+    assert kept["na"] == 3 and all(r["na"] == 3 for r in rows)
+
+
+def test_chosen_orders_and_model_do_not_depend_on_validate(tmp_path):
+    from gepwb.workflows.evolve_narx import evolve_narx
+
+    u, y = system(300, 8)
+    uv, yv = system(200, 9)
+    write(tmp_path / "train.csv", u, y)
+    write(tmp_path / "val.csv", uv, yv)
+    common = dict(data=tmp_path / "train.csv", input_col="u", output_col="y",
+                  orders={"na": None, "nb": None, "nk": None},
+                  engine={"generations": 30, "functions": "+,-,*", "n_runs": 1})
+    a = evolve_narx(out=tmp_path / "a", **common)
+    b = evolve_narx(out=tmp_path / "b", validate=tmp_path / "val.csv", **common)
+    assert (a.model.na, a.model.nb, a.model.nk) == (b.model.na, b.model.nb, b.model.nk)
+    assert (tmp_path / "a" / "formula.json").read_text() == \
+        (tmp_path / "b" / "formula.json").read_text()
