@@ -9,7 +9,7 @@ import sympy as sp
 
 from gepwb.report import figures
 from gepwb.report.doc import Bullets, Figure, Heading, Para, Table
-from gepwb.report.equations import ann_equation, equation, lines_equation, tree_size
+from gepwb.report.equations import ann_equation, equation, lines_equation, rounded, tree_size
 from gepwb.report.trees import tree_figure
 from gepwb.workflows.report_steady import SCORES, TARGETS, published
 
@@ -114,6 +114,25 @@ def _gep_equation(kind: str, target: str, res: dict[str, Any], env: dict | None 
                     TARGETS[target][0], expr, note=note), size
 
 
+def pareto_table(ctx: dict[str, Any], target: str, res: dict[str, Any]) -> Table | None:
+    """The engine's Pareto front (complexity against loss) of a GEP fit, when it keeps one."""
+    front = getattr(res["model"], "pareto_", None)
+    if not front:
+        return None
+    from gepwb.export import to_sympy
+
+    def text(f) -> str:
+        return str(rounded(to_sympy(f, exact=False), 4)) if hasattr(f, "genes") else str(f)
+
+    rows = [[p["complexity"], p["train_loss"], p.get("validation_loss"),
+             "yes" if p.get("chosen") else "", text(p["formula"])] for p in front]
+    return Table(f"Pareto front of GEP (our defaults) — {TARGETS[target][0]}: complexity "
+                 "against loss (the engine's archive; the chosen formula marked)",
+                 ["complexity", "train loss", "validation loss", "chosen", "formula"], rows,
+                 digits=4, source=_src(ctx, _call("GEP", res)),
+                 key=f"pareto_{TARGETS[target][0].lower()}")
+
+
 def formulas(ctx: dict[str, Any], steady: dict, envelopes: dict[str, Any]
              ) -> tuple[list[Any], dict[str, Any]]:
     blocks: list[Any] = [Heading(3, "The formulas")]
@@ -124,6 +143,9 @@ def formulas(ctx: dict[str, Any], steady: dict, envelopes: dict[str, Any]
             eq, size = _gep_equation(kind, target, fits[kind], envelopes.get(f"{kind}/{target}"))
             sizes[f"{kind}/{target}"] = size
             blocks.append(eq)
+            front = pareto_table(ctx, target, fits[kind]) if kind == "GEP" else None
+            if front is not None:
+                blocks.append(front)
         ann = fits["ANN"]["model"]
         n_w = ann.W1_.size + ann.b1_.size + ann.W2_.size + 1
         sizes[f"ANN/{target}"] = n_w
