@@ -119,7 +119,7 @@ def add_engine_args(p: argparse.ArgumentParser, *, generations: int = 200, runs:
                    "bounding box)")
     a.add_argument("--constant-opt", action=argparse.BooleanOptionalAction, default=None,
                    help="Levenberg-Marquardt on the constants of the best individuals "
-                   "(default: the engine's, on)")
+                   "(default: the engine's, off)")
     a.add_argument("--select-final", choices=("validation", "best"), default=None,
                    help="final model: the simplest within 2%% of the best loss on a validation "
                    "carve-out of the training rows, or the best training loss (default: the "

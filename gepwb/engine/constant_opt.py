@@ -103,7 +103,7 @@ class _Problem:
         self.g = np.array([p[0] for p in pairs], dtype=np.int64)
         self.k = np.array([p[1] for p in pairs], dtype=np.int64)
         self.n_evaluations = 0
-        self.y_mean = float(y.mean())
+        self.y_mean = float(seq_sum(y)) / y.size  # sequential sums
         self.y_c = y - self.y_mean
 
     def with_params(self, theta: np.ndarray) -> np.ndarray:
@@ -150,7 +150,7 @@ def _scale(out: np.ndarray, y: np.ndarray, y_mean: float,
     """Least-squares a, b of y ~ a + b f per row of ``out`` (the LM's inner problem; the
     engine re-scores the result with its own scaling)."""
     with np.errstate(all="ignore"):
-        fm = out.mean(axis=1)
+        fm = seq_sum(out) / out.shape[1]
         fc = out - fm[:, None]
         # sequential sums, not BLAS: a threaded dot product need not give the same bits twice
         var = seq_sum(fc * fc)
@@ -161,7 +161,7 @@ def _scale(out: np.ndarray, y: np.ndarray, y_mean: float,
 
 
 def _rmse(r: np.ndarray) -> float:
-    return float(np.sqrt(np.mean(r * r)))
+    return float(np.sqrt(seq_sum(r * r) / r.size))
 
 
 def optimise_constants(

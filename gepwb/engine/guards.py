@@ -60,7 +60,7 @@ class GuardConfig:
 
     envelope: str | bool = "final"
     bounds: tuple[tuple[float, ...], tuple[float, ...]] | None = None
-    constant_optimisation: bool = True
+    constant_optimisation: bool = False  # on, a numba-evaluated run does not repeat to the bit
     optimise_best: int = 2
     optimise_every: int = 10
     optimise_iterations: int = 10
