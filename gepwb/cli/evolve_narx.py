@@ -64,7 +64,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    "(simulation), one-step (prediction, the thesis's fit) or k-step-ahead")
     g.add_argument("--k-steps", type=int, default=10, metavar="K",
                    help="horizon of --focus k-step (multiple shooting over windows of K)")
-    add_engine_args(p, generations=1000, runs=2, functions="+,-,*,/,sq,tanh")
+    add_engine_args(p, generations=1000, runs=3, functions="+,-,*,/,sq,tanh")
     add_output_args(p)
     p.add_argument("--out", required=True, help="run folder to write")
     p.set_defaults(func=run)

@@ -14,10 +14,11 @@ fits it on the regressor table of :func:`gepwb.dynamic.regressors`. The predicti
 - ``"simulation"`` (default): the free-run error. The engine's vectorised evaluator scores a
   chromosome over every row at once, which only the one-step error allows, so the evolution is
   a one-step warm start: every ``rescore_every`` generations the ``archive_size`` best distinct
-  chromosomes of each run are archived; at the end every archived formula is simulated on the
-  training record, a diverging one is dropped, and the ``refine`` best are refined by least
-  squares on the free-run error (constants, intercept, slope; Jacobian columns simulated in
-  one batch). The lowest free-run error wins;
+  chromosomes of each run are archived; at the end the archived formulas are screened by their
+  20-step-ahead (multiple-shooting) error, which is vectorised over the rows, the best 24 are
+  simulated on the training record, a diverging one is dropped, and the ``refine`` best are
+  refined by least squares on the free-run error (constants, intercept, slope; Jacobian
+  columns simulated in one batch). The lowest free-run error wins;
 - ``"k-step"``: the same with the ``k``-step-ahead (multiple-shooting) error.
 
 Learned: ``formula_`` (the champion :class:`~gepwb.engine.karva.Formula`), ``best_loss_``,
@@ -41,12 +42,14 @@ from gepwb.errors import GepwbError, ModelError
 
 #: Engine defaults of GEP-NARX where they differ from GEPRegressor's.
 NARX_ENGINE_DEFAULTS: dict[str, Any] = {
-    "generations": 1000, "functions": "+,-,*,/,sq,tanh", "n_runs": 2, "random_state": 0,
+    "generations": 1000, "functions": "+,-,*,/,sq,tanh", "n_runs": 3, "random_state": 0,
 }
 LAG_PARAMS = ("na", "nb", "nk")
 #: GEP-NARX's own parameters besides the orders (the simulation-focused selection)
 FOCUS_PARAMS = ("focus", "k", "rescore_every", "archive_size", "refine")
 OWN_PARAMS = LAG_PARAMS + FOCUS_PARAMS
+#: archived formulas simulated in full (the best by the SCREEN_K-step error, vectorised)
+SCREEN, SCREEN_K = 24, 20
 
 
 class GEPNARX(DynamicModel):
@@ -152,6 +155,11 @@ class GEPNARX(DynamicModel):
             return self
         archive, runs = nf.evolve_archive(engine, phi, target, names, int(self.rescore_every),
                                        int(self.archive_size))
+        if self.focus == "simulation" and len(archive) > SCREEN:
+            # multiple-shooting prescreen (all rows at once), then the full free run
+            pre = sorted((nf.formula_error(f, "k-step", U, y, lags, self.bound_, SCREEN_K), i)
+                         for i, f in enumerate(archive))
+            archive = [archive[i] for e, i in pre[:SCREEN] if np.isfinite(e)] or archive[:1]
         scored = sorted((nf.formula_error(f, self.focus, U, y, lags, self.bound_, self.k), i)
                         for i, f in enumerate(archive))
         finite = [(e, i) for e, i in scored if np.isfinite(e)]
