@@ -40,7 +40,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "evolve-narx", help="evolve a NARX-form GEP formula for u -> y",
         formatter_class=Formatter,
         description="GEP in NARX form (thesis Eq. 8.17): y(t) = f(y(t-1..na), "
-        "u(t-nk..t-nk-nb+1)),\nfitted one-step-ahead, scored one-step and in free run.",
+        "u(t-nk..t-nk-nb+1)),\nchosen and refined on its free-run error (--focus), scored "
+        "one-step and in free run.",
     )
     g = p.add_argument_group("data and orders")
     g.add_argument("--data", required=True,

@@ -23,7 +23,7 @@ diverged candidate's error is ``inf``, so it never wins a comparison.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -220,7 +220,9 @@ def evolve_archive(engine: GEPRegressor, phi: np.ndarray, target: np.ndarray,
     """The one-step warm start: ``engine``'s runs on the regressor table (seeds as
     :func:`gepwb.engine.parallel.run_seeds`, so the same seed gives the same archive), with
     the ``size`` best distinct formulas of each run's population archived every ``every``
-    generations and at the end. Returns the archive (first-seen order) and one row per run."""
+    generations and at the end. Returns the archive (first-seen order) and one row per run.
+    The runs are done one after the other here (``n_jobs`` is not used): the archive is
+    collected by a per-generation callback in this process."""
     from gepwb.engine.algorithm import Data, run_gep
     from gepwb.engine.karva import decode
     from gepwb.engine.parallel import run_seeds
@@ -245,8 +247,12 @@ def evolve_archive(engine: GEPRegressor, phi: np.ndarray, target: np.ndarray,
                 taken += 1
 
     runs = []
-    for i, seed in enumerate(run_seeds(engine.random_state, int(engine.n_runs))):
-        res = run_gep(spec, config, data, seed, on_generation=engine.on_generation,
+    n_runs = int(engine.n_runs)
+    for i, seed in enumerate(run_seeds(engine.random_state, n_runs)):
+        cfg = config  # one checkpoint file per run, named as run_many names them
+        if config.checkpoint and n_runs > 1:
+            cfg = replace(config, checkpoint=f"{config.checkpoint}.run{i}")
+        res = run_gep(spec, cfg, data, seed, on_generation=engine.on_generation,
                       run_index=i, callbacks=[keep])
         archive.setdefault(decode(spec, res.genes, res.consts, config.linker, res.intercept,
                                   res.slope), None)
