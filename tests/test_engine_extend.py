@@ -64,8 +64,11 @@ def test_a_registered_primitive_and_fitness_evolve_and_export(registry, tmp_path
                              latex=r"\sinh\left({0}\right)")
     gepwb.register_fitness("logcosh", term=lambda e: np.log(np.cosh(e)))
     X, y = _data()
+    # select_final="best": every row trains (no validation carve-out), so best_loss_ is the
+    # loss over all of X
     model = gepwb.GEPRegressor(functions="add,mul,sinh", fitness="logcosh", generations=60,
-                               population=40, random_state=1).fit(X, y, feature_names=["a", "b"])
+                               population=40, random_state=1, select_final="best").fit(
+                                   X, y, feature_names=["a", "b"])
     assert _uses(model.best_, "sinh")
     if ev.HAVE_NUMBA:  # the compiled path took both records
         from gepwb.engine import kernel_numba
