@@ -202,8 +202,9 @@ def optimise_constants(formula: Formula, focus: str, U: np.ndarray, y: np.ndarra
     start = float(errors(predictions(focus, c.fn, c.theta[None, :], U, y, lags, bound, k),
                          y, lags, bound)[0])
     try:
-        sol = least_squares(lambda th: resid_batch(th[None, :])[0], c.theta, jac=jac,
-                            method="trf", max_nfev=max_iterations, x_scale="jac")
+        with np.errstate(all="ignore"):  # trial steps may overflow; they are rejected
+            sol = least_squares(lambda th: resid_batch(th[None, :])[0], c.theta, jac=jac,
+                                method="trf", max_nfev=max_iterations, x_scale="jac")
         theta = sol.x
     except (ValueError, FloatingPointError, np.linalg.LinAlgError):
         return formula, start
