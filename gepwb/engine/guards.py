@@ -42,13 +42,13 @@ ENVELOPE_MODES = ("gate", "final", "off")
 
 @dataclass(frozen=True)
 class GuardConfig:
-    """The GEP+ settings (defaults chosen by measurement, see /tmp/notes/wire.md).
+    """The GEP+ settings (defaults chosen by measurement on the Saturn fuel map).
 
     ``envelope``: "gate" (evolution gives no fitness to an individual whose interval bound
     over the box is unbounded or outside the band, and the final candidates are checked),
     "final" (only the final candidates are checked: interval bound, else a dense sample; a
     blow-up never wins) or "off" (True and False mean "gate" and "off"). The default is
-    "final" because the gate costs about 5x the run's time here (measured, wire.md);
+    "final" because the gate costs about 8x a run's time (measured: 1000 generations of 50);
     ``bounds``: the box as
     ``((lo, ...), (hi, ...))`` (None: the training inputs' bounding box);
     ``constant_optimisation`` with its budget ``optimise_best`` individuals every
@@ -60,7 +60,9 @@ class GuardConfig:
 
     envelope: str | bool = "final"
     bounds: tuple[tuple[float, ...], tuple[float, ...]] | None = None
-    constant_optimisation: bool = False  # on, a numba-evaluated run does not repeat to the bit
+    #: off by default: scipy's MINPACK does not always repeat its steps to the bit from one
+    #: process to the next, so runs with it would not be reproducible
+    constant_optimisation: bool = False
     optimise_best: int = 2
     optimise_every: int = 10
     optimise_iterations: int = 10
