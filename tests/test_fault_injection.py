@@ -192,6 +192,9 @@ def test_disk_failure_while_writing_keeps_the_fit(work: Path) -> None:
 def test_an_export_that_fails_after_the_fit_keeps_the_fit(work: Path) -> None:
     args = evolve("data.csv", "run")
     args[args.index("--head") + 1] = "3000"  # > 2000 expressed nodes: no SymPy / LaTeX form
+    # the huge best-loss champion itself: not a simpler archived model, and not replaced by one
+    # because a 3000-node formula is seldom certified over the box
+    args += ["--select-final", "best", "--envelope", "off"]
     line = one_line_error(gepwb(*args, cwd=work), "without formula.txt, formula.tex")
     assert "formula.json" in line
     folder = work / "run"

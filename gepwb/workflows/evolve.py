@@ -276,11 +276,23 @@ def _pareto_and_envelope(model: Any, failed: dict[str, str],
             text = pareto_csv_text([r["complexity"] for r in front],
                                    [r["train_loss"] for r in front],
                                    [r["validation_loss"] for r in front],
-                                   [to_string(r["formula"]) for r in front], chosen[0])
+                                   [_formula_cell(to_string, r["formula"]) for r in front],
+                                   chosen[0])
         except Exception as exc:  # an export that fails must not lose the fit
             failed["pareto.csv"] = f"{type(exc).__name__}: {exc}"
     result = getattr(model, "envelope_", None)
     return text, None if result is None else _finite_json(envelope_record(result))
+
+
+def _formula_cell(to_string: Callable[[Any], str], formula: Any) -> str:
+    """An archived model's SymPy text; empty where the model is too large for a SymPy form
+    (formula.txt has none either), so one huge archived model does not cost the whole file."""
+    from gepwb.errors import GepwbError
+
+    try:
+        return to_string(formula)
+    except GepwbError:
+        return ""
 
 
 def _finite_json(obj: Any) -> Any:
