@@ -36,12 +36,22 @@ def test_ferreira_symbolic_regression_is_solved_and_the_formula_is_exact():
     assert len(solved) >= 10  # Ferreira reports success in nearly every run
     import sympy as sp
 
-    a = sp.Symbol("a")
+    from gepwb.export.sympy_export import to_sympy
+
     for r in solved[:3]:
         f = decode(spec, r.genes, r.consts, "add")
         x = np.linspace(1, 30, 50)[:, None]
         np.testing.assert_allclose(f.evaluate(x), (x**4 + x**3 + x**2 + x)[:, 0], rtol=1e-9)
-        assert a  # the exported SymPy form is tested in test_export
+        # the exact SymPy form is Ferreira's target polynomial wherever no protection branch
+        # triggers (|a| > 1e-10), not just some expression
+        expr = to_sympy(f)
+        (a,) = sorted(expr.free_symbols, key=str)
+        assert str(a) == "a"
+        for v in ("-7", "-2.5", "-0.3", "0.5", "1", "3", "11", "29.5"):
+            q = sp.Rational(v)
+            got = float(expr.subs(a, q))
+            want = float(q**4 + q**3 + q**2 + q)
+            assert got == pytest.approx(want, rel=1e-12, abs=1e-12)
 
 
 def test_elitism_makes_the_best_loss_monotone():

@@ -104,13 +104,17 @@ def test_random_chromosomes_match_sympy(backend):
     assert checked > 300
 
 
-@pytest.mark.parametrize("functions, head", [
-    ("add,sub,mul,div,pow,exp,ln,log10,sqrt,sq,cube,inv,tanh", 8),
+@pytest.mark.parametrize("functions, head, rtol", [
+    # IEEE-rounded primitives: the two kernels compute the same bits
+    ("add,sub,mul,div,sqrt,sq,cube,inv", 8, 0.0),
+    # the C library's and numpy's exp/log/pow/tanh agree to an ulp or so; compositions of up
+    # to 17 nodes amplify that to ~2.6e-9 at worst on this sample (measured), never more
+    ("add,sub,mul,div,pow,exp,ln,log10,sqrt,sq,cube,inv,tanh", 8, 1e-8),
     # sin and cos only on moderate arguments: for |x| beyond ~1e15 numpy's vectorised
     # trigonometry and the C library reduce the argument differently (both are "right")
-    ("add,sub,mul,sin,cos,tanh", 4),
+    ("add,sub,mul,sin,cos,tanh", 4, 1e-12),
 ])
-def test_numpy_and_numba_kernels_agree(functions, head):
+def test_numpy_and_numba_kernels_agree(functions, head, rtol):
     if not ev.HAVE_NUMBA:
         pytest.skip("numba not installed")
     spec = GenomeSpec.build(head=head, n_genes=3, feature_names=["a", "b", "c"],
@@ -122,9 +126,10 @@ def test_numpy_and_numba_kernels_agree(functions, head):
     b = ev.population_outputs(spec, genes, consts, XT, "add", "numba")
     fa, fb = np.isfinite(a), np.isfinite(b)
     assert np.array_equal(fa, fb)
-    # compositions can amplify an ulp (log10 of tanh near 1, then pow): nearly all agree
-    close = np.isclose(a[fa], b[fb], rtol=1e-9)
-    assert close.mean() > 0.995
+    # every finite output within rtol (no output may differ by an arbitrary amount), and the
+    # overwhelming majority to the last few bits
+    np.testing.assert_allclose(a[fa], b[fb], rtol=rtol, atol=0)
+    assert np.isclose(a[fa], b[fb], rtol=1e-12, atol=0).mean() > 0.999
 
 
 @pytest.mark.parametrize("name", sorted(PRIMITIVES))
