@@ -114,6 +114,16 @@ def _dispatch_text() -> str:
     return kernel_numba.generated_source()[0]
 
 
+def _torch_table() -> tuple[str, ...]:
+    try:
+        import torch  # noqa: F401
+    except ImportError:
+        return ()
+    from gepwb.export.torch_export import _torch_forms
+
+    return tuple(_torch_forms())
+
+
 def _tables() -> dict[str, set[str]]:
     """The words of every table generated from the records."""
     from gepwb.export.names import code_reserved
@@ -122,7 +132,9 @@ def _tables() -> dict[str, set[str]]:
             "python": " ".join(sorted(prims.python_reserved_names())),
             "c": " ".join(sorted(prims.c_called_names())),
             "reserved": " ".join(sorted(code_reserved())),
-            "aliases": " ".join(f"{k}={v}" for k, v in prims.aliases().items())}
+            "aliases": " ".join(f"{k}={v}" for k, v in prims.aliases().items()),
+            "guarded": " ".join(prims.guarded_args()),
+            "torch": " ".join(_torch_table())}
     return {k: set(re.findall(r"[A-Za-z_]\w*", v)) for k, v in texts.items()}
 
 
@@ -142,6 +154,80 @@ def test_removing_a_record_removes_it_from_every_table(registry, name, word):
            f'"genes": [["f", "{name}", [["x", 0]]]]}}')
     with pytest.raises(GepwbError, match="unknown function"):
         formula_from_json(bad)
+
+
+def test_removing_log10_removes_its_pole_rule_torch_form_and_tree_label(registry):
+    from gepwb.engine.envelope import apply_interval
+    from gepwb.engine.karva import Formula
+    from gepwb.report.trees import _label
+
+    node = ("f", "log10", (("x", 0),))
+    near_zero = [(np.array([-1.0]), np.array([1.0]))]
+    assert prims.guarded_args()["log10"] == 0 and _label(node, ["a"]) == "log"
+    assert not np.isfinite(apply_interval("log10", near_zero)[0]).any()
+    assert "log10" in _torch_table() or not _torch_table()
+    gepwb.unregister_primitive("log10")
+    assert "log10" not in prims.guarded_args() and _label(node, ["a"]) == "log10"
+    assert "log10" not in _torch_table()
+    if _torch_table():
+        from gepwb.export.torch_export import to_torch
+
+        with pytest.raises(GepwbError, match="unknown function 'log10'"):
+            to_torch(Formula((node,), "add", ("a",)))
+
+
+def test_a_registered_guarded_arg_drives_the_pole_rule(registry):
+    from gepwb.engine.envelope import apply_interval
+
+    def plog(x):
+        ok = np.abs(x) > prims.EPS
+        return np.where(ok, np.log(np.abs(np.where(ok, x, 1.0))), 0.0)
+
+    def bounds(a):  # one (lo, hi) pair; deliberately loose: [-50, 50] for any input
+        return (-50.0, 50.0)
+
+    gepwb.register_primitive("plog", 1, numpy=plog, sympy=lambda x: sp.log(sp.Abs(x)),
+                             interval=bounds, guarded_arg=0, label="plg")
+    gepwb.register_primitive("loose", 1, numpy=plog, sympy=lambda x: sp.log(sp.Abs(x)),
+                             interval=bounds)
+    across, away = [(np.array([-1.0]), np.array([1.0]))], [(np.array([1.0]), np.array([2.0]))]
+    assert np.isinf(apply_interval("plog", across)[1]).all()  # the guard can trigger
+    assert apply_interval("plog", away)[1].tolist() == [50.0]
+    assert apply_interval("loose", across)[1].tolist() == [50.0]  # no guarded_arg: no pole
+    assert prims.guarded_args()["plog"] == 0 and prims.tree_label("plog") == "plg"
+    assert prims.tree_label("loose") == "loose"
+    with pytest.raises(ValueError, match="guarded_arg"):
+        gepwb.register_primitive("bad", 1, numpy=plog, sympy=sp.log, guarded_arg=1)
+
+
+def test_torch_forms_of_registered_primitives(registry):
+    torch = pytest.importorskip("torch")
+    from gepwb.engine.karva import Formula
+    from gepwb.export.torch_export import to_torch
+
+    X = np.linspace(-2.0, 2.0, 41)[:, None]
+    # no torch=: derived from the SymPy builder (protection Piecewise included)
+    gepwb.register_primitive(
+        "pinv2", 1, numpy=lambda x: np.where(np.abs(x) > 1e-10, 1.0 / np.where(
+            np.abs(x) > 1e-10, x, 1.0), 2.0),
+        sympy=lambda x: sp.Piecewise((1 / x, sp.Abs(x) > 1e-10), (2, True)))
+    gepwb.register_primitive("sinh", 1, numpy=np.sinh, sympy=sp.sinh)
+    # torch= given: that one is used, not a derived one
+    calls = []
+    gepwb.register_primitive("twice", 1, numpy=lambda x: 2 * x, sympy=lambda x: 2 * x,
+                             torch=lambda x: calls.append(1) or 2 * x)
+    for name in ("pinv2", "sinh", "twice"):
+        f = Formula((("f", name, (("x", 0),)),), "add", ("a",))
+        with torch.no_grad():
+            got = to_torch(f)(torch.from_numpy(X)).numpy()
+        np.testing.assert_allclose(got, f.evaluate(X), rtol=1e-12, atol=1e-12)
+    assert calls
+    # a builder SymPy cannot print for torch: one clear error naming the primitive
+    gepwb.register_primitive("odd", 1, numpy=np.sinh, python="np.sinh({0})",
+                             sympy=lambda x: sp.Function("gepwb_opaque")(x))
+    f = Formula((("f", "odd", (("x", 0),)),), "add", ("a",))
+    with pytest.raises(GepwbError, match="'odd'.*torch="):
+        to_torch(f)(torch.from_numpy(X))
 
 
 def test_registration_is_checked(registry):

@@ -9,7 +9,7 @@ torch = pytest.importorskip("torch")
 
 from gepwb.engine.genome import GenomeSpec  # noqa: E402
 from gepwb.engine.karva import Formula, decode  # noqa: E402
-from gepwb.engine.primitives import PRIMITIVES  # noqa: E402
+from gepwb.engine.primitives import BUILTIN_NAMES, PRIMITIVES  # noqa: E402
 from gepwb.errors import GepwbError  # noqa: E402
 from gepwb.export.torch_export import _torch_forms, to_torch  # noqa: E402
 
@@ -18,6 +18,8 @@ FUNCTION_SETS = ["+,-,*,/,sqrt,exp,ln,sq", "+,-,*,/,pow,log10,cube,1/x,sin,cos,t
 
 def test_every_primitive_has_a_torch_form():
     assert set(_torch_forms()) == set(PRIMITIVES)
+    # the built-ins' forms live in their records, none is derived
+    assert all(PRIMITIVES[n].torch is not None for n in BUILTIN_NAMES)
 
 
 def _population(functions: str, seed: int, n: int = 120):

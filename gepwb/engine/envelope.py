@@ -47,7 +47,7 @@ from gepwb.data import write_json
 from gepwb.engine.evaluate import expressed_lengths, gene_keys, unique_rows
 from gepwb.engine.genome import GenomeSpec
 from gepwb.engine.karva import Formula, Tree
-from gepwb.engine.primitives import EPS, PRIMITIVES
+from gepwb.engine.primitives import EPS, PRIMITIVES, guarded_args
 
 Interval = tuple[np.ndarray, np.ndarray]
 IntervalFn = Callable[..., Interval]
@@ -60,10 +60,6 @@ def _abs(a: Interval) -> Interval:
     lo, hi = a
     m = np.where((lo <= 0) & (hi >= 0), 0.0, np.minimum(np.abs(lo), np.abs(hi)))
     return m, np.maximum(np.abs(lo), np.abs(hi))
-
-
-#: primitives whose protection can trigger, and the argument that triggers it
-_PROTECTED_ARG = {"div": 1, "inv": 0, "ln": 0, "log10": 0}
 
 
 def _can_trigger(a: Interval) -> np.ndarray:
@@ -117,7 +113,7 @@ def apply_interval(name: str, args: Sequence[Interval]) -> Interval:
     good = np.isfinite(args[0][0]) & np.isfinite(args[0][1])
     for a in args[1:]:
         good &= np.isfinite(a[0]) & np.isfinite(a[1])
-    k = _PROTECTED_ARG.get(name)
+    k = guarded_args().get(name)  # the record's guarded_arg
     if k is not None:
         good &= ~_can_trigger(args[k])
     if good.all() and shape:  # nothing for the pole rule to decide
@@ -146,7 +142,7 @@ def _tree_interval(t: Tree, box: Interval, walk: _Walk) -> Interval:
     if t[0] == "c":
         return np.array([t[1]], dtype=float), np.array([t[1]], dtype=float)
     args = [_tree_interval(c, box, walk) for c in t[2]]
-    k = _PROTECTED_ARG.get(t[1])
+    k = guarded_args().get(t[1])
     if k is not None and bool(_can_trigger(args[k]).any()):
         walk.protections_inactive = False
     if interval_function(t[1]) is None:

@@ -78,6 +78,9 @@ def register_primitive(
     scalar: Callable | None = None,
     protected: str = "",
     aliases: tuple[str, ...] = (),
+    guarded_arg: int | None = None,
+    torch: Callable | None = None,
+    label: str = "",
     replace: bool = False,
 ) -> Primitive:
     """Add a primitive to the function set; returns its record.
@@ -86,7 +89,11 @@ def register_primitive(
     ``sympy(*exprs)`` its exact SymPy form; ``c`` / ``python`` source templates with ``{0}``,
     ``{1}`` for the arguments (the Python one may use ``np``); ``latex`` a LaTeX template;
     ``interval(*(lo, hi))`` the output interval over the input intervals; ``scalar`` a
-    float -> float form numba can compile (default: try ``numpy`` on floats).
+    float -> float form numba can compile (default: try ``numpy`` on floats); ``guarded_arg``
+    the argument whose ``|x| <= 1e-10`` triggers the protection (the envelope's pole rule);
+    ``torch`` the same function on torch tensors (default: derived from ``sympy`` when the
+    torch export needs it, :func:`gepwb.export.torch_export.derive_torch`); ``label`` the
+    expression-tree label (default: the name).
     """
     if not isinstance(name, str) or not name.isidentifier():
         raise ValueError(f"a primitive's name must be an identifier, got {name!r}")
@@ -94,6 +101,11 @@ def register_primitive(
         raise ValueError(f"arity must be 1 or 2, got {arity!r}")
     if not callable(numpy) or not callable(sympy):
         raise ValueError("numpy= and sympy= must be callables")
+    if guarded_arg is not None and guarded_arg not in range(arity):
+        raise ValueError(f"guarded_arg must be an argument index below {arity}, "
+                         f"got {guarded_arg!r}")
+    if torch is not None and not callable(torch):
+        raise ValueError("torch= must be a callable")
     plain = _latex_function(name, latex, arity) if latex else sympy
     prim = Primitive(
         name=name, arity=int(arity), numpy=numpy, sympy=sympy,
@@ -101,6 +113,7 @@ def register_primitive(
         py=python if python is not None else derive_python(sympy, arity),
         c=c if c is not None else derive_c(sympy, arity),
         interval=interval, protected=protected, aliases=tuple(aliases), latex=latex,
+        guarded_arg=guarded_arg, torch=torch, label=label,
     )
     return add_primitive(prim, replace=replace)
 

@@ -34,6 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gepwb.engine import intervals as iv
+from gepwb.engine import torch_forms as tf
 
 
 class _LazySympy:
@@ -60,7 +61,12 @@ class Primitive:
     optional LaTeX template (``{0}``, ``{1}`` for the arguments; None: SymPy's printing);
     ``py`` / ``c``: source templates (``c`` None: no C form); ``py_helper`` / ``c_helper``: the
     helper definitions the templates call; ``interval``: input intervals -> output interval
-    (None: unknown); ``protected``: the one-line statement of the protection, "" if plain.
+    (None: unknown); ``protected``: the one-line statement of the protection, "" if plain;
+    ``guarded_arg``: the argument whose ``|x| <= EPS`` triggers the protection (None: no such
+    argument; the envelope's pole rule, :mod:`gepwb.engine.envelope`); ``torch``: the same
+    protected function on torch tensors (None: derived from ``sympy`` by the torch export,
+    :mod:`gepwb.export.torch_export`); ``label``: the short label of expression-tree figures
+    ("": the name; :func:`tree_label`).
     """
 
     name: str
@@ -77,6 +83,9 @@ class Primitive:
     protected: str = ""
     aliases: tuple[str, ...] = ()
     latex: str | None = None
+    guarded_arg: int | None = None
+    torch: Callable[..., object] | None = None
+    label: str = ""
 
     def __reduce__(self):  # pickled by name: a fitted model holds no functions
         return (primitive, (self.name,))
@@ -210,53 +219,56 @@ def _builtins() -> tuple[Primitive, ...]:
     lg = "ln|x| is 0 where |x| <= 1e-10"
     return (
         P("add", 2, np.add, lambda a, b: a + b, _s_add, lambda a, b: a + b,
-          "({0} + {1})", "({0} + {1})", interval=iv.add, aliases=("+",)),
+          "({0} + {1})", "({0} + {1})", interval=iv.add, aliases=("+",), torch=tf.add, label="+"),
         P("sub", 2, np.subtract, lambda a, b: a - b, _s_sub, lambda a, b: a - b,
-          "({0} - {1})", "({0} - {1})", interval=iv.sub, aliases=("-",)),
+          "({0} - {1})", "({0} - {1})", interval=iv.sub, aliases=("-",), torch=tf.sub, label="−"),
         P("mul", 2, np.multiply, lambda a, b: a * b, _s_mul, lambda a, b: a * b,
-          "({0} * {1})", "({0} * {1})", interval=iv.mul, aliases=("*",)),
+          "({0} * {1})", "({0} * {1})", interval=iv.mul, aliases=("*",), torch=tf.mul, label="×"),
         P("div", 2, _div, lambda a, b: _guarded(b, lambda: a / b, 1), _s_div, lambda a, b: a / b,
           "_pdiv({0}, {1})", "gepwb_pdiv({0}, {1})",
           _py_helper("_pdiv", "a, b", "a / {}", "1.0",
                      "a / b, and 1 where |b| <= EPS (protected division)."),
           _c_helper("gepwb_pdiv", "a, b", "a / b", "1.0"),
-          iv.div, "a / b is 1 where |b| <= 1e-10", ("/",)),
+          iv.div, "a / b is 1 where |b| <= 1e-10", ("/",), guarded_arg=1, torch=tf.div, label="÷"),
         P("pow", 2, _pow, lambda a, b: sp.Abs(a) ** b, _s_pow, lambda a, b: sp.Abs(a) ** b,
           "np.power(np.abs({0}), {1})", "pow(fabs({0}), {1})", interval=iv.pow_,
-          aliases=("^", "**", "power")),
+          aliases=("^", "**", "power"), torch=tf.pow_, label="^"),
         P("exp", 1, np.exp, lambda x: sp.exp(x), _s_exp, lambda x: sp.exp(x),
-          "np.exp({0})", "exp({0})", interval=iv.exp),
+          "np.exp({0})", "exp({0})", interval=iv.exp, torch=tf.exp),
         P("ln", 1, _ln, lambda x: _guarded(x, lambda: sp.log(sp.Abs(x)), 0), _s_ln,
           lambda x: sp.log(sp.Abs(x)), "_pln({0})", "gepwb_pln({0})",
           _py_helper("_pln", "x", "np.log(np.abs({}))", "0.0",
                      "ln|x|, and 0 where |x| <= EPS (protected natural logarithm)."),
-          _c_helper("gepwb_pln", "x", "log(fabs(x))", "0.0"), iv.ln, lg, ("log",)),
+          _c_helper("gepwb_pln", "x", "log(fabs(x))", "0.0"), iv.ln, lg, ("log",),
+          guarded_arg=0, torch=tf.ln),
         P("log10", 1, _log10, lambda x: _guarded(x, lambda: sp.log(sp.Abs(x), 10), 0), _s_log10,
           lambda x: sp.log(sp.Abs(x), 10), "_plog10({0})", "gepwb_plog10({0})",
           _py_helper("_plog10", "x", "np.log10(np.abs({}))", "0.0",
                      "log10|x|, and 0 where |x| <= EPS (protected decimal logarithm)."),
           _c_helper("gepwb_plog10", "x", "log10(fabs(x))", "0.0"), iv.log10,
-          lg.replace("ln", "log10")),
+          lg.replace("ln", "log10"), guarded_arg=0, torch=tf.log10, label="log"),
         P("sqrt", 1, lambda x: np.sqrt(np.abs(x)), lambda x: sp.sqrt(sp.Abs(x)), _s_sqrt,
           lambda x: sp.sqrt(sp.Abs(x)), "np.sqrt(np.abs({0}))", "sqrt(fabs({0}))",
-          interval=iv.sqrt),
+          interval=iv.sqrt, torch=tf.sqrt, label="√"),
         P("sq", 1, np.square, lambda x: x**2, _s_sq, lambda x: x**2, "np.square({0})",
-          "(({0}) * ({0}))", interval=iv.sq, aliases=("x2", "x^2", "square")),
+          "(({0}) * ({0}))", interval=iv.sq, aliases=("x2", "x^2", "square"),
+          torch=tf.sq, label="x²"),
         P("cube", 1, lambda x: x * x * x, lambda x: x**3, _s_cube, lambda x: x**3,
           "(({0}) * ({0}) * ({0}))", "(({0}) * ({0}) * ({0}))", interval=iv.cube,
-          aliases=("x3", "x^3")),
+          aliases=("x3", "x^3"), torch=tf.cube, label="x³"),
         P("inv", 1, _inv, lambda x: _guarded(x, lambda: 1 / x, 1), _s_inv, lambda x: 1 / x,
           "_pinv({0})", "gepwb_pinv({0})",
           _py_helper("_pinv", "x", "1.0 / {}", "1.0",
                      "1 / x, and 1 where |x| <= EPS (protected inverse)."),
           _c_helper("gepwb_pinv", "x", "1.0 / x", "1.0"), iv.inv,
-          "1 / x is 1 where |x| <= 1e-10", ("1/x", "reciprocal")),
+          "1 / x is 1 where |x| <= 1e-10", ("1/x", "reciprocal"),
+          guarded_arg=0, torch=tf.inv, label="1/x"),
         P("sin", 1, np.sin, lambda x: sp.sin(x), _s_sin, lambda x: sp.sin(x),
-          "np.sin({0})", "sin({0})", interval=iv.sin),
+          "np.sin({0})", "sin({0})", interval=iv.sin, torch=tf.sin),
         P("cos", 1, np.cos, lambda x: sp.cos(x), _s_cos, lambda x: sp.cos(x),
-          "np.cos({0})", "cos({0})", interval=iv.cos),
+          "np.cos({0})", "cos({0})", interval=iv.cos, torch=tf.cos),
         P("tanh", 1, np.tanh, lambda x: sp.tanh(x), _s_tanh, lambda x: sp.tanh(x),
-          "np.tanh({0})", "tanh({0})", interval=iv.tanh),
+          "np.tanh({0})", "tanh({0})", interval=iv.tanh, torch=tf.tanh),
     )
 
 
@@ -327,6 +339,17 @@ def _restore(values: dict) -> Primitive:
 def aliases() -> dict[str, str]:
     """Aliases accepted from users (``--functions +,-,*,/,sqrt``), from the records."""
     return {a: p.name for p in PRIMITIVES.values() for a in p.aliases}
+
+
+def guarded_args() -> dict[str, int]:
+    """Primitives whose protection can trigger, and the argument that triggers it."""
+    return {p.name: p.guarded_arg for p in PRIMITIVES.values() if p.guarded_arg is not None}
+
+
+def tree_label(name: str) -> str:
+    """The label of an expression-tree node: the record's ``label``, else its name."""
+    p = PRIMITIVES.get(name)
+    return (p.label or p.name) if p is not None else name
 
 
 def function_help() -> str:

@@ -1,18 +1,18 @@
 """A GEP formula as a differentiable PyTorch module, in float64.
 
 :func:`to_torch` turns a decoded :class:`gepwb.engine.karva.Formula` into a
-``torch.nn.Module`` whose ``forward(X)`` maps rows ``(n, features)`` to ``(n,)``, with the
-protected semantics of :mod:`gepwb.engine.primitives` written with ``torch.where`` (``a / b`` is
-1 where ``|b| <= 1e-10``, ``ln|x|`` is 0 where ``|x| <= 1e-10``, ``sqrt`` and ``pow`` take
-``|x|``). The guarded operand is replaced before the operation as well as after it, so the
-branch that is not taken never produces NaN gradients; likewise ``sqrt|x|`` and ``|a|^b`` take
-gradient 0 with respect to ``x`` (or ``a``) where it is exactly 0, instead of an infinite one.
+``torch.nn.Module`` whose ``forward(X)`` maps rows ``(n, features)`` to ``(n,)``. Each node
+runs its primitive record's torch form (``Primitive.torch``; the built-ins' are in
+:mod:`gepwb.engine.torch_forms`, with the protected semantics written with ``torch.where`` and
+NaN-free gradients). A registered primitive without ``torch=`` gets one derived from its SymPy
+builder by ``sympy.lambdify(..., modules="torch")`` (:func:`derive_torch`); where SymPy cannot
+print it, ``GepwbError`` names the primitive and says to pass ``torch=``.
 Operations follow the order of :meth:`Formula.evaluate` (genes linked left to right, then
 ``intercept + slope * linked``), so the module reproduces the numpy evaluator to rounding.
 
 The formula's numerical constants, intercept and slope are ``nn.Parameter``\\ s (float64):
 gradients reach them as well as the inputs, so the module can be fine-tuned or embedded in a
-larger model. A primitive with no torch form here (a user's primitive) raises ``GepwbError``.
+larger model. A function that is not a registered primitive raises ``GepwbError``.
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 from gepwb.engine.karva import Formula, Tree
-from gepwb.engine.primitives import EPS
+from gepwb.engine.primitives import PRIMITIVES, Primitive
 from gepwb.errors import GepwbError
 
 
@@ -31,54 +31,50 @@ def _torch():
     return torch
 
 
-def _guarded(x, fn: Callable, fallback: float, use_abs: bool = False):
+def derive_torch(prim: Primitive) -> Callable[..., Any]:
+    """A torch form of a record without one: its exact SymPy builder on symbols, printed by
+    ``sympy.lambdify(..., modules="torch")`` (protection ``Piecewise`` becomes ``torch.where``).
+
+    Raises ``GepwbError`` naming the primitive (and saying to pass ``torch=`` to
+    ``gepwb.register_primitive``) when SymPy cannot print the builder for torch.
+    """
+    import sympy as sp
+
     torch = _torch()
-    ax = torch.abs(x)
-    ok = ax > EPS
-    arg = ax if use_abs else x
-    return torch.where(ok, fn(torch.where(ok, arg, torch.ones_like(arg))),
-                       torch.full_like(x, fallback))
+    syms = [sp.Symbol(f"_gepwb_arg{k}", real=True) for k in range(prim.arity)]
+    hint = (f"primitive {prim.name!r} has no PyTorch form and SymPy cannot derive one; "
+            "pass torch= to gepwb.register_primitive")
+    try:
+        fn = sp.lambdify(syms, prim.sympy(*syms), modules="torch")
+    except Exception as exc:  # noqa: BLE001 - SymPy raises several kinds for "not printable"
+        raise GepwbError(f"{hint} ({exc})") from None
+
+    def form(*args):
+        try:
+            out = fn(*args)
+        except Exception as exc:  # noqa: BLE001 - an unprintable function fails on call
+            raise GepwbError(f"{hint} ({exc})") from None
+        if not torch.is_tensor(out):  # a constant builder
+            out = torch.full_like(args[0], float(out))
+        return out
+
+    return form
 
 
-def _sqrt_abs(x):
-    """sqrt|x|, with gradient 0 (not inf) where x = 0, so 0 * inf never makes a NaN."""
-    torch = _torch()
-    ax = torch.abs(x)
-    pos = ax > 0
-    return torch.where(pos, torch.sqrt(torch.where(pos, ax, torch.ones_like(ax))), ax * 0)
+def _torch_forms(names: Sequence[str] | None = None) -> dict[str, Callable[..., Any]]:
+    """Torch forms of the registered primitives (or of ``names``), from their records:
+    ``Primitive.torch``, else :func:`derive_torch`."""
+    chosen = PRIMITIVES.values() if names is None else (
+        PRIMITIVES[n] for n in names if n in PRIMITIVES)
+    return {p.name: p.torch if p.torch is not None else derive_torch(p) for p in chosen}
 
 
-def _pow_abs(a, b):
-    """|a|^b; where a = 0 the value is numpy's 0^b (0, 1 or inf), cut from the graph."""
-    torch = _torch()
-    aa = torch.abs(a)
-    pos = aa > 0
-    base = torch.where(pos, aa, torch.ones_like(aa))
-    at_zero = torch.pow(torch.zeros_like(aa), b.detach())
-    return torch.where(pos, torch.pow(base, b), at_zero)
-
-
-def _torch_forms() -> dict[str, Callable[..., Any]]:
-    torch = _torch()
-    return {
-        "add": torch.add,
-        "sub": torch.sub,
-        "mul": torch.mul,
-        "div": lambda a, b: torch.where(
-            torch.abs(b) > EPS, a / torch.where(torch.abs(b) > EPS, b, torch.ones_like(b)),
-            torch.ones_like(a)),
-        "pow": _pow_abs,
-        "exp": torch.exp,
-        "ln": lambda x: _guarded(x, torch.log, 0.0, use_abs=True),
-        "log10": lambda x: _guarded(x, torch.log10, 0.0, use_abs=True),
-        "sqrt": _sqrt_abs,
-        "sq": torch.square,
-        "cube": lambda x: x * x * x,
-        "inv": lambda x: _guarded(x, torch.reciprocal, 1.0),
-        "sin": torch.sin,
-        "cos": torch.cos,
-        "tanh": torch.tanh,
-    }
+def _used(tree: Tree, out: set[str]) -> set[str]:
+    if tree[0] == "f":
+        out.add(tree[1])
+        for child in tree[2]:
+            _used(child, out)
+    return out
 
 
 def _collect_constants(tree: Tree, out: list[float]) -> None:
@@ -92,8 +88,8 @@ def _collect_constants(tree: Tree, out: list[float]) -> None:
 def _check_supported(tree: Tree, forms: dict[str, Callable]) -> None:
     if tree[0] == "f":
         if tree[1] not in forms:
-            raise GepwbError(f"primitive {tree[1]!r} has no PyTorch form; the torch export "
-                             f"knows {', '.join(forms)}")
+            raise GepwbError(f"unknown function {tree[1]!r}: no primitive of that name is "
+                             f"registered (the torch export knows {', '.join(forms)})")
         for child in tree[2]:
             _check_supported(child, forms)
 
@@ -109,7 +105,10 @@ def to_torch(formula: Formula, feature_names: Sequence[str] | None = None):
     if feature_names is not None and tuple(feature_names) != names:
         raise GepwbError(f"feature names {list(feature_names)} differ from the formula's "
                          f"{list(names)}")
-    forms = _torch_forms()
+    used: set[str] = set()
+    for gene in formula.genes:
+        _used(gene, used)
+    forms = _torch_forms(sorted(used))
     for gene in formula.genes:
         _check_supported(gene, forms)
     consts: list[float] = []

@@ -3,21 +3,19 @@ function (as the thesis's Figs. 8.8 and 8.9 draw them).
 
 The trees are the decoded genes of :class:`gepwb.engine.karva.Formula` (``("f", name,
 children)``, ``("x", index)``, ``("c", value)``); leaves are placed left to right, a parent
-above the middle of its children.
+above the middle of its children. A function node is labelled by its primitive's record
+(``Primitive.label``, :func:`gepwb.engine.primitives.tree_label`).
 """
 
 from __future__ import annotations
 
+from gepwb.engine.primitives import tree_label
 from gepwb.report.figures import _figure, to_svg
-
-LABELS = {"add": "+", "sub": "−", "mul": "×", "div": "÷", "pow": "^", "sq": "x²",
-          "cube": "x³", "inv": "1/x", "sqrt": "√", "exp": "exp", "ln": "ln", "log10": "log",
-          "sin": "sin", "cos": "cos", "tanh": "tanh"}
 
 
 def _label(node, names) -> str:
     if node[0] == "f":
-        return LABELS.get(node[1], node[1])
+        return tree_label(node[1])  # the record's label, else its name
     if node[0] == "x":
         return str(names[node[1]])
     return f"{node[1]:.3g}"
