@@ -30,12 +30,15 @@ def test_report_folder_holds_tables_figures_and_the_thesis_numbers(tmp_path):
 
     out = write_report(tmp_path / "rep", steady_csv=str(DATA), generations=20, n_runs=1)
     names = {p.name for p in out.iterdir()}
-    assert {"report.md", "report.json", "steady_parity.png", "manifest.json"} <= names
+    assert {"report.md", "report.html", "report.json", "figure_parity.svg",
+            "manifest.json"} <= names
     text = (out / "report.md").read_text()
     assert "0.99505" in text and "0.9869" in text  # Tables 8.2 and 8.5 beside ours
     rows = json.loads((out / "report.json").read_text())["steady"]
-    assert {r["model"] for r in rows} == {"GEP", "ANN"} and len(rows) == 4
-    assert (out / "steady_parity.png").read_bytes()[:4] == b"\x89PNG"
+    # GEP with our defaults, GEP with the thesis's Table 8.4 configuration, the ANN; T and BSFC
+    assert {r["model"] for r in rows} == {"GEP", "GEP-thesis", "ANN"} and len(rows) == 6
+    assert all(0.0 < r["test_R"] <= 1.0 for r in rows)
+    assert (out / "figure_parity.svg").read_text().lstrip().startswith(("<?xml", "<svg"))
 
 
 def test_published_gep_formulas_alias_on_the_speed_grid():

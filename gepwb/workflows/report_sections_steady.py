@@ -50,13 +50,16 @@ def thesis_eq_8_2_expr() -> sp.Expr:
 
 
 def ranges_table(ctx: dict[str, Any], rows: list[dict], bench: list[dict]) -> Table:
-    out = [[r["column"], r["thesis_min"], r["thesis_max"], r["min"], r["max"], b["min"],
-            b["max"]] for r, b in zip(rows, bench, strict=True)]
+    names = ctx["names"]
+    with_bench = "bench_steady" in names  # a report run without the bench-like records
+    out = [[r["column"], r["thesis_min"], r["thesis_max"], r["min"], r["max"]]
+           + ([b["min"], b["max"]] if with_bench else [])
+           for r, b in zip(rows, bench, strict=True)]
+    records = f"`{names['steady']}`" + (f" and `{names['bench_steady']}`" if with_bench else "")
     return Table("Table 8.1 — ranges of the inputs and outputs",
-                 ["column", "thesis min", "thesis max", "ours min", "ours max",
-                  "bench-like min", "bench-like max"], out,
-                 source=f"`{ctx['command']}` (seed {ctx['seed']}): column min/max of "
-                        f"`{ctx['names']['steady']}` and `{ctx['names']['bench_steady']}`",
+                 ["column", "thesis min", "thesis max", "ours min", "ours max"]
+                 + (["bench-like min", "bench-like max"] if with_bench else []), out,
+                 source=f"`{ctx['command']}` (seed {ctx['seed']}): column min/max of {records}",
                  key="table_8_1")
 
 
