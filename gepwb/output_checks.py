@@ -14,7 +14,7 @@ import json
 import os
 import re
 from collections.abc import Iterable, Sequence
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 from typing import Any
 
 from gepwb.errors import GepwbError
@@ -62,15 +62,37 @@ def is_run_folder(folder: str | os.PathLike[str]) -> bool:
 
 
 def foreign_entries(folder: str | os.PathLike[str]) -> list[str]:
-    """Entries of a run folder that its manifest does not account for (sorted)."""
+    """Entries of a run folder that its manifest does not account for (sorted, relative paths
+    with ``/``), anywhere in its tree.
+
+    With a ``files`` list every file must be listed and be a plain file; the folders on the way
+    to a listed file are gepwb's, any other folder (an empty one too) is foreign and is not
+    entered; a symbolic link is always foreign. A manifest written before ``files`` existed
+    allows only top-level plain files of the names gepwb wrote then (:data:`LEGACY_NAMES`).
+    """
     p = Path(folder)
     m = read_manifest(p) or {}
     listed = m.get("files")
-    names = sorted(e.name for e in p.iterdir())
-    if isinstance(listed, list):
-        known = {str(n) for n in listed} | {MANIFEST}
-        return [n for n in names if n not in known]
-    return [n for n in names if not LEGACY_NAMES.match(n)]
+    if not isinstance(listed, list):
+        return sorted(e.name for e in p.iterdir()
+                      if e.is_symlink() or not e.is_file() or not LEGACY_NAMES.match(e.name))
+    known = {str(n) for n in listed} | {MANIFEST}
+    folders = {str(d) for n in known for d in PurePosixPath(n).parents if str(d) != "."}
+    out = []
+    for root, dirs, files in os.walk(p):  # symbolic links are listed, never followed
+        here = Path(root)
+        rel = here.relative_to(p)
+        for d in list(dirs):
+            name = (rel / d).as_posix()
+            if (here / d).is_symlink() or name not in folders:
+                out.append(name)
+                dirs.remove(d)
+        for f in files:
+            name = (rel / f).as_posix()
+            entry = here / f
+            if name not in known or entry.is_symlink() or not entry.is_file():
+                out.append(name)
+    return sorted(out)
 
 
 # ----------------------------------------------------------------------------- checks

@@ -6,8 +6,9 @@ reserves every command's output in ``gepwb.cli.main`` before the command runs):
 - ``run``: a run folder (``evolve``, ``baseline``, ``report``, ...). It is built in a hidden
   staging folder beside the target and renamed into place only when everything is written, so
   a failed or killed run leaves no half folder. An existing target is replaced only when it is
-  an earlier gepwb run folder (its ``manifest.json`` says so and it holds nothing the manifest
-  does not list) and ``overwrite`` is set.
+  an earlier gepwb run folder (its ``manifest.json`` says so and lists every file of its tree,
+  sub-folders included: one file, folder or link anywhere that it does not list and the
+  folder is kept, with a one-line error naming it) and ``overwrite`` is set.
 - ``files``: named files written into a folder that may exist (``rig``, ``simulate``): the folder
   is created if needed, the files are staged in a hidden folder inside it and moved in only when
   all are written; none of them may replace an existing file without ``overwrite``.
@@ -222,6 +223,12 @@ def _commit_run(stage: Path, target: Path, overwrite: bool) -> None:
             raise OutputError(f"refusing to replace {target}: it changed during the run")
         old = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".old", dir=target.parent))
         os.replace(target, old / target.name)
+        late = foreign_entries(old / target.name)  # written between the check and the move
+        if late:
+            os.replace(old / target.name, target)
+            old.rmdir()
+            raise OutputError(f"refusing to replace {target}: it holds files gepwb did not "
+                              f"write ({', '.join(late[:3])}); move them or choose a new folder")
     try:
         os.replace(stage, target)
     except BaseException:

@@ -180,3 +180,88 @@ def test_staging_left_by_a_killed_process_is_cleaned_and_a_live_ones_kept(tmp_pa
     live = rf.reserve(tmp_path / "run")  # our own stage; the killed one is removed
     assert not stale.exists() and other.is_dir() and live.stage.is_dir()
     rf.release(live)
+
+
+def make_tree_run(folder: Path, text: str = "old") -> Path:
+    """A run folder with files in sub-folders, as the report or a multi-part run writes it."""
+    with rf.staged_dir(folder) as stage:
+        rf.write_manifest(stage, command="gepwb test", parameters={})
+        (stage / "figures" / "deep").mkdir(parents=True)
+        atomic_write_text(stage / "report.md", f"{text}\n")
+        atomic_write_text(stage / "figures" / "a.svg", f"<svg>{text}</svg>\n")
+        atomic_write_text(stage / "figures" / "deep" / "b.svg", f"<svg>{text}</svg>\n")
+    return folder
+
+
+def test_the_manifest_lists_every_file_of_the_tree_and_overwrite_replaces_it(
+        tmp_path: Path) -> None:
+    run = make_tree_run(tmp_path / "run")
+    listed = json.loads((run / "manifest.json").read_text())["files"]
+    assert listed == ["figures/a.svg", "figures/deep/b.svg", "report.md"]
+    assert rf.foreign_entries(run) == []
+    with rf.reserved("run", overwrite=True):
+        make_tree_run(tmp_path / "run", "new")
+    assert (run / "figures" / "deep" / "b.svg").read_text() == "<svg>new</svg>\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]  # no stage or old copy left
+
+
+@pytest.mark.parametrize("case, named", [
+    ("file in a sub-folder", "figures/notes.txt"),
+    ("file two levels down", "figures/deep/mine.csv"),
+    ("empty folder of the user's", "drafts"),
+    ("folder of the user's in a sub-folder", "figures/mine"),
+    ("symbolic link in a sub-folder", "figures/link.svg"),
+    ("listed file replaced by a folder", "figures/a.svg"),
+])
+def test_a_tree_with_anything_gepwb_did_not_write_is_never_replaced(
+        tmp_path: Path, case: str, named: str) -> None:
+    run = make_tree_run(tmp_path / "run")
+    mine = tmp_path / "mine.txt"
+    mine.write_text("mine")
+    if case == "file in a sub-folder":
+        (run / "figures" / "notes.txt").write_text("mine")
+    elif case == "file two levels down":
+        (run / "figures" / "deep" / "mine.csv").write_text("mine")
+    elif case == "empty folder of the user's":
+        (run / "drafts").mkdir()
+    elif case == "folder of the user's in a sub-folder":
+        (run / "figures" / "mine").mkdir()
+        (run / "figures" / "mine" / "x.txt").write_text("mine")
+    elif case == "symbolic link in a sub-folder":
+        (run / "figures" / "link.svg").symlink_to(mine)
+    else:
+        (run / "figures" / "a.svg").unlink()
+        (run / "figures" / "a.svg").mkdir()
+        (run / "figures" / "a.svg" / "x.txt").write_text("mine")
+    before = sorted(str(p.relative_to(run)) for p in run.rglob("*"))
+    assert named in rf.foreign_entries(run)
+    with pytest.raises(rf.OutputError, match=f"did not write \\({named}") as err:
+        rf.reserve("run", overwrite=True)
+    assert "\n" not in str(err.value)
+    with pytest.raises(rf.OutputError, match=named):  # the Python API refuses the same
+        make_tree_run(tmp_path / "run", "new")
+    assert sorted(str(p.relative_to(run)) for p in run.rglob("*")) == before
+    assert (run / "report.md").read_text() == "old\n" and mine.read_text() == "mine"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["mine.txt", "run"]
+
+
+def test_a_file_added_during_the_run_stops_the_replacement(tmp_path: Path) -> None:
+    run = make_tree_run(tmp_path / "run")
+    with pytest.raises(rf.OutputError, match="figures/late.txt"):
+        with rf.reserved("run", overwrite=True), rf.staged_dir("run") as stage:
+            atomic_write_text(stage / "report.md", "new\n")
+            (run / "figures" / "late.txt").write_text("mine")  # after the reservation's check
+    assert (run / "figures" / "late.txt").read_text() == "mine"
+    assert (run / "report.md").read_text() == "old\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
+
+
+def test_a_legacy_run_folder_with_a_sub_folder_is_not_replaced(tmp_path: Path) -> None:
+    legacy = tmp_path / "legacy"
+    (legacy / "plots").mkdir(parents=True)
+    write_json(legacy / "manifest.json", {"command": "gepwb evolve", "versions": {}})
+    (legacy / "metrics.json").write_text("{}")
+    (legacy / "plots" / "parity.png").write_bytes(b"png")
+    assert rf.foreign_entries(legacy) == ["plots"]
+    with pytest.raises(rf.OutputError, match="did not write \\(plots\\)"):
+        rf.check_target("legacy", overwrite=True)
