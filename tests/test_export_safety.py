@@ -243,8 +243,18 @@ def test_sympy_text_parser_refuses_what_is_not_a_formula(text: str) -> None:
 
 
 def test_latex_name_escapes_every_special_character() -> None:
-    assert latex_name("speed_rpm") == r"\mathrm{speed}_{\mathrm{rpm}}"
+    assert latex_name("speed_rpm") == r"\mathrm{speed\_rpm}"
     assert latex_name("a%b#c&d_e^f~g") == \
         r"\mathrm{a\%b}\#\mathrm{c}\&\mathrm{d\_e\hat{}f\sim{}g}"
     with pytest.raises(GepwbError):
         latex_name("a}b")
+
+
+@pytest.mark.parametrize(("name", "tex"), [
+    ("spark_advance_deg", r"\mathrm{spark\_advance\_deg}"),  # whole, never nested subscripts
+    ("torque", r"\mathrm{torque}"), ("y_lag1", r"\mathrm{y\_lag1}"),
+    ("x", "x"), ("x1", "x_{1}"), ("x_2", "x_{2}"), ("T_in", r"T_{\mathrm{in}}"),
+    ("alpha", r"\alpha"), ("Omega3", r"\Omega_{3}"), ("lambda_", r"\mathrm{lambda\_}"),
+])
+def test_latex_name_prints_names_whole_and_symbols_as_math(name: str, tex: str) -> None:
+    assert latex_name(name) == tex

@@ -16,9 +16,10 @@ import re
 from collections.abc import Sequence
 
 from gepwb.engine.karva import Formula
-from gepwb.engine.primitives import EPS, c_called_names
+from gepwb.engine.primitives import EPS, Primitive, c_called_names
 from gepwb.errors import GepwbError
 from gepwb.export.names import check_feature_names, code_names
+from gepwb.export.protections import Box, Protections, find_protections, plain_c
 from gepwb.export.python_export import link_source, render_tree, scaled_source
 from gepwb.export.sympy_export import primitives_used
 
@@ -56,15 +57,26 @@ def check_c_names(names: Sequence[str], function_name: str = "model") -> None:
     check_feature_names(names)
 
 
-def to_c(formula: Formula, name: str = "model") -> str:
-    """C99 source defining ``double name(double <feature>, ...)`` for the formula."""
+def to_c(formula: Formula, name: str = "model", *, box: Box | None = None) -> str:
+    """C99 source defining ``double name(double <feature>, ...)`` for the formula.
+
+    With ``box`` (the envelope's ``(lows, highs)`` per feature) every protection proven idle
+    over the box is written in its plain form and the header comment says so: the function then
+    gives the evaluator's numbers inside the box only.
+    """
     check_c_names(formula.feature_names, name)
     no_c = [p.name for p in primitives_used(formula) if p.c is None]
     if no_c:
         raise GepwbError(f"no C form for the function(s) {', '.join(no_c)}")
     features = code_names(list(formula.feature_names))
+    prot = find_protections(formula, box) if box is not None else None
     body: list[str] = []
     counter = [0]
+    protected: set[str] = set()
+
+    def template(p: Primitive) -> str:
+        protected.add(p.name)
+        return p.c
 
     def bind(src: str) -> str:
         counter[0] += 1
@@ -81,13 +93,14 @@ def to_c(formula: Formula, name: str = "model") -> str:
 
     for i, gene in enumerate(formula.genes):
         src = render_tree(
-            gene, template=lambda p: p.c, variable=variable, constant=c_literal, bind=bind
+            gene, template=template, variable=variable, constant=c_literal, bind=bind,
+            plain=plain_c, idle=prot.idle if prot is not None else frozenset(), path=(i,),
         )
         gene_names.append(f"_g{i + 1}")
         body.append(f"const double _g{i + 1} = {src};")
     result = scaled_source(formula, link_source(formula, gene_names), c_literal)
 
-    used = primitives_used(formula)
+    used = [p for p in primitives_used(formula) if p.name in protected]
     params = ", ".join(f"double {f}" for f in features) or "void"
     lines = [
         "/* GEP model exported by gepwb (C99).",
@@ -96,6 +109,7 @@ def to_c(formula: Formula, name: str = "model") -> str:
           for c, n in zip(features, formula.feature_names, strict=True) if c != n],
         " * Protected semantics (EPS = 1e-10): a / b is 1 and 1 / x is 1 where the divisor is",
         " * within EPS of 0; ln|x| and log10|x| are 0 where |x| <= EPS; sqrt and pow act on |x|.",
+        *[f" * {ln}".replace("*/", "* /") for ln in _box_comment(prot)],
         " * Compile with -std=c99 (or -ffp-contract=off), without -ffast-math, for the numbers",
         " * of gepwb's evaluator. Link with -lm.",
         " */",
@@ -114,3 +128,12 @@ def to_c(formula: Formula, name: str = "model") -> str:
     lines += [f"    {stmt}" for stmt in body]
     lines += [f"    return {result};", "}"]
     return "\n".join(lines) + "\n"
+
+
+def _box_comment(prot: Protections | None) -> list[str]:
+    """Header comment lines on the envelope (wrapped at 96 columns)."""
+    import textwrap
+
+    if prot is None or prot.box is None:
+        return []
+    return textwrap.wrap(" ".join(prot.comment_lines()), 96)

@@ -16,7 +16,12 @@ import sympy as sp
 from gepwb.engine.karva import Formula
 from gepwb.export.faithful import faithful_expression, round_decimal, round_floats
 from gepwb.export.names import latex_name
+from gepwb.export.protections import Box, find_protections
 from gepwb.export.sympy_export import gene_exprs, link, primitives_used
+
+#: with an envelope box whose protections are all idle, ``2**BOX_LOG2`` Sobol' points of the
+#: box (plus corners and centre) join the training rows in the faithfulness check
+BOX_LOG2 = 10
 
 
 def name_latex(name: str) -> str:
@@ -64,6 +69,7 @@ def to_latex(
     X: np.ndarray | None = None,
     y: np.ndarray | None = None,
     tol: float = 1e-6,
+    box: Box | None = None,
 ) -> str:
     """``formula.tex``: a ``%`` legend (structure, protections, rounding) and one formula line.
 
@@ -76,10 +82,23 @@ def to_latex(
     like ``-3.07647e8 + 0.85 (... + 3.59834e8)``, are combined before rounding), and digits are
     added until the printed expression agrees with the unrounded one within ``tol`` times the
     range of ``y`` (else of the formula) on ``X`` (:func:`faithful_expression`).
+
+    With the envelope ``box`` (``(lows, highs)`` per feature) the legend says which protections
+    the box proves idle (the plain form printed is then the exact formula inside the box) and
+    which can still trigger there.
     """
     n = len(formula.genes)
     joiner = " + " if formula.linker == "add" else " * "
     genes = joiner.join(f"gene_{i + 1}" for i in range(n))
+    prot = find_protections(formula, box) if box is not None else None
+    where = "the training rows"
+    if X is not None and prot is not None and not prot.kept():
+        # no protection can trigger in the box: the printed form must hold over all of it
+        from gepwb.engine.envelope import box_samples
+
+        extra = box_samples(np.asarray(prot.box[0]), np.asarray(prot.box[1]), 0, BOX_LOG2)
+        X = np.vstack([np.asarray(X, dtype=float), extra])
+        where = f"the training rows and {extra.shape[0]} points of the box"
     faithful = None if X is None else faithful_expression(formula, X, y=y, digits=digits, tol=tol)
     if faithful is not None and faithful.simplified:
         lines = [f"% GEP formula (gepwb): intercept + slope * ({genes}), expanded and its "
@@ -87,8 +106,16 @@ def to_latex(
     else:
         lines = [f"% GEP formula (gepwb): intercept + slope * ({genes})"]
     protected = [p for p in primitives_used(formula) if p.protected]
+    if prot is not None:
+        lines.append(f"% valid inside the box {prot.box_text()} (envelope.json)")
+        kept = set(prot.kept())
+        if prot.n_total:
+            lines.append(f"% {prot.note()}" + ("" if kept else ": none is needed inside the "
+                                                "box"))
+        protected = [p for p in protected if p.name in kept or p.guarded_arg is None]
     if protected:
-        lines.append("% protected functions (the formula below shows the plain form):")
+        what = "can trigger inside the box" if prot is not None else "protected functions"
+        lines.append(f"% {what} (the formula below shows the plain form):")
         lines += [f"%   {p.name}: {p.protected}" for p in protected]
     if any(p.name in ("sqrt", "pow") for p in primitives_used(formula)):
         lines.append("%   sqrt and pow act on |x| (shown)")
@@ -100,8 +127,8 @@ def to_latex(
         )
     if faithful is not None:
         ok = "within" if faithful.error <= faithful.allowed else "NOT within"
-        lines.append(f"% printed form {ok} {tol:g} of the range on the training rows "
-                     f"(largest difference {faithful.error:.3g})")
+        lines.append(f"% printed form {ok} {tol:g} of the range ({faithful.allowed:.3g}) of "
+                     f"the unrounded one on {where} (largest difference {faithful.error:.3g})")
         rhs = faithful.latex
     else:
         rhs = expression_latex(formula, digits=digits)

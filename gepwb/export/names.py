@@ -140,24 +140,41 @@ def latex_upright(text: str) -> str:
     return "".join(parts)
 
 
-def latex_name(name: str) -> str:
-    """LaTeX of a column name: ``speed_rpm`` -> ``\\mathrm{speed}_{\\mathrm{rpm}}``.
+_GREEK = frozenset(
+    "alpha beta gamma delta epsilon zeta eta theta iota kappa lambda mu nu xi omicron pi rho "
+    "sigma tau upsilon phi chi psi omega".split()
+)
+_MATH_SYMBOL = re.compile(r"^([A-Za-z]|[A-Za-z]+(?=[0-9]*$))([0-9]*)$")
 
-    The first underscore of an identifier starts the subscript (the unit, by the project's
-    naming convention); later ones are printed as underscores. Single letters stay italic
-    (math variables), identifiers without an underscore go through SymPy (``x0`` -> ``x_{0}``,
-    ``alpha`` -> ``\\alpha``). Any other name (``Speed (rpm)``) is printed upright, escaped.
+
+def _math_base(base: str) -> str | None:
+    """LaTeX of a one-letter or Greek base (``x``, ``\\alpha``, ``\\Omega``), else None."""
+    if len(base) == 1 and base.isalpha():
+        return base
+    if base in _GREEK or (base[0].isupper() and base[1:].islower() and base.lower() in _GREEK):
+        return sp.latex(sp.Symbol(base))
+    return None
+
+
+def latex_name(name: str) -> str:
+    """LaTeX of a column name, printed whole: ``speed_rpm`` -> ``\\mathrm{speed\\_rpm}``.
+
+    Names that read as mathematical symbols keep the mathematical form: a single letter stays
+    italic (``x``), a Greek name is its letter (``alpha`` -> ``\\alpha``), a letter or Greek
+    name with trailing digits or one short subscript gets it as a subscript (``x1`` ->
+    ``x_{1}``, ``T_in`` -> ``T_{\\mathrm{in}}``). Every other name (``spark_advance_deg``,
+    ``torque``, ``Speed (rpm)``) is printed upright as one word, escaped, so snake_case is never
+    read as nested subscripts.
     """
     check_feature_name(name, "name")
     if not _ASCII_IDENT.match(name):
         return latex_upright(name)
-    base, _, sub = name.partition("_")
-    if not base:
-        return latex_upright(name)
-    if not sub:
-        return sp.latex(sp.Symbol(name))
-    base_tex = (
-        sp.latex(sp.Symbol(base)) if len(base) == 1 or not base.isalpha()
-        else rf"\mathrm{{{base}}}"
-    )
-    return rf"{base_tex}_{{\mathrm{{{latex_escape(sub)}}}}}"
+    base, sep, sub = name.partition("_")
+    m = _MATH_SYMBOL.match(base)
+    head = _math_base(m.group(1)) if m else None
+    if head is not None and not sep:
+        return head + (f"_{{{m.group(2)}}}" if m.group(2) else "")
+    if head is not None and not m.group(2) and sub.isalnum() and len(sub) <= 3:
+        sub_tex = sub if sub.isdigit() or len(sub) == 1 else rf"\mathrm{{{sub}}}"
+        return f"{head}_{{{sub_tex}}}"
+    return latex_upright(name)

@@ -23,6 +23,7 @@ from gepwb.engine.karva import Formula, Tree
 from gepwb.engine.primitives import EPS, PRIMITIVES, Primitive
 from gepwb.errors import GepwbError
 from gepwb.export.names import check_feature_names, code_names, code_reserved
+from gepwb.export.protections import Box, Path, Protections, find_protections, operand, plain_python
 from gepwb.export.sympy_export import primitives_used
 
 _ATOM = re.compile(r"^(?:[A-Za-z_][A-Za-z0-9_.]*|\(?-?[0-9][0-9.eE+\-]*\)?)$")
@@ -35,13 +36,18 @@ def render_tree(
     variable: Callable[[int], str],
     constant: Callable[[float], str],
     bind: Callable[[str], str],
+    plain: Callable[[Primitive], str | None] | None = None,
+    idle: frozenset[Path] = frozenset(),
+    path: Path = (),
 ) -> str:
     """Source of one expression tree.
 
     ``template(prim)`` gives the primitive's source template (``{0}``, ``{1}`` for arguments);
     ``variable(i)`` and ``constant(v)`` render leaves; ``bind(src)`` emits a statement that
     stores ``src`` in a fresh temporary and returns its name (used for an argument that a
-    template repeats and that is not already a name or a literal).
+    template repeats and that is not already a name or a literal). A node whose ``path``
+    (gene, child, ...) is in ``idle`` (its protection proven idle over the envelope box,
+    :mod:`gepwb.export.protections`) uses ``plain(prim)``, the unprotected template, if any.
     """
     kind = tree[0]
     if kind == "x":
@@ -49,13 +55,16 @@ def render_tree(
     if kind == "c":
         return constant(float(tree[1]))
     prim = PRIMITIVES[tree[1]]
-    tpl = template(prim)
+    tpl = plain(prim) if plain is not None and path in idle else None
+    wrap = tpl is not None
+    tpl = tpl if wrap else template(prim)
     args = []
     for k, child in enumerate(tree[2]):
-        src = render_tree(child, template=template, variable=variable, constant=constant, bind=bind)
+        src = render_tree(child, template=template, variable=variable, constant=constant,
+                          bind=bind, plain=plain, idle=idle, path=(*path, k))
         if tpl.count(f"{{{k}}}") > 1 and not _ATOM.match(src):
             src = bind(src)
-        args.append(src)
+        args.append(operand(src) if wrap else src)
     return tpl.format(*args)
 
 
@@ -100,12 +109,19 @@ def scaled_source(formula: Formula, linked: str, literal: Callable[[float], str]
     return out if intercept == 0.0 else f"{literal(intercept)} + {out}"
 
 
-def to_python(formula: Formula, name: str = "model") -> str:
-    """Source of a numpy-only module defining ``name(*, <features>)`` for the formula."""
+def to_python(formula: Formula, name: str = "model", *, box: Box | None = None) -> str:
+    """Source of a numpy-only module defining ``name(*, <features>)`` for the formula.
+
+    With ``box`` (the envelope's ``(lows, highs)`` per feature) every protection proven idle
+    over the box is written in its plain form (``a / b``), the module says so and records the
+    box in ``BOX``: the code then gives the evaluator's numbers inside the box only.
+    """
     check_python_names(formula.feature_names, name)
     features = code_names(list(formula.feature_names))
+    prot = find_protections(formula, box) if box is not None else None
     body: list[str] = []
     counter = [0]
+    protected: set[str] = set()
 
     def bind(src: str) -> str:
         counter[0] += 1
@@ -113,14 +129,21 @@ def to_python(formula: Formula, name: str = "model") -> str:
         body.append(f"{tmp} = {src}")
         return tmp
 
+    def template(p: Primitive) -> str:
+        protected.add(p.name)
+        return p.py
+
     gene_names = []
     for i, gene in enumerate(formula.genes):
         src = render_tree(
             gene,
-            template=lambda p: p.py,
+            template=template,
             variable=lambda j: features[j],
             constant=python_literal,
             bind=bind,
+            plain=plain_python,
+            idle=prot.idle if prot is not None else frozenset(),
+            path=(i,),
         )
         gene_names.append(f"_g{i + 1}")
         body.append(f"_g{i + 1} = {src}")
@@ -128,7 +151,7 @@ def to_python(formula: Formula, name: str = "model") -> str:
         f"_out = {scaled_source(formula, link_source(formula, gene_names), python_literal)}"
     )
 
-    used = primitives_used(formula)
+    used = [p for p in primitives_used(formula) if p.name in protected]
     helpers = [p.py_helper for p in used if p.py_helper]  # from the records
     kwargs = ", ".join(features)
     signature = f"def {name}(*, {kwargs}):" if features else f"def {name}():"
@@ -137,18 +160,24 @@ def to_python(formula: Formula, name: str = "model") -> str:
         "",
         f"{name}({', '.join(f'{f}=...' for f in features)}) -> numpy array; arguments are",
         "arrays or scalars, broadcast together.",
+        *_box_docstring(prot),
         '"""',
         "",
         "import numpy as np",
         "",
         f"EPS = {EPS!r}",
+        *[f"# argument {c} is column {n!r}"
+          for c, n in zip(features, formula.feature_names, strict=True) if c != n],
         "#: the columns of the data, in order (the real names; the arguments are code names)",
         "FEATURES = (" + "".join(f"{f!r}, " for f in formula.feature_names).rstrip() + ")",
         "ARGUMENTS = (" + "".join(f"{f!r}, " for f in features).rstrip() + ")",
-        "",
     ]
-    lines[-4:-4] = [f"# argument {c} is column {n!r}"
-                    for c, n in zip(features, formula.feature_names, strict=True) if c != n]
+    if prot is not None and prot.box is not None:
+        pairs = ", ".join(f"{n!r}: ({python_literal(lo)}, {python_literal(hi)})" for n, lo, hi
+                          in zip(formula.feature_names, *prot.box, strict=True))
+        lines += ["#: the envelope (column -> (low, high)): the model is valid inside it only",
+                  f"BOX = {{{pairs}}}"]
+    lines.append("")
     for h in helpers:
         lines += ["", h]
     lines += ["", signature, f'    """The formula; features: {", ".join(features) or "none"}."""']
@@ -159,6 +188,15 @@ def to_python(formula: Formula, name: str = "model") -> str:
     lines += [f"        {stmt}" for stmt in body]
     lines.append("    return np.array(np.broadcast_to(_out, _shape), dtype=float)")
     return "\n".join(lines) + "\n"
+
+
+def _box_docstring(prot: Protections | None) -> list[str]:
+    """The docstring's lines on the envelope (wrapped at 96 columns)."""
+    import textwrap
+
+    if prot is None or prot.box is None:
+        return []
+    return ["", *textwrap.wrap(" ".join(prot.comment_lines()), 96)]
 
 
 def load_python_model(source: str, name: str = "model") -> Callable[..., object]:

@@ -37,6 +37,7 @@ from gepwb.engine.karva import Formula, Tree
 from gepwb.engine.primitives import PRIMITIVES, Primitive
 from gepwb.errors import GepwbError
 from gepwb.export.names import check_feature_names, code_names
+from gepwb.export.protections import Box, find_protections
 from gepwb.export.sympy_text import (  # noqa: F401 - re-exported (the older import path)
     SYMPY_TEXT_NAMES,
     check_sympy_text,
@@ -89,10 +90,13 @@ def fold_constant(tree: Tree) -> float:
     return float(Formula((tree,), "add", ("_",)).evaluate(np.zeros((1, 1)))[0])
 
 
-def _gene_expr(tree: Tree, symbols: Sequence[sp.Symbol], exact: bool) -> sp.Expr:
+def _gene_expr(tree: Tree, symbols: Sequence[sp.Symbol], exact: bool,
+               idle: frozenset[tuple[int, ...]] = frozenset(), path: tuple[int, ...] = ()
+               ) -> sp.Expr:
     """SymPy form of a tree; subtrees without variables are folded to the evaluator's number
     (so ``exp(exp(9))`` is ``oo`` as in numpy, and protection of constants is already applied
-    in the plain form too)."""
+    in the plain form too). A node whose ``path`` is in ``idle`` (its protection proven idle
+    over the envelope box) takes the plain form in the exact expression too."""
     kind = tree[0]
     if kind == "x":
         return symbols[tree[1]]
@@ -101,7 +105,8 @@ def _gene_expr(tree: Tree, symbols: Sequence[sp.Symbol], exact: bool) -> sp.Expr
     if not _has_variable(tree):
         return _sympy_number(fold_constant(tree))
     prim = PRIMITIVES[tree[1]]
-    args = [_gene_expr(child, symbols, exact) for child in tree[2]]
+    args = [_gene_expr(child, symbols, exact, idle, (*path, k))
+            for k, child in enumerate(tree[2])]
     # SymPy may collapse a subtree with variables to a number (x - x = 0, so |x - x|^-0.5 is
     # zoo); take the evaluator's IEEE value of it instead (here inf), as for constant subtrees
     args = [
@@ -110,7 +115,7 @@ def _gene_expr(tree: Tree, symbols: Sequence[sp.Symbol], exact: bool) -> sp.Expr
     ]
     if any(a is sp.nan for a in args):
         return _sympy_number(_nan_argument_value(prim, args))
-    return prim.sympy(*args) if exact else prim.sympy_plain(*args)
+    return prim.sympy(*args) if exact and path not in idle else prim.sympy_plain(*args)
 
 
 def _collapsed_value(tree: Tree, expr: sp.Expr, n_features: int) -> sp.Expr:
@@ -165,16 +170,20 @@ def check_sympy_size(formula: Formula) -> None:
                          "formula.c hold it)")
 
 
-def gene_exprs(formula: Formula, *, exact: bool = True, real: bool = False) -> list[sp.Expr]:
+def gene_exprs(formula: Formula, *, exact: bool = True, real: bool = False,
+               box: Box | None = None) -> list[sp.Expr]:
     """The SymPy expression of each gene (before linking and scaling).
 
     ``real=True`` declares the symbols real (the data are), which lets SymPy simplify ``Abs``
-    (``|x|^2 = x^2``) in the readable form. Formulas beyond :data:`MAX_SYMPY_NODES` expressed
-    nodes raise :class:`GepwbError`.
+    (``|x|^2 = x^2``) in the readable form. With the envelope ``box`` (``(lows, highs)`` per
+    feature), the exact form drops each protection proven idle over the box
+    (:mod:`gepwb.export.protections`): it is then exact inside the box only. Formulas beyond
+    :data:`MAX_SYMPY_NODES` expressed nodes raise :class:`GepwbError`.
     """
     check_sympy_size(formula)
     symbols = feature_symbols(formula) if real else [sp.Symbol(n) for n in formula.feature_names]
-    return [_gene_expr(g, symbols, exact) for g in formula.genes]
+    idle = find_protections(formula, box).idle if box is not None and exact else frozenset()
+    return [_gene_expr(g, symbols, exact, idle, (i,)) for i, g in enumerate(formula.genes)]
 
 
 def link(formula: Formula, parts: Sequence[sp.Expr]) -> sp.Expr:
@@ -215,14 +224,17 @@ def _lambdify_safe(expr: sp.Expr) -> sp.Expr:
     return expr
 
 
-def to_sympy(formula: Formula, exact: bool = True) -> sp.Expr:
+def to_sympy(formula: Formula, exact: bool = True, *, box: Box | None = None) -> sp.Expr:
     """The whole formula, ``intercept + slope * link(genes)``, in Symbols named by the features.
 
     ``exact=True`` keeps protected division, inverse and logarithms as ``Piecewise`` (the
-    numbers of :meth:`Formula.evaluate`); ``exact=False`` gives the plain readable form.
-    The symbols are plain ``sympy.Symbol(name)`` (no assumptions), so ``Symbol("a")`` finds them.
+    numbers of :meth:`Formula.evaluate`); ``exact=False`` gives the plain readable form. With
+    the envelope ``box``, the exact form drops the protections proven idle over it (exact inside
+    the box). The symbols are plain ``sympy.Symbol(name)`` (no assumptions), so
+    ``Symbol("a")`` finds them.
     """
-    return _scaled(formula, link(formula, gene_exprs(formula, exact=exact, real=False)))
+    return _scaled(formula, link(formula, gene_exprs(formula, exact=exact, real=False,
+                                                     box=box)))
 
 
 # ----------------------------------------------------------------------------- formula.txt
@@ -239,7 +251,7 @@ class _RoundTripPrinter(StrPrinter):
         return super()._print_Float(expr)
 
 
-def to_sympy_string(formula: Formula) -> str:
+def to_sympy_string(formula: Formula, *, box: Box | None = None) -> str:
     """The exact formula as a string that ``sympy.parse_expr`` / ``sympify`` can read.
 
     Only the feature names, SymPy's function names (``Piecewise``, ``Abs``, ``log``, ``exp``,
@@ -248,8 +260,10 @@ def to_sympy_string(formula: Formula) -> str:
     are), so it holds fewer ``re``/``im`` terms; it reads back with plain symbols.
     Feature names that clash with SymPy's own (``E``, ``I``, ``S``,
     ``N``, ``Q``, ``beta``, ...) need ``local_dict={name: Symbol(name)}`` when parsing.
+    With the envelope ``box``, each protection proven idle over it is printed plain
+    (``formula.txt`` of a run: exact inside the box, ``envelope.json``).
     """
-    expr = _scaled(formula, link(formula, gene_exprs(formula, exact=True, real=True)))
+    expr = _scaled(formula, link(formula, gene_exprs(formula, exact=True, real=True, box=box)))
     names = list(formula.feature_names)
     codes = code_names(names)
     if codes != names:  # columns like "Speed (rpm)" print as their code names (Speed_rpm)

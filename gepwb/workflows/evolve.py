@@ -226,13 +226,20 @@ def write_evolve_folder(out: str | os.PathLike[str], model: Any, *, command: str
     best = model.best_
     failed: dict[str, str] = {}  # an export that fails must not lose the fit
     tr = np.asarray(train_idx, dtype=int)
+    from functools import partial
+
+    from gepwb.workflows.export import envelope_with_protections, model_box
+
+    box = model_box(model)  # protections the envelope proves idle are dropped (exports)
     with stage("exporting the formula (SymPy, LaTeX, Python, C)"):
-        formula_txt = try_export(failed, "formula.txt", to_sympy_string, best)
+        formula_txt = try_export(failed, "formula.txt", to_sympy_string, best, box=box)
         formula_tex = try_export(failed, "formula.tex", to_latex, best, target=target,
-                                 X=None if X is None else np.asarray(X)[tr], y=y[tr])
-        formula_py = try_export(failed, "formula.py", to_python, best)
-        formula_c = try_export(failed, "formula.c", to_c, best)
-    pareto_text, envelope_json = _pareto_and_envelope(model, failed, to_sympy_string)
+                                 X=None if X is None else np.asarray(X)[tr], y=y[tr], box=box)
+        formula_py = try_export(failed, "formula.py", to_python, best, box=box)
+        formula_c = try_export(failed, "formula.c", to_c, best, box=box)
+    pareto_text, envelope_json = _pareto_and_envelope(model, failed,
+                                                      partial(to_sympy_string, box=box))
+    envelope_json = envelope_with_protections(envelope_json, best, box)
     params = dict(parameters)
     params["regressor"] = {k: _jsonable(v) for k, v in model.get_params().items()
                            if k not in ("progress", "on_generation")}
