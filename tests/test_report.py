@@ -154,6 +154,51 @@ def test_audit_evidence_is_computed(report):
         "energy_drift_derived"]
 
 
+def test_both_focuses_stand_side_by_side(report):
+    rep = json.loads((report / "report.json").read_text())
+    rows = rep["dynamic_focus"]
+    by = {(r["model"], r["focus"]): r for r in rows}
+    for kind in ("hammerstein", "narx", "ffnn", "gep"):  # the models with a focus option
+        sim, pred = by[(kind, "simulation")], by[(kind, "prediction")]
+        assert sim["chosen"] != pred["chosen"]  # one of them is Table 8.13's model
+        assert {k: v for k, v in sim["params"].items() if k != "focus"} == {
+            k: v for k, v in pred["params"].items() if k != "focus"}
+        assert sim["validation_free_run_MSE"] != pred["validation_free_run_MSE"]  # two fits
+        chosen = sim if sim["chosen"] else pred
+        dyn = next(r for r in rep["dynamic"] if r["model"] == kind)
+        assert chosen["validation_free_run_MSE"] == dyn["validation_free_run_MSE"]
+    fixed = {r["model"]: r["focus"] for r in rows if r["model"] in ("rbf", "elman")}
+    assert fixed == {"rbf": "one-step (OLS, no option)",
+                     "elman": "one-step, recurrent (no option)"}  # one fit each
+    table = rep["tables"]["dynamic_focus"]
+    assert len(table["rows"]) == len(rows) == 10
+    focus_col = table["columns"].index("fitted on (focus)")
+    assert {r[focus_col] for r in table["rows"]} >= {"simulation", "prediction"}
+    for mode in ("one-step", "free-run"):  # both scores, labelled, on both records
+        assert f"train {mode} R" in table["columns"]
+        assert f"validation {mode} R" in table["columns"]
+    assert "fit s" in table["columns"] and "orders" in table["columns"]
+    md = (report / "report.md").read_text(encoding="utf-8")
+    assert "Both focuses side by side" in md and "figure_free_run_focus.svg" in md
+    settings = rep["tables"]["dynamic_settings"]["rows"]
+    assert sum("focus" in r[0] for r in settings) == 4  # the other-focus fits' settings too
+
+
+def test_the_pareto_figure_marks_the_chosen_model(report):
+    rep = json.loads((report / "report.json").read_text())
+    assert "pareto" in rep["figures"]
+    svg = (report / "figure_pareto.svg").read_text()
+    assert svg.startswith("<svg") and svg.count('id="axes_') >= 2  # one panel per target
+    for key in ("pareto_t", "pareto_bsfc"):
+        rows = rep["tables"][key]["rows"]
+        assert sum(r[3] == "yes" for r in rows) == 1
+        complexity = [r[0] for r in rows]
+        train = [r[1] for r in rows]
+        # a front: sorted by complexity, the training loss never rises with it
+        order = np.argsort(complexity, kind="stable")
+        assert all(np.diff(np.asarray(train)[order]) <= 1e-12)
+
+
 def test_bad_input_is_one_line_and_writes_nothing(tmp_path):
     out = tmp_path / "r"
     proc = gepwb("report", "--quick", "--steady", str(tmp_path / "missing.csv"),

@@ -117,3 +117,47 @@ def test_markdown_shows_the_json_tables(rep):
                     text = cell_text(cell, table["digits"])
                     assert text.replace("|", "\\|") in md, (key, text)
     assert len(re.findall(r"<svg", html)) >= 6
+
+
+def _check_tool():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("check_replication",
+                                                  ROOT / "tools" / "check_replication.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_the_full_check_compares_every_value_but_timings_versions_and_the_folder(rep):
+    """tools/check_replication.py (README: the committed copy's full check) on edited copies of
+    the committed report.json: what it must catch and what it must leave out."""
+    import copy
+
+    tool = _check_tool()
+    argv = tool.regenerate_command(rep["command"], Path("/tmp/x"))
+    assert argv[0] == "report" and argv[-2:] == ["--out", "/tmp/x"]
+    assert "--overwrite" not in argv and "results/replication" not in argv
+    same, (_, largest) = tool.compare(rep, copy.deepcopy(rep))
+    assert same == [] and largest == 0.0
+    new = copy.deepcopy(rep)
+    out_dir = "/tmp/elsewhere/report"
+    new["command"] = rep["command"].replace("results/replication", out_dir)
+    for t in new["tables"].values():  # the folder appears in every table's source
+        t["source"] = t["source"].replace("results/replication", out_dir)
+    new["seconds"] += 100
+    new["versions"]["numpy"] = "0.0"
+    new["fits"]["dyn"]["gep"]["fit_seconds"] += 1
+    col = new["tables"]["dynamic_settings"]["columns"].index("fit seconds")
+    new["tables"]["dynamic_settings"]["rows"][0][col] += 1
+    assert tool.compare(rep, new)[0] == []  # none of those is a result
+    r = new["tables"]["table_8_13"]["rows"][0]
+    r[3] = r[3] * (1 + 1e-12)  # one number, in its last digits
+    new["fits"]["steady"]["torque_nm"]["GEP"]["formula"]["sympy"] += " + 1"
+    new["sweeps"]["narx"].pop()
+    found, (where, largest) = tool.compare(rep, new)
+    paths = [f[0] for f in found]
+    assert paths == ["/fits/steady/torque_nm/GEP/formula/sympy", "/sweeps/narx (length)",
+                     "/tables/table_8_13/rows[0][3]"]
+    assert where == "/tables/table_8_13/rows[0][3]" and 0 < largest < 1e-11
+    assert [f[0] for f in tool.compare(rep, new, rel=1e-9)[0]] == paths[:2]

@@ -4,7 +4,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from gepwb.workflows.compare import PUBLISHED_STEADY, compare_steady, format_table
+from gepwb.workflows.compare import (
+    PUBLISHED_STEADY,
+    compare_dynamic,
+    compare_steady,
+    format_table,
+)
 
 DATA = Path(__file__).resolve().parents[1] / "datasets" / "steady_state_81.csv"
 
@@ -57,3 +62,29 @@ def test_published_gep_formulas_alias_on_the_speed_grid():
     jump = thesis_eq_8_1(10.0, 75.0, 2001.0) - thesis_eq_8_1(10.0, 75.0, 2000.0)
     assert abs(jump) > 10.0
     assert abs(2 * np.pi / 2.99 - 2.1) < 0.01
+
+
+def test_compare_dynamic_fits_both_focuses_side_by_side():
+    from baselines.hammerstein import HammersteinModel
+    from baselines.rbf import RBFNARX
+
+    root = DATA.parent
+    models = {"hammerstein": HammersteinModel(order=1, na=2, nb=2, nk=1),
+              "rbf": RBFNARX(na=2, nb=2, hidden=5)}
+    rows = compare_dynamic(str(root / "prbs_2000.csv"), str(root / "square_wave.csv"),
+                           models=models)
+    assert [(r["model"], r["focus"]) for r in rows] == [
+        ("hammerstein", "simulation"), ("hammerstein", "prediction"),
+        ("rbf", "one-step (OLS, no option)")]
+    sim, pred = rows[0], rows[1]
+    assert sim["settings"]["focus"] == "simulation" and pred["settings"]["focus"] == "prediction"
+    assert sim["orders"] == pred["orders"] == "order=1 na=2 nb=2 nk=1"
+    # the output-error refinement starts from the one-step (RLS) estimate and lowers the error
+    # it minimises: the free run on the training record
+    assert sim["train_free_run_MSE"] < pred["train_free_run_MSE"]
+    assert all(r["fit_seconds"] > 0 for r in rows)
+    only = compare_dynamic(str(root / "prbs_2000.csv"), str(root / "square_wave.csv"),
+                           models={"hammerstein": HammersteinModel(order=1, na=2, nb=2)},
+                           focuses=("prediction",))
+    assert [r["focus"] for r in only] == ["prediction"]
+    assert only[0]["validation_free_run_MSE"] == pred["validation_free_run_MSE"]

@@ -15,10 +15,13 @@ from gepwb.data import write_json
 
 STEADY_COLUMNS = ("model", "target", "test_R", "test_MSE", "test_MAPE", "thesis_test_R",
                   "thesis_test_MSE", "thesis_test_MAPE", "train_R", "fit_seconds")
-DYNAMIC_COLUMNS = ("model", "train_one_step_R", "train_free_run_R", "validation_one_step_R",
-                   "validation_one_step_MSE", "validation_free_run_R",
+DYNAMIC_COLUMNS = ("model", "focus", "orders", "train_one_step_R", "train_free_run_R",
+                   "validation_one_step_R", "validation_one_step_MSE", "validation_free_run_R",
                    "validation_free_run_MSE", "validation_free_run_MAPE", "thesis_test_R",
                    "fit_seconds")
+#: ``--focus`` choices: the fits made for each model with a focus parameter
+FOCUS_CHOICES = {"both": ("simulation", "prediction"), "simulation": ("simulation",),
+                 "prediction": ("prediction",)}
 
 
 def _finish(args: argparse.Namespace, rows: list[dict], columns: tuple[str, ...],
@@ -30,7 +33,8 @@ def _finish(args: argparse.Namespace, rows: list[dict], columns: tuple[str, ...]
     if scored:
         best = max(scored, key=lambda r: r[key])
         print(f"best {key}: {best['model']}"
-              + (f" ({best['target']})" if "target" in best else "") + f" {best[key]:.5f}")
+              + (f" ({best['target']})" if "target" in best else "")
+              + (f" (focus {best['focus']})" if "focus" in best else "") + f" {best[key]:.5f}")
     if args.json:
         write_json(args.json, {"rows": rows})
         print(f"rows written to {args.json}")
@@ -58,8 +62,11 @@ def _dynamic(args: argparse.Namespace) -> int:
     train, validate = str(resolve_data(args.data)), str(resolve_data(args.validate))
     with console.warnings():
         rows = compare_dynamic(train, validate, args.input, args.output, args.seed,
-                               on_model=lambda text: console.say(f"fitting {text} ..."))
+                               on_model=lambda text: console.say(f"fitting {text} ..."),
+                               focuses=FOCUS_CHOICES[args.focus])
     _finish(args, rows, DYNAMIC_COLUMNS, "validation_free_run_R")
+    print("focus: simulation = fitted on the free-run error (our default); prediction = the "
+          "thesis's one-step fit. one_step and free_run columns are scores, not fits.")
     return 0
 
 
@@ -103,6 +110,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     d.add_argument("--input", default="throttle_pct", help="input column u")
     d.add_argument("--output", default="torque_nm", help="output column y")
     d.add_argument("--seed", type=int, default=0, help="seed of every model")
+    d.add_argument("--focus", choices=tuple(FOCUS_CHOICES), default="both",
+                   help="what the models with a focus option are fitted on: both side by "
+                   "side, the free-run error (simulation, our default) or the thesis's "
+                   "one-step error (prediction); RBF and Elman have one fit")
     d.add_argument("--json", default=None, metavar="FILE",
                    help="also write the rows as JSON to FILE")
     _quiet_args(d)

@@ -87,8 +87,11 @@ def percentage_error(panels: Sequence[dict], split: str) -> str:
 
 
 def free_runs(t: np.ndarray, u: np.ndarray, y: np.ndarray, sims: Mapping[str, np.ndarray],
-              *, u_label: str = "throttle [%]", y_label: str = "torque [Nm]") -> str:
-    """Measured output with each model's free-run simulation, the input underneath."""
+              *, u_label: str = "throttle [%]", y_label: str = "torque [Nm]",
+              alt: Mapping[str, np.ndarray] | None = None,
+              labels: Mapping[str, tuple[str, str]] | None = None) -> str:
+    """Measured output with each model's free-run simulation, the input underneath; ``alt``:
+    a second simulation per panel (dotted), ``labels[name]``: the two series' names."""
     n = len(sims)
     fig = _figure(10, 1.7 * n + 1.5)
     gs = fig.add_gridspec(n + 1, 1, height_ratios=[3] * n + [2], hspace=0.15)
@@ -96,10 +99,20 @@ def free_runs(t: np.ndarray, u: np.ndarray, y: np.ndarray, sims: Mapping[str, np
     for k, (name, sim) in enumerate(sims.items()):
         ax = fig.add_subplot(gs[k], sharex=axes[0] if axes else None)
         ax.plot(t, y, color="k", lw=0.9, label="measured")
-        ax.plot(t, sim, color="tab:red", lw=0.9, ls="--", label=f"{name}: free run")
+        first, second = (labels or {}).get(name, ("free run", "other"))
+        ax.plot(t, sim, color="tab:red", lw=0.9, ls="--", label=f"{name}: {first}")
+        if alt is not None and name in alt:
+            ax.plot(t, alt[name], color="tab:blue", lw=0.9, ls=":", label=f"{name}: {second}")
+            sim = np.concatenate([sim, alt[name]])
         if not np.all(np.isfinite(sim)):
             ax.text(0.01, 0.05, "diverged (NaN from the sample shown)", transform=ax.transAxes,
                     fontsize=8, color="tab:red")
+        span = float(np.ptp(y)) or 1.0
+        lo, hi = float(np.min(y)) - 0.5 * span, float(np.max(y)) + 0.5 * span
+        if np.nanmin(sim, initial=lo) < lo or np.nanmax(sim, initial=hi) > hi:
+            ax.set_ylim(lo, hi)  # a run far off the record: the axis stays on the record
+            ax.text(0.99, 0.05, "clipped to the record's range", transform=ax.transAxes,
+                    fontsize=7, ha="right", color="tab:gray")
         ax.set_ylabel(y_label)
         ax.legend(loc="upper left", bbox_to_anchor=(1.005, 1.0), fontsize=7)
         ax.tick_params(labelbottom=False)
@@ -171,5 +184,43 @@ def bars(groups: Sequence[str], series: Mapping[str, Sequence[float]], ylabel: s
     ax.set_xticks(x, groups, fontsize=8)
     ax.set_ylabel(ylabel)
     ax.legend(fontsize=7)
+    fig.tight_layout()
+    return to_svg(fig)
+
+
+def pareto(panels: Sequence[dict]) -> str:
+    """Loss against complexity of a GEP run's archive (its non-dominated models), one panel per
+    target: training loss (the front, a step line) and the validation loss of the same models
+    on the carve-out, the chosen model circled, ``rejected`` complexities crossed. A panel:
+    title, loss (its name), points [{complexity, train_loss, validation_loss, chosen}],
+    optionally rejected [complexity, ...]."""
+    fig = _figure(5.0 * len(panels), 3.4)
+    for k, p in enumerate(panels):
+        ax = fig.add_subplot(1, len(panels), k + 1)
+        pts = sorted(p["points"], key=lambda q: q["complexity"])
+        c = np.array([q["complexity"] for q in pts], dtype=float)
+        tr = np.array([q["train_loss"] for q in pts], dtype=float)
+        va = np.array([np.nan if q.get("validation_loss") is None else q["validation_loss"]
+                       for q in pts], dtype=float)
+        ax.step(c, tr, where="post", color="tab:blue", lw=0.9)
+        ax.plot(c, tr, "o", ms=4, color="tab:blue", label="training loss (front)")
+        if np.isfinite(va).any():
+            ax.plot(c, va, "s", ms=4, mfc="none", color="tab:orange",
+                    label="validation loss (carve-out)")
+        bad = [q for q in pts if q["complexity"] in set(p.get("rejected", ()))]
+        if bad:
+            ax.plot([q["complexity"] for q in bad], [q["train_loss"] for q in bad], "x",
+                    ms=9, mew=1.4, color="k", label="failed the envelope check")
+        for q in pts:
+            if q.get("chosen"):
+                ys = [v for v in (q["train_loss"], q.get("validation_loss")) if v is not None]
+                ax.plot([q["complexity"]] * len(ys), ys, "o", ms=11, mfc="none", mew=1.4,
+                        color="tab:red", label=f"chosen (complexity {q['complexity']})")
+        if np.all(tr[np.isfinite(tr)] > 0):
+            ax.set_yscale("log")
+        ax.set_xlabel("complexity [nodes]")
+        ax.set_ylabel(f"loss ({p['loss'].upper()})")
+        ax.set_title(p["title"], fontsize=9)
+        ax.legend(fontsize=7)
     fig.tight_layout()
     return to_svg(fig)

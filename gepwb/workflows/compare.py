@@ -2,8 +2,10 @@
 
 - :func:`compare_steady`: GEP and the ANN on one steady-state table with the same random split
   (the thesis's 63/18 by default), scored by :mod:`gepwb.metrics`, next to Tables 8.2 and 8.5.
-- :func:`compare_dynamic`: the five dynamic baselines on a training and a validation record,
-  each scored twice, one-step-ahead and in free-run simulation (never mixed up).
+- :func:`compare_dynamic`: the five dynamic baselines and GEP-NARX on a training and a
+  validation record, each scored twice, one-step-ahead and in free-run simulation (never mixed
+  up); a model with a ``focus`` is fitted both ways (simulation, our default, and the thesis's
+  one-step prediction), side by side.
 """
 
 from __future__ import annotations
@@ -98,12 +100,41 @@ def default_dynamic_models(seed: int = 0) -> dict[str, Any]:
     }
 
 
+#: what a model without a ``focus`` parameter minimises, shown in its focus column
+FIXED_FOCUS = {"rbf": "one-step (OLS, no option)",
+               "elman": "one-step, recurrent (no option)"}
+FOCUSES = ("simulation", "prediction")
+
+
+def focus_variants(name: str, model: Any, focuses: Sequence[str] = FOCUSES
+                   ) -> list[tuple[str, Any]]:
+    """``(focus label, unfitted model)`` for each of ``focuses`` when the model has a
+    ``focus`` parameter (``simulation``: free-run error, our default; ``prediction``: the
+    thesis's one-step fit), else the model once, labelled by what it minimises."""
+    params = model.get_params()
+    if "focus" not in params:
+        return [(FIXED_FOCUS.get(name, "fixed"), model)]
+    return [(f, type(model)(**{**params, "focus": f})) for f in focuses]
+
+
+def orders_text(model: Any) -> str:
+    """The model's lag orders (and polynomial order / hidden units) as ``na=4 nb=4 nk=1``."""
+    p = model.get_params()
+    return " ".join(f"{k}={p[k]}" for k in ("order", "na", "nb", "nk", "hidden") if k in p)
+
+
 def compare_dynamic(train_csv: str, validation_csv: str, input_col: str = "throttle_pct",
                     output_col: str = "torque_nm", seed: int = 0,
                     models: dict[str, Any] | None = None,
-                    on_model: Callable[[str], None] | None = None) -> list[dict[str, Any]]:
-    """One row per model: one-step and free-run R / MSE / MAPE on train and validation.
-    ``on_model(text)`` is told which fit starts ("elman (5 of 6)")."""
+                    on_model: Callable[[str], None] | None = None,
+                    focuses: Sequence[str] = FOCUSES) -> list[dict[str, Any]]:
+    """One row per model and focus: one-step and free-run R / MSE / MAPE on train and
+    validation, the orders, the settings and the fit time.
+
+    A model with a ``focus`` parameter is fitted once per entry of ``focuses``
+    (:func:`focus_variants`), so the simulation-focused fit (the default) and the thesis's
+    one-step fit stand side by side; the others (RBF, Elman) once. ``on_model(text)`` is
+    told which fit starts ("elman (5 of 10)")."""
     from gepwb.workflows.dynamic_run import evaluate
     from rig.signals import n_levels
 
@@ -114,14 +145,17 @@ def compare_dynamic(train_csv: str, validation_csv: str, input_col: str = "throt
     models = models or default_dynamic_models(seed)
     if "hammerstein" in models and n_levels(u) <= models["hammerstein"].order:
         models["hammerstein"].set_params(order=1)
+    fits = [(name, focus, model) for name, m in models.items()
+            for focus, model in focus_variants(name, m, focuses)]
     rows = []
-    for name, model in models.items():
+    for name, focus, model in fits:
         if on_model is not None:
-            on_model(f"{name} ({len(rows) + 1} of {len(models)})")
+            on_model(f"{name}, focus {focus.split(' ')[0]} ({len(rows) + 1} of {len(fits)})")
         t0 = time.perf_counter()
         model.fit(u, y)
         secs = time.perf_counter() - t0
-        row: dict[str, Any] = {"model": name, "fit_seconds": secs}
+        row: dict[str, Any] = {"model": name, "focus": focus, "orders": orders_text(model),
+                               "fit_seconds": secs}
         if name == "hammerstein":
             row["order"] = model.order
             row["stable"] = bool(model.stable_)
@@ -135,6 +169,8 @@ def compare_dynamic(train_csv: str, validation_csv: str, input_col: str = "throt
                     row[f"{split}_free_run_diverged"] = block.get("diverged", False)
         if name in PUBLISHED_DYNAMIC:
             row["thesis_test_R"], row["thesis_test_MAPE"] = PUBLISHED_DYNAMIC[name]
+        row["settings"] = {k: v for k, v in model.get_params().items()
+                           if isinstance(v, (int, float, str, bool, type(None)))}
         rows.append(row)
     return rows
 

@@ -62,8 +62,11 @@ def _tasks(paths: dict[str, str], budget: Budget, seed: int, test_size: int,
            "samples": budget.samples, "seed": seed}
     if dynamic:
         for kind in ("ffnn", "narx", "elman", "rbf", "gep", "hammerstein"):
-            out.append((f"dyn/{kind}", (fd, {"kind": kind, "params": getattr(
-                budget, "gep_narx" if kind == "gep" else kind), **rec})))
+            params = getattr(budget, "gep_narx" if kind == "gep" else kind)
+            out.append((f"dyn/{kind}", (fd, {"kind": kind, "params": params, **rec})))
+            if kind in report_dynamic.FOCUS_KINDS:  # the other focus, side by side
+                other = {**params, "focus": report_dynamic.other_focus(params)}
+                out.append((f"dyn_focus/{kind}", (fd, {"kind": kind, "params": other, **rec})))
         from baselines.elman import ElmanNARX
         from baselines.ffnn import FFNNNARX
         from baselines.narx_sigmoid import SigmoidNARX

@@ -100,6 +100,25 @@ def flat_rows(R: dict[str, Any]) -> tuple[list[dict], list[dict]]:
     return steady, dynamic
 
 
+def focus_rows(R: dict[str, Any]) -> list[dict]:
+    """Both focuses side by side, flat: one row per dynamic fit (the chosen model and, for a
+    model with a ``focus``, its fit with the other focus), labelled ``focus``."""
+    from gepwb.workflows.report_dynamic import focus_label
+
+    out = []
+    for key in ("dyn", "dyn_focus"):
+        for kind, r in R.get(key, {}).items():
+            row: dict[str, Any] = {"model": kind, "focus": focus_label(kind, r),
+                                   "chosen": key == "dyn", "params": r["params"],
+                                   "fit_seconds": r["fit_seconds"]}
+            for split, blocks in r["scores"].items():
+                for mode, block in blocks.items():
+                    row.update({f"{split}_{mode}_{k}": block.get(k) for k in ("R", "MSE",
+                                                                               "MAPE")})
+            out.append(row)
+    return out
+
+
 def json_results(ctx: dict[str, Any], R: dict[str, Any], prov: dict[str, Any],
                  doc: Document) -> dict[str, Any]:
     """report.json: tables, flat score rows, every fit (scores, settings, predictions,
@@ -111,7 +130,8 @@ def json_results(ctx: dict[str, Any], R: dict[str, Any], prov: dict[str, Any],
               for key in ("steady", "bench_steady") if key in R}
     dyn = {key: {k: {"scores": r["scores"], "params": r["params"], "max_lag": r["max_lag"],
                      "fit_seconds": r["fit_seconds"], "formula": _formula(r)}
-                 for k, r in R[key].items()} for key in ("dyn", "honest_dyn") if key in R}
+                 for k, r in R[key].items()} for key in ("dyn", "dyn_focus", "honest_dyn")
+           if key in R}
     audit = {k: R[k] for k in ("thesis_formulas", "unit_slips", "eq_3_27", "two_level",
                                "ham_attempt", "u12_error") if k in R}
     audit["aliasing"] = {k: v for k, v in R["aliasing"].items()
@@ -129,6 +149,7 @@ def json_results(ctx: dict[str, Any], R: dict[str, Any], prov: dict[str, Any],
            "tables": {t.key or f"table_{i}": t.as_json() for i, t in enumerate(doc.tables())},
            "figures": [f.name for f in doc.figures()],
            "steady": flat_rows(R)[0], "dynamic": flat_rows(R)[1],
+           "dynamic_focus": focus_rows(R),
            "fits": {**steady, **dyn}, "sweeps": R.get("sweeps", {}),
            "ranges": R["ranges"], "audit": audit, "envelopes": R.get("envelopes", {}),
            "formula_sizes": R.get("json_extra", {}).get("formula_sizes", {})}

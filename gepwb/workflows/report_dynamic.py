@@ -44,6 +44,22 @@ LABELS = {"hammerstein": "Hammerstein (polynomial + ARX, RLS)", "narx": "NARX si
           "gep": "GEP NARX"}
 
 
+#: models with a ``focus`` parameter: fitted both ways (simulation, prediction) side by side
+FOCUS_KINDS = ("ffnn", "narx", "gep", "hammerstein")
+
+
+def other_focus(params: dict[str, Any]) -> str:
+    """The focus a model of ``params`` is not fitted with (the default is simulation)."""
+    return "prediction" if params.get("focus", "simulation") == "simulation" else "simulation"
+
+
+def focus_label(kind: str, res: dict[str, Any]) -> str:
+    """What a fitted model minimised: its ``focus``, or (RBF, Elman) what it always fits."""
+    from gepwb.workflows.compare import FIXED_FOCUS
+
+    return str(res["model"].get_params().get("focus", FIXED_FOCUS.get(kind, "fixed")))
+
+
 def model_class(kind: str):
     """The DynamicModel class of a report model name."""
     if kind == "hammerstein":

@@ -15,12 +15,15 @@ import sympy as sp
 from gepwb.report import figures
 from gepwb.report.doc import Figure, Heading, Para, Table
 from gepwb.report.equations import equation
+from gepwb.workflows.compare import orders_text
 from gepwb.workflows.report_dynamic import (
+    FOCUS_KINDS,
     LABELS,
     TABLE_8_7,
     TABLE_8_8,
     TABLE_8_10,
     TABLE_8_13,
+    focus_label,
     thesis_r,
 )
 
@@ -140,15 +143,55 @@ def table_8_13(ctx: dict[str, Any], dyn: dict[str, dict]) -> Table:
                  source=_src(ctx, "each model of the settings table below"), key="table_8_13")
 
 
-def settings_table(ctx: dict[str, Any], dyn: dict[str, dict]) -> Table:
+def _fits(R: dict[str, Any]) -> list[tuple[str, dict[str, Any], bool]]:
+    """(kind, result, chosen) of every dynamic fit in the thesis's order, the chosen model
+    (Table 8.13) of each kind first and its fit with the other focus after it."""
+    out = []
+    for kind in ORDER:
+        if kind in R["dyn"]:
+            out.append((kind, R["dyn"][kind], True))
+        if kind in R.get("dyn_focus", {}):
+            out.append((kind, R["dyn_focus"][kind], False))
+    return out
+
+
+def focus_table(ctx: dict[str, Any], R: dict[str, Any]) -> Table:
+    """Issue 12's side by side: each model fitted on the free-run error (simulation focus, our
+    default) and on the one-step error (prediction focus, the thesis's fit), both scored
+    one-step and free run on both records."""
     rows = []
-    for kind, res in sorted(dyn.items(), key=lambda kv: ORDER.index(kv[0])):
+    for kind, res, chosen in _fits(R):
+        v, t = res["scores"]["validation"], res["scores"]["train"]
+        focus = focus_label(kind, res)
+        # the thesis's figure beside its own kind of fit: one-step (prediction focus)
+        pub = TABLE_8_13.get((kind, "test"), {}) if focus != "simulation" else {}
+        rows.append([LABELS[kind], focus, "yes" if chosen else "", orders_text(res["model"]),
+                     res["fit_seconds"], t["one_step"]["R"], t["free_run"]["R"],
+                     v["one_step"]["R"], v["one_step"]["MSE"], v["free_run"]["R"],
+                     v["free_run"]["MSE"], v["free_run"]["MAPE"], pub.get("R")])
+    return Table("Both focuses side by side — what each model was fitted on (simulation: the "
+                 "free-run error, our default; prediction: the thesis's one-step error) and "
+                 "how it scores one-step and in free run",
+                 ["model", "fitted on (focus)", "in Table 8.13", "orders", "fit s",
+                  "train one-step R",
+                  "train free-run R", "validation one-step R", "validation one-step MSE",
+                  "validation free-run R", "validation free-run MSE",
+                  "validation free-run MAPE %", "thesis test R (one-step)"], rows,
+                 source=_src(ctx, "each model of the settings table below, with "
+                                  "`focus='simulation'` and `focus='prediction'` where it has "
+                                  "that parameter (RBF and Elman have one fit)"),
+                 key="dynamic_focus")
+
+
+def settings_table(ctx: dict[str, Any], R: dict[str, Any]) -> Table:
+    rows = []
+    for kind, res, chosen in _fits(R):
         m = res["model"]
         params = {k: v for k, v in m.get_params().items()
                   if not callable(v) and k not in ("progress", "on_generation", "checkpoint")}
         shown = ", ".join(f"{k}={v}" for k, v in sorted(params.items()) if v is not None)
-        rows.append([LABELS[kind], type(m).__name__, res["max_lag"], res["fit_seconds"],
-                     shown])
+        label = LABELS[kind] + ("" if chosen else f", {focus_label(kind, res)} focus")
+        rows.append([label, type(m).__name__, res["max_lag"], res["fit_seconds"], shown])
     return Table("Every dynamic model's order and settings", ["model", "class", "max lag",
                                                               "fit seconds", "parameters"],
                  rows, digits=3, source=_src(ctx, "`get_params()` of each fitted model"),
@@ -166,8 +209,12 @@ def gep_difference_equation(res: dict[str, Any]):
                 subs[s] = sp.Symbol(f"{stem}(t-{name.split('lag')[1]})")
     v = res["scores"]["validation"]
     fr = v["free_run"]["R"]
+    from gepwb.report.equations import tree_size
+
+    size = tree_size(m.formula_)
     return equation("The dynamic GEP difference equation (GEP NARX)", "y(t)", expr.xreplace(subs),
-                    note=f"u = throttle [%], y = torque [Nm]; validation one-step R "
+                    note=f"{size} nodes in {len(m.formula_.genes)} genes, fitted with focus "
+                         f"{m.focus!r}; u = throttle [%], y = torque [Nm]; validation one-step R "
                          f"{v['one_step']['R']:.5g}, free-run R "
                          f"{'diverged' if fr is None else format(fr, '.5g')}.")
 
@@ -185,6 +232,18 @@ def dynamic_figures(R: dict[str, Any]) -> list[Figure]:
                                 f"{what} (dashed) against the measured torque, the throttle "
                                 "input underneath (as the thesis's Figs. 8.19, 8.27, 8.33).",
                           figures.free_runs(t, u, y, sims)))
+    both = {SHORT[k]: {focus_label(k, r): r["validation_free_run"]
+                       for r in (dyn[k], R["dyn_focus"][k])}
+            for k in FOCUS_KINDS if k in R.get("dyn_focus", {}) and k in dyn}
+    if both:
+        sims = {name: fits["simulation"] for name, fits in both.items()}
+        alt = {name: fits["prediction"] for name, fits in both.items()}
+        labels = dict.fromkeys(both, ("simulation focus", "prediction focus"))
+        out.append(Figure("free_run_focus", "Free-run simulation on the square-wave validation "
+                          "record of each model fitted both ways: on the free-run error "
+                          "(simulation focus) and on the one-step error (prediction focus, "
+                          "the thesis's fit), the throttle input underneath.",
+                          figures.free_runs(t, u, y, sims, alt=alt, labels=labels)))
     pub = R["ham_published"]
     roots = {"Table 8.6, Eq. 8.14 sign": pub["thesis"]["roots"],
              "Table 8.6, other sign": pub["flipped"]["roots"],
@@ -215,7 +274,8 @@ def section(ctx: dict[str, Any], R: dict[str, Any]) -> list[Any]:
         neural_sweep(ctx, "ffnn", R["sweeps"]["ffnn"], b.ffnn_sweep),
         neural_sweep(ctx, "elman", R["sweeps"]["elman"], b.elman_sweep),
         table_8_13(ctx, R["dyn"]),
-        settings_table(ctx, R["dyn"]),
+        focus_table(ctx, R),
+        settings_table(ctx, R),
         gep_difference_equation(R["dyn"]["gep"]),
     ]
     return blocks + dynamic_figures(R)

@@ -179,6 +179,15 @@ def thesis_on_our_data(ctx: dict[str, Any], tf: dict[str, Any]) -> Table:
                  key="thesis_formulas")
 
 
+def _envelope_rejected(model: Any) -> list[int]:
+    """Complexities of the archived models the final choice passed over for their envelope
+    (the engine says so in ``notes_``)."""
+    import re
+
+    return [int(m.group(1)) for n in getattr(model, "notes_", [])
+            if (m := re.match(r"archived model of complexity (\d+) blows up", n))]
+
+
 def steady_figures(ctx: dict[str, Any], steady: dict, y: dict[str, np.ndarray]) -> list[Figure]:
     tr, te = ctx["train_idx"], ctx["test_idx"]
     panels = [{"title": f"{KIND_LABEL[k]}: {TARGETS[t][0]}", "unit": TARGETS[t][1],
@@ -195,6 +204,22 @@ def steady_figures(ctx: dict[str, Any], steady: dict, y: dict[str, np.ndarray]) 
                            f"Percentage error (predicted − measured)/measured of each {split} "
                            f"row (the thesis's Fig. {fig}).",
                            figures.percentage_error(pe, split)))
+    fronts = [{"title": f"{KIND_LABEL['GEP']}: {TARGETS[t][0]}",
+               "loss": fits["GEP"]["model"].get_params()["fitness"],
+               "points": fits["GEP"]["model"].pareto_,
+               "rejected": _envelope_rejected(fits["GEP"]["model"])}
+              for t, fits in steady.items() if getattr(fits["GEP"]["model"], "pareto_", None)]
+    if fronts:
+        gp = next(iter(steady.values()))["GEP"]["model"].get_params()
+        figs.append(Figure("pareto", "Pareto front of each default GEP fit: the loss of the "
+                           "archive's non-dominated models against their complexity, on the "
+                           "training rows and on the validation rows carved from them (never "
+                           "the test rows); circled: the model the engine chose "
+                           f"(select_final={gp['select_final']!r}, tolerance "
+                           f"{gp['tolerance']:g} of the best validation loss, envelope "
+                           f"{gp['envelope']!r}: a model that blows up inside the training box "
+                           "is passed over, crossed), the formula shown above.",
+                           figures.pareto(fronts)))
     for t, fig in zip(steady, ("8.8", "8.9"), strict=False):
         figs.append(Figure(f"tree_{TARGETS[t][0].lower()}",
                            f"Expression tree of our default GEP formula for {TARGETS[t][0]}, "
