@@ -4,7 +4,8 @@ GEP-RNC (Ferreira 2006) evolves constants only through mutation of the Dc arrays
 as Operon optimise them by Levenberg-Marquardt instead. Here the parameters of one chromosome
 are the entries of its constant arrays that its *expressed* genes actually read (the ``?``
 leaves of the ORFs, through the Dc domain; two leaves pointing at one entry share it). They are
-fitted by ``scipy.optimize.least_squares(method="lm")`` (MINPACK) to the residuals
+fitted by Levenberg-Marquardt (:func:`gepwb.levmar.levenberg_marquardt`, which repeats to the bit
+in any process; scipy's MINPACK does not, see :mod:`gepwb.levmar`) to the residuals
 ``a + b f(x; c) - y``, where with linear scaling on (Keijzer 2003) ``a, b`` are refitted by
 least squares for every trial ``c`` (variable projection), and ``a = 0, b = 1`` otherwise.
 The optimised values are written back into the chromosome's constant arrays (Lamarckian
@@ -23,7 +24,6 @@ LM needs at least as many residuals as parameters; a chromosome with more parame
 
 from __future__ import annotations
 
-import threading
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -33,8 +33,7 @@ import numpy as np
 from gepwb.engine.evaluate import expressed_lengths, individual_outputs, population_outputs
 from gepwb.engine.fitness import seq_sum
 from gepwb.engine.genome import GenomeSpec
-
-_MINPACK_LOCK = threading.Lock()
+from gepwb.levmar import levenberg_marquardt
 
 
 @dataclass(frozen=True)
@@ -174,8 +173,6 @@ def optimise_constants(
     Returns the new constant arrays (a copy; unchanged if LM did not improve the RMSE or the
     problem was skipped), the RMSE before and after, the scaling and the evaluations spent.
     """
-    from scipy.optimize import least_squares
-
     consts = np.array(consts, dtype=float, copy=True).reshape(spec.n_genes, spec.n_constants)
     y = np.asarray(y, dtype=float)
     pairs = used_constants(spec, genes)
@@ -190,10 +187,9 @@ def optimise_constants(
         why = "no constants expressed" if n == 0 else f"{y.size} rows for {need} parameters"
         return OptResult(consts, rmse_after=before, intercept=float(a0[0]), slope=float(b0[0]),
                          n_evaluations=prob.n_evaluations, skipped=why, **base)
-    # MINPACK's maxfev counts residual calls; the Jacobian is ours, so 1 call per iteration
-    with _MINPACK_LOCK:  # MINPACK keeps global state: runs on threads must take turns
-        sol = least_squares(prob.fun, theta0, jac=prob.jac, method="lm",
-                            max_nfev=max_iterations + 1, xtol=1e-15, ftol=1e-15, gtol=1e-15)
+    # max_nfev counts residual calls (the start and one per trial step)
+    sol = levenberg_marquardt(prob.fun, prob.jac, theta0, max_nfev=max_iterations + 1,
+                              xtol=1e-15, ftol=1e-15, gtol=1e-15)
     r1, a1, b1 = prob.residuals_many(sol.x[None])
     after = _rmse(r1[0])
     if not (np.all(np.isfinite(sol.x)) and after < before):
