@@ -102,7 +102,8 @@ def evaluate_expr(expr: sp.Expr, columns: Mapping[str, np.ndarray], n: int) -> n
 def _difference(a: np.ndarray, b: np.ndarray) -> float:
     both_nan = np.isnan(a) & np.isnan(b)
     same_inf = np.isinf(a) & (a == b)
-    d = np.abs(a - b)
+    with np.errstate(invalid="ignore"):
+        d = np.abs(a - b)
     d[both_nan | same_inf] = 0.0
     d[np.isnan(d)] = np.inf
     return float(np.max(d)) if d.size else 0.0
