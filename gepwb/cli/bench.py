@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from gepwb.cli.common import positive_int
+from gepwb.cli.common import nonneg_int, positive_int
 from gepwb.cli.options import Formatter
 from gepwb.data import write_json
 
@@ -35,12 +35,13 @@ def _throughput(args: argparse.Namespace) -> int:
         data, names = (X, y), args.features
     res = throughput(rows=args.rows, population=args.population, generations=args.generations,
                      jobs=args.jobs, runs=args.runs, seed=args.seed, data=data,
-                     feature_names=names)
+                     feature_names=names, threads=args.threads)
     if args.json:
         write_json(args.json, res)
     print(f"throughput: {res['runs']} run(s) x {res['population']} x {res['generations']} "
-          f"generations on {res['rows']} rows with {res['jobs']} job(s): "
-          f"{res['seconds']:.2f} s, {res['evaluations']} evaluations "
+          f"generations on {res['rows']} rows with {res['jobs']} job(s), "
+          f"{res['threads']} row thread(s) per run: {res['seconds']:.2f} s "
+          f"(CPU {res['cpu_seconds_main_process']:.2f} s), {res['evaluations']} evaluations "
           f"({res['evaluations'] / res['seconds']:.0f} per s)")
     return 0
 
@@ -110,6 +111,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--jobs", type=positive_int, default=1,
                    help="workers for the independent runs (parallelises across --runs)")
     t.add_argument("--seed", type=int, default=0, help="random seed")
+    t.add_argument("--threads", type=nonneg_int, default=0,
+                   help="threads each run evaluates its rows on (0: automatic, several only "
+                   "from 4000 rows on; the result is the same for any number)")
     t.add_argument("--data", default=None,
                    help="CSV or bundled dataset to take the rows from (default: random rows)")
     t.add_argument("--target", default="torque_nm", help="column to model (with --data)")

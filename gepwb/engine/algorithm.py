@@ -84,6 +84,9 @@ class GEPConfig:
     fitness: FitnessSpec = field(default_factory=FitnessSpec)
     target_loss: float | None = None
     backend: str = "auto"
+    #: threads one run evaluates its rows on (0: automatic, evaluate.row_threads); never
+    #: changes the result
+    threads: int = 0
     checkpoint: str | None = None
     checkpoint_every: int = 100
     #: GEP+ (envelope gate, constant optimisation, archive; gepwb.engine.guards): None runs
@@ -97,6 +100,8 @@ class GEPConfig:
             raise ValueError("generations must be non-negative")
         if self.linker not in ("add", "mul"):
             raise ValueError(f"linker must be 'add' or 'mul', got {self.linker!r}")
+        if self.threads < 0:
+            raise ValueError(f"threads must be 0 (automatic) or positive, got {self.threads}")
 
 
 @dataclass
@@ -143,7 +148,7 @@ def make_evaluator(spec: GenomeSpec, config: GEPConfig, data: Data) -> Callable[
     if resolve_backend(config.backend, spec, fz.name) == "numba":
         from gepwb.engine import kernel_numba
 
-        return kernel_numba.evaluator(spec, fz, XT, y, config.linker)
+        return kernel_numba.evaluator(spec, fz, XT, y, config.linker, config.threads)
 
     def evaluate_numpy(genes: np.ndarray, consts: np.ndarray) -> tuple:
         return score_population(fz, population_outputs(spec, genes, consts, XT, config.linker,

@@ -68,7 +68,7 @@ def seed_numbers(seed: Any) -> Any:
 
 def fingerprint(spec: Any, config: Any, XT: np.ndarray, y: np.ndarray, seed: Any) -> str:
     kept = {k: v for k, v in asdict(config).items()
-            if k not in ("checkpoint", "generations", "checkpoint_every")}
+            if k not in ("checkpoint", "generations", "checkpoint_every", "threads")}
     doc = {
         "genome": {"head": spec.head, "n_genes": spec.n_genes, "n_features": spec.n_features,
                    "functions": [p.name for p in spec.functions],

@@ -19,6 +19,8 @@ differ in the last ulp.
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 
 from gepwb.engine.genome import GenomeSpec
@@ -47,6 +49,45 @@ def resolve_backend(backend: str, spec: GenomeSpec | None = None,
     if backend == "numba" and not ok:
         raise ValueError("the numba evaluator cannot compile this function set or fitness")
     return "numba" if ok else "numpy"
+
+
+# ----------------------------------------------------------------------------- threads
+
+#: from this many rows on, one run evaluates on every available core (measured with
+#: ``gepwb bench throughput --threads 1|2``: below it, handing chunks to threads costs about
+#: what it saves)
+ROW_THRESHOLD = 4000
+
+
+def available_cores() -> int:
+    """CPU cores this process may run on."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not on Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def row_threads(rows: int, threads: int = 0) -> int:
+    """Threads one run evaluates ``rows`` rows on: ``threads`` when positive (at most one per
+    row); 0 (automatic): 1 below :data:`ROW_THRESHOLD` rows, else the available cores."""
+    if threads < 0:
+        raise ValueError(f"threads must be 0 (automatic) or positive, got {threads}")
+    if threads == 0:
+        threads = 1 if rows < ROW_THRESHOLD else available_cores()
+    return max(1, min(threads, rows))
+
+
+def worker_threads(n_jobs: int, n_runs: int, rows: int) -> int:
+    """Row threads for each of the runs that ``n_jobs`` joblib workers run at once on
+    ``rows`` rows: the automatic choice, but never more than the available cores shared out
+    between the runs, so runs and their row threads do not oversubscribe the machine."""
+    from joblib import effective_n_jobs
+
+    at_once = max(1, min(effective_n_jobs(n_jobs), n_runs))
+    return max(1, min(row_threads(rows), available_cores() // at_once))
+
+
+# ----------------------------------------------------------------------------- keys
 
 
 def expressed_lengths(spec: GenomeSpec, coding: np.ndarray) -> np.ndarray:

@@ -29,7 +29,9 @@ import inspect
 import os
 import sys
 import tempfile
+import threading
 import warnings
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from types import ModuleType
 
@@ -278,8 +280,23 @@ def generated_source() -> tuple[str, list, list, list]:
     fns = [p.scalar for p in prims] + [f for m in measures for f in (m.term, m.loss, m.select)]
     sources = [_source_of(f) for f in fns]
     cache = all(s is not None for s in sources)
-    template = Path(__file__).with_name("kernel_template.py").read_text()
-    return dispatch_source(prims, measures, cache) + "\n\n" + template, prims, measures, sources
+    return (dispatch_source(prims, measures, cache) + "\n\n" + template_text(), prims,
+            measures, sources)
+
+
+def template_text() -> str:
+    """The text of :mod:`gepwb.engine.kernel_template` (the generated module's body)."""
+    return Path(__file__).with_name("kernel_template.py").read_text()
+
+
+def module_name(text: str, sources: list[str | None]) -> str:
+    """The generated module's name: a hash of its text (template included), of the sources of
+    the functions it calls and of the fixed kernels here. numba's on-disk cache is keyed by
+    the module file, and does not look into the functions that file calls, so any change to
+    any of them must give another file."""
+    fixed = [_source_of(f) or "" for f in (_keys, _dedupe, _link)]
+    digest = hashlib.sha256("\0".join([text, *[s or "" for s in sources], *fixed]).encode())
+    return f"gepwb_kernel_{digest.hexdigest()[:20]}"
 
 
 def build() -> tuple[ModuleType, dict[str, int], dict[str, int]]:
@@ -288,10 +305,7 @@ def build() -> tuple[ModuleType, dict[str, int], dict[str, int]]:
     if key in _BUILT:
         return _BUILT[key]
     text, prims, measures, sources = generated_source()
-    # the fixed kernels it calls count too: numba's cache does not look at their file
-    fixed = [_source_of(f) or "" for f in (_keys, _dedupe, _link)]
-    digest = hashlib.sha256("\0".join([text, *[s or "" for s in sources], *fixed]).encode())
-    name = f"gepwb_kernel_{digest.hexdigest()[:20]}"
+    name = module_name(text, sources)
     path = cache_dir() / f"{name}.py"
     if not path.exists():
         tmp = path.with_name(f".{name}.{os.getpid()}.tmp")
@@ -320,6 +334,40 @@ def op_codes(spec: GenomeSpec) -> np.ndarray:
     return np.array([codes[p.name] for p in spec.functions], dtype=np.int64)
 
 
+# ----------------------------------------------------------------------------- threads
+
+def _chunks(n: int, k: int) -> list[tuple[int, int]]:
+    """``k`` contiguous ranges covering [0, n), as equal as integers allow (empty ones
+    dropped)."""
+    edges = [n * j // k for j in range(k + 1)]
+    return [(a, b) for a, b in zip(edges[:-1], edges[1:], strict=True) if b > a]
+
+
+_POOLS: dict[int, ThreadPoolExecutor] = {}
+_POOL_LOCK = threading.Lock()
+
+
+def _pool(n: int) -> ThreadPoolExecutor:
+    with _POOL_LOCK:
+        if n not in _POOLS:
+            _POOLS[n] = ThreadPoolExecutor(max_workers=n, thread_name_prefix="gepwb-rows")
+        return _POOLS[n]
+
+
+def _on_threads(n: int, tasks: list[tuple]) -> None:
+    """Run ``fn(*args)`` for each task: the first here, the others on a pool of ``n - 1``
+    threads (the kernels release the GIL); waits for all, re-raises the first error."""
+    if len(tasks) == 1:
+        tasks[0][0](*tasks[0][1])
+        return
+    futures = [_pool(n - 1).submit(fn, *args) for fn, args in tasks[1:]]
+    try:
+        tasks[0][0](*tasks[0][1])
+    finally:
+        for f in futures:
+            f.result()
+
+
 # ----------------------------------------------------------------------------- entry points
 
 
@@ -332,9 +380,9 @@ def eval_genes(
     c = consts if consts.shape[1] else np.zeros((genes.shape[0], 1))
     module._eval(np.ascontiguousarray(genes, dtype=np.int64),
                  np.ascontiguousarray(c, dtype=np.float64),
-                 np.ascontiguousarray(XT, dtype=np.float64), spec.arity_table(),
-                 op_codes(spec), spec.n_functions, spec.n_features, spec.const_symbol,
-                 spec.coding_length, out)
+                 np.ascontiguousarray(XT, dtype=np.float64), 0, XT.shape[1],
+                 spec.arity_table(), op_codes(spec), spec.n_functions, spec.n_features,
+                 spec.const_symbol, spec.coding_length, out)
     return out
 
 
@@ -345,33 +393,65 @@ def score(spec: _fit.FitnessSpec, outputs: np.ndarray,
     P = outputs.shape[0]
     fit, loss, a, b = np.empty(P), np.empty(P), np.empty(P), np.empty(P)
     module._score(np.ascontiguousarray(outputs, dtype=np.float64),
-                  np.ascontiguousarray(y, dtype=np.float64), kinds[spec.name],
+                  np.ascontiguousarray(y, dtype=np.float64), 0, P, kinds[spec.name],
                   spec.linear_scaling, float(spec.selection_range), float(spec.precision),
                   fit, loss, a, b)
     return fit, loss, a, b
 
 
 def evaluator(spec: GenomeSpec, fz: _fit.FitnessSpec, XT: np.ndarray, y: np.ndarray,
-              linker: str):
-    """evaluate(genes, consts) -> (fitness, loss, intercept, slope) of chromosomes (P, G, L),
-    in one compiled call each; everything but the population is bound once here."""
+              linker: str, threads: int = 0):
+    """evaluate(genes, consts) -> (fitness, loss, intercept, slope) of chromosomes (P, G, L);
+    everything but the population is bound once here.
+
+    ``threads`` (0: automatic, :func:`gepwb.engine.evaluate.row_threads`) above 1 splits the
+    rows into chunks evaluated and linked on that many threads, then the individuals into
+    chunks scored on them; every sum still runs over one individual's rows in order, so the
+    result is the same bits as one thread's (and the numpy evaluator's)."""
     module, codes, kinds = build()
-    run = module._evaluate_and_score
     XT = np.ascontiguousarray(XT, dtype=np.float64)
     y = np.ascontiguousarray(y, dtype=np.float64)
-    fixed = (spec.arity_table(), op_codes(spec), spec.n_functions, spec.n_features,
-             spec.const_symbol, spec.coding_length, spec.dc, linker == "mul", kinds[fz.name],
-             fz.linear_scaling, float(fz.selection_range), float(fz.precision))
+    rows = XT.shape[1]
+    from gepwb.engine.evaluate import row_threads  # the policy lives with the dispatcher
 
-    def evaluate(genes: np.ndarray, consts: np.ndarray) -> tuple[np.ndarray, ...]:
-        P = genes.shape[0]
-        fit, loss, a, b = np.empty(P), np.empty(P), np.empty(P), np.empty(P)
+    n = row_threads(rows, threads)
+    arity, ops = spec.arity_table(), op_codes(spec)
+    head = (arity, ops, spec.n_functions, spec.n_features, spec.const_symbol, spec.coding_length)
+    scoring = (kinds[fz.name], fz.linear_scaling, float(fz.selection_range), float(fz.precision))
+    mul = linker == "mul"
+
+    def _inputs(genes: np.ndarray, consts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         c = consts if consts.shape[2] else np.zeros(genes.shape[:2] + (1,))
-        run(np.ascontiguousarray(genes, dtype=np.int64), np.ascontiguousarray(c, dtype=np.float64),
-            XT, y, *fixed, fit, loss, a, b)
+        return (np.ascontiguousarray(genes, dtype=np.int64),
+                np.ascontiguousarray(c, dtype=np.float64))
+
+    if n == 1:
+        run = module._evaluate_and_score
+
+        def evaluate(genes: np.ndarray, consts: np.ndarray) -> tuple[np.ndarray, ...]:
+            P = genes.shape[0]
+            fit, loss, a, b = np.empty(P), np.empty(P), np.empty(P), np.empty(P)
+            run(*_inputs(genes, consts), XT, y, *head, spec.dc, mul, *scoring, fit, loss, a, b)
+            return fit, loss, a, b
+
+        return evaluate
+
+    row_chunks = _chunks(rows, n)
+
+    def evaluate_threads(genes: np.ndarray, consts: np.ndarray) -> tuple[np.ndarray, ...]:
+        g, c = _inputs(genes, consts)
+        P = g.shape[0]
+        ug, uc, index = module._distinct(g, c, arity, spec.const_symbol, spec.coding_length,
+                                         spec.dc)
+        out = np.empty((P, rows))
+        _on_threads(n, [(module._eval_link, (ug, uc, XT, r0, r1, *head, index, mul, out))
+                        for r0, r1 in row_chunks])
+        fit, loss, a, b = np.empty(P), np.empty(P), np.empty(P), np.empty(P)
+        _on_threads(n, [(module._score, (out, y, i0, i1, *scoring, fit, loss, a, b))
+                        for i0, i1 in _chunks(P, n)])
         return fit, loss, a, b
 
-    return evaluate
+    return evaluate_threads
 
 
 def evaluate_and_score(spec: GenomeSpec, fz: _fit.FitnessSpec, genes: np.ndarray,

@@ -2,13 +2,22 @@
 
 :func:`gepwb.engine.kernel_numba.build` writes a module that starts with the dispatch functions
 generated from the registries (``_apply`` from the primitive records, ``_term``, ``_loss`` and
-``_select`` from the fitness records, and the flag ``CACHE``), followed by the text of this
-file. Here is what uses them: the Karva evaluation of distinct genes, the scorer, and the fused
-keys -> de-duplication -> evaluation -> linking -> scoring pipeline of one generation.
+``_select`` from the fitness records, ``_interval`` from the records' compiled interval
+functions, and the flag ``CACHE``), followed by the text of this file. Here is what uses them:
+the Karva evaluation of distinct genes, the scorer, the fused keys -> de-duplication ->
+evaluation -> linking -> scoring pipeline of one generation, and the interval bounds of a
+population (the envelope gate).
 
 Same semantics as :func:`gepwb.engine.evaluate.eval_genes_numpy` and
 :func:`gepwb.engine.fitness.score_population`; only the expressed part (ORF) of each gene is
-evaluated, and every sum runs left to right as the numpy side's ``cumsum``.
+evaluated, and every sum runs left to right over all rows, as the numpy side's ``cumsum``.
+
+Rows are independent until scoring, so evaluation and linking take a row range ``[r0, r1)``
+(handled in blocks of ``BLOCK`` rows, whose working set stays in cache) and scoring an
+individual range ``[i0, i1)``; every kernel releases the GIL (``nogil``), so
+:func:`gepwb.engine.kernel_numba.evaluator` runs row chunks, then individual chunks, on
+threads. No sum is ever split: each individual's sums still run over its rows in order, so the
+result is the same bits for any number of threads.
 """
 
 import math
@@ -17,18 +26,20 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numba import njit
 
-from gepwb.engine.kernel_numba import _dedupe, _keys, _link
+from gepwb.engine.kernel_numba import _dedupe, _keys
 
 if TYPE_CHECKING:  # defined by the generated text placed before this file's
     from gepwb.engine.kernel_numba import CACHE, _apply, _loss, _select, _term
 
+BLOCK = 512  # rows evaluated together: (coding length x BLOCK) values stay in cache
 
-@njit(cache=CACHE, error_model="numpy")
-def _eval(genes, consts, XT, arity, opcode, n_func, n_feat, const_sym, coding_len, out):
+
+@njit(cache=CACHE, error_model="numpy", nogil=True)
+def _eval_block(genes, consts, XT, r0, r1, arity, opcode, n_func, n_feat, const_sym,
+                coding_len, values, first_child, out, o0):
+    """Genes (n, L) on rows [r0, r1) into out[g, o0 : o0 + r1 - r0]; ``values`` is scratch."""
     n = genes.shape[0]
-    rows = XT.shape[1]
-    values = np.empty((coding_len, rows))
-    first_child = np.empty(coding_len, dtype=np.int64)
+    rows = r1 - r0
     for g in range(n):
         need = 1
         i = 0
@@ -49,20 +60,66 @@ def _eval(genes, consts, XT, arity, opcode, n_func, n_feat, const_sym, coding_le
             s = genes[g, p]
             if s < n_func:
                 c0 = first_child[p]
-                b = values[c0 + 1] if arity[s] == 2 else values[c0]
-                _apply(opcode[s], values[c0], b, values[p])
+                b = values[c0 + 1, :rows] if arity[s] == 2 else values[c0, :rows]
+                _apply(opcode[s], values[c0, :rows], b, values[p, :rows])
             elif s < n_func + n_feat:
                 k = s - n_func
                 for r in range(rows):
-                    values[p, r] = XT[k, r]
+                    values[p, r] = XT[k, r0 + r]
         for r in range(rows):
-            out[g, r] = values[0, r]
+            out[g, o0 + r] = values[0, r]
 
 
-@njit(cache=CACHE, error_model="numpy")
-def _score(outputs, y, kind, linear, M, precision, fit, loss, a_out, b_out):
-    """kind: the measure's index in the fitness registry (see gepwb.engine.fitness)."""
-    P, n = outputs.shape
+@njit(cache=CACHE, error_model="numpy", nogil=True)
+def _eval(genes, consts, XT, r0, r1, arity, opcode, n_func, n_feat, const_sym, coding_len,
+          out):
+    """Outputs of genes (n, L) on the rows [r0, r1) of XT, into out[:, r0:r1]."""
+    values = np.empty((coding_len, min(BLOCK, max(r1 - r0, 1))))
+    first_child = np.empty(coding_len, dtype=np.int64)
+    for b0 in range(r0, r1, BLOCK):
+        b1 = min(b0 + BLOCK, r1)
+        _eval_block(genes, consts, XT, b0, b1, arity, opcode, n_func, n_feat, const_sym,
+                    coding_len, values, first_child, out, b0)
+
+
+@njit(cache=CACHE, error_model="numpy", nogil=True)
+def _link_rows(gene_out, index, mul, out, r0, r1):
+    """Chromosome outputs out[:, r0:r1]: their genes' rows linked left to right."""
+    P, G = index.shape
+    for i in range(P):
+        for r in range(r0, r1):
+            out[i, r] = gene_out[index[i, 0], r - r0]
+        for g in range(1, G):
+            k = index[i, g]
+            if mul:
+                for r in range(r0, r1):
+                    out[i, r] *= gene_out[k, r - r0]
+            else:
+                for r in range(r0, r1):
+                    out[i, r] += gene_out[k, r - r0]
+
+
+@njit(cache=CACHE, error_model="numpy", nogil=True)
+def _eval_link(ug, uc, XT, r0, r1, arity, opcode, n_func, n_feat, const_sym, coding_len,
+               index, mul, out):
+    """Distinct genes evaluated and linked into chromosome outputs out[:, r0:r1], a block of
+    rows at a time (a block's gene outputs are all that is kept)."""
+    count = ug.shape[0]
+    width = min(BLOCK, max(r1 - r0, 1))
+    values = np.empty((coding_len, width))
+    first_child = np.empty(coding_len, dtype=np.int64)
+    gene_out = np.empty((count, width))
+    for b0 in range(r0, r1, BLOCK):
+        b1 = min(b0 + BLOCK, r1)
+        _eval_block(ug, uc, XT, b0, b1, arity, opcode, n_func, n_feat, const_sym, coding_len,
+                    values, first_child, gene_out, 0)
+        _link_rows(gene_out, index, mul, out, b0, b1)
+
+
+@njit(cache=CACHE, error_model="numpy", nogil=True)
+def _score(outputs, y, i0, i1, kind, linear, M, precision, fit, loss, a_out, b_out):
+    """Scores of individuals [i0, i1); kind: the measure's index in the fitness registry."""
+    n = outputs.shape[1]
     ym = 0.0
     for r in range(n):
         ym += y[r]
@@ -71,7 +128,7 @@ def _score(outputs, y, kind, linear, M, precision, fit, loss, a_out, b_out):
     for r in range(n):
         d = y[r] - ym
         ss_tot += d * d
-    for i in range(P):
+    for i in range(i0, i1):
         finite = True
         fm = 0.0
         for r in range(n):
@@ -111,11 +168,9 @@ def _score(outputs, y, kind, linear, M, precision, fit, loss, a_out, b_out):
         loss[i], a_out[i], b_out[i] = lo, a, b
 
 
-@njit(cache=CACHE, error_model="numpy")
-def _evaluate_and_score(genes, consts, XT, y, arity, opcode, n_func, n_feat, const_sym,
-                        coding_len, dc_len, mul, kind, linear, M, precision,
-                        fit, loss, a_out, b_out):
-    """keys -> de-duplication -> distinct genes evaluated once -> linking -> scoring."""
+@njit(cache=CACHE, error_model="numpy", nogil=True)
+def _distinct(genes, consts, arity, const_sym, coding_len, dc_len):
+    """keys -> de-duplication: the distinct genes, their constants and the (P, G) index."""
     P, G, L = genes.shape
     flat = genes.reshape(P * G, L)
     cflat = consts.reshape(P * G, consts.shape[2])
@@ -135,8 +190,18 @@ def _evaluate_and_score(genes, consts, XT, y, arity, opcode, n_func, n_feat, con
     for k in range(count):
         ug[k] = flat[first[k]]
         uc[k] = cflat[first[k]]
-    gene_out = np.empty((count, XT.shape[1]))
-    _eval(ug, uc, XT, arity, opcode, n_func, n_feat, const_sym, coding_len, gene_out)
-    out = np.empty((P, XT.shape[1]))
-    _link(gene_out, inverse.reshape(P, G), mul, out)
-    _score(out, y, kind, linear, M, precision, fit, loss, a_out, b_out)
+    return ug, uc, inverse.reshape(P, G)
+
+
+@njit(cache=CACHE, error_model="numpy", nogil=True)
+def _evaluate_and_score(genes, consts, XT, y, arity, opcode, n_func, n_feat, const_sym,
+                        coding_len, dc_len, mul, kind, linear, M, precision,
+                        fit, loss, a_out, b_out):
+    """keys -> de-duplication -> distinct genes evaluated once -> linking -> scoring."""
+    ug, uc, index = _distinct(genes, consts, arity, const_sym, coding_len, dc_len)
+    P = genes.shape[0]
+    rows = XT.shape[1]
+    out = np.empty((P, rows))
+    _eval_link(ug, uc, XT, 0, rows, arity, opcode, n_func, n_feat, const_sym, coding_len,
+               index, mul, out)
+    _score(out, y, 0, P, kind, linear, M, precision, fit, loss, a_out, b_out)

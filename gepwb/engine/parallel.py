@@ -83,6 +83,11 @@ def run_many(
             if progress is not None and n_runs > 1:
                 progress(k + 1)
         return out
+    if config.threads == 0:  # automatic: the cores shared out between the runs at once
+        from gepwb.engine.evaluate import worker_threads
+
+        share = worker_threads(n_jobs, n_runs, data.XT.shape[1])
+        configs = [replace(c, threads=share) for c in configs]
     kwargs = {"backend": backend} if backend else {}
     carried = user_records(spec, config)
     with parallel_config(**kwargs):

@@ -67,18 +67,19 @@ class GEPRegressor(ParamsMixin):
 
     Parameters mirror the thesis's Table 8.4: ``population`` (chromosomes), ``generations``,
     ``head``, ``genes``, ``linker`` ("add" or "mul"), ``functions`` (names or aliases from
-    :mod:`gepwb.engine.primitives`), ``n_constants`` per gene (0 switches RNCs off) drawn
-    uniformly from ``constant_range``, and the operator rates. ``fitness`` is one of rmse, mse,
-    mae, r2 (1 - R^2) or selection-range (Ferreira's, with ``selection_range`` and
-    ``precision``); ``linear_scaling`` fits intercept and slope of each candidate by least
-    squares. ``target_fitness`` stops a run once the best loss reaches it. ``backend`` is the
-    joblib backend for ``n_jobs`` > 1; ``eval_backend`` picks the evaluator ("auto", "numba",
-    "numpy"). ``checkpoint`` is a file to save to every ``checkpoint_every`` generations and
-    resume from. ``progress`` draws a tqdm bar on stderr (or is a callable taking the
-    generation / finished-run count); ``on_generation(run_index, generation, best_loss)`` is
-    called after each generation (see :func:`gepwb.engine.parallel.run_many`). Neither changes
-    the result. A fitted model pickles (``pickle``, ``joblib.dump``); primitives are stored by
-    name, so one registered by the user must be registered again before loading.
+    :mod:`gepwb.engine.primitives`), ``n_constants`` per gene (0 switches RNCs off) drawn uniformly
+    from ``constant_range``, and the operator rates. ``fitness`` is one of rmse, mse, mae, r2 (1 -
+    R^2) or selection-range (Ferreira's, with ``selection_range`` and ``precision``);
+    ``linear_scaling`` fits intercept and slope of each candidate by least squares.
+    ``target_fitness`` stops a run once the best loss reaches it. ``backend`` is the joblib backend
+    for ``n_jobs`` > 1; ``eval_backend`` picks the evaluator ("auto", "numba", "numpy"); ``threads``
+    the threads one run evaluates its rows on (0: automatic, more than one only on large data; the
+    result never depends on it). ``checkpoint`` is a file to save to every ``checkpoint_every``
+    generations and resume from. ``progress`` draws a tqdm bar on stderr (or is a callable taking
+    the generation / finished-run count); ``on_generation(run_index, generation, best_loss)`` is
+    called after each generation (see :func:`gepwb.engine.parallel.run_many`). Neither changes the
+    result. A fitted model pickles (``pickle``, ``joblib.dump``); primitives are stored by name, so
+    one registered by the user must be registered again before loading.
 
     GEP+ (:mod:`gepwb.engine.guards`): ``envelope`` ("final": the final model is checked over
     the box of the training inputs, or ``bounds``, by interval arithmetic and else a dense
@@ -128,6 +129,7 @@ class GEPRegressor(ParamsMixin):
         n_jobs: int = 1,
         backend: str | None = None,
         eval_backend: str = _CONFIG.backend,
+        threads: int = _CONFIG.threads,
         random_state: int | None = None,
         checkpoint: str | None = _CONFIG.checkpoint,
         checkpoint_every: int = _CONFIG.checkpoint_every,

@@ -7,7 +7,9 @@
   selection with the best cloned, selection-range fitness with M = 100 and precision 0.01. A run
   succeeds when every case is within 0.01 (fitness 1000).
 - :func:`throughput`: one long run (default: population 50, 20,000 generations = 1,000,000
-  individual-generations) on a table of rows, for wall time per evaluation.
+  individual-generations) on a table of rows, for wall and CPU time per evaluation, on a
+  given number of row threads (``--threads 1`` against ``--threads 2``: one run on both
+  cores).
 """
 
 from __future__ import annotations
@@ -84,12 +86,18 @@ def ferreira(runs: int = 100, jobs: int = 1, seed: int = 2001,
 
 def throughput(rows: int = 63, population: int = 50, generations: int = 20000, jobs: int = 1,
                runs: int = 1, seed: int = 0, data: tuple[np.ndarray, np.ndarray] | None = None,
-               feature_names: list[str] | None = None) -> dict[str, Any]:
-    """Wall time of ``runs`` runs of ``population * generations`` individual-generations.
+               feature_names: list[str] | None = None, threads: int = 0) -> dict[str, Any]:
+    """Wall and CPU time of ``runs`` runs of ``population * generations``
+    individual-generations.
 
     ``data`` is (X, y); by default a fixed smooth 3-input function on ``rows`` random rows.
-    The GEP settings are the thesis's Table 8.4 defaults (head 8, 3 genes, +, 10 RNCs).
+    The GEP settings are the thesis's Table 8.4 defaults (head 8, 3 genes, +, 10 RNCs) on the
+    bare loop (no GEP+ guards). ``threads`` is the threads each run evaluates its rows on (0:
+    automatic, :func:`gepwb.engine.evaluate.row_threads`); the best losses do not depend on it.
+    CPU time counts every thread of this process (not the workers of ``jobs`` > 1).
     """
+    from gepwb.engine.evaluate import row_threads, worker_threads
+
     if data is None:
         rng = np.random.default_rng(seed)
         X = rng.uniform(0.5, 2.0, (rows, 3))
@@ -99,21 +107,27 @@ def throughput(rows: int = 63, population: int = 50, generations: int = 20000, j
     names = feature_names or [f"x{i}" for i in range(X.shape[1])]
     spec = GenomeSpec.build(head=8, n_genes=3, feature_names=names,
                             functions="+,-,*,/,sqrt,exp,ln,sq", n_constants=10)
-    config = GEPConfig(population=population, generations=generations)
+    config = GEPConfig(population=population, generations=generations, threads=threads)
     d = Data(np.ascontiguousarray(X.T), np.asarray(y, dtype=float))
-    run_many(spec, GEPConfig(population=population, generations=5), d, seed, n_runs=1)
-    t0 = time.perf_counter()
+    run_many(spec, GEPConfig(population=population, generations=5, threads=threads), d, seed,
+             n_runs=1)  # warm-up: compilation, the thread pool
+    t0, c0 = time.perf_counter(), time.process_time()
     results = run_many(spec, config, d, seed, n_runs=runs, n_jobs=jobs)
-    seconds = time.perf_counter() - t0
+    seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
+    n = X.shape[0]
+    used = (worker_threads(jobs, runs, n) if threads == 0 and jobs > 1 and runs > 1
+            else row_threads(n, threads))
     return {
-        "rows": int(X.shape[0]),
+        "rows": int(n),
         "population": population,
         "generations": generations,
         "runs": runs,
         "jobs": jobs,
+        "threads": int(used),
         "individual_generations": population * generations * runs,
         "evaluations": int(sum(r.n_evaluations for r in results)),
         "seconds": seconds,
+        "cpu_seconds_main_process": cpu,
         "best_losses": [r.loss for r in results],
     }
 
