@@ -108,12 +108,15 @@ def run(args: argparse.Namespace) -> int:
 def print_summary(args: argparse.Namespace, result, console: Console,
                   started: float | None = None) -> None:
     """The summary lines of a finished evolve (or its JSON object with ``--json``)."""
+    from gepwb.workflows.export import model_box
+
     model = result.model
+    box = model_box(model)  # the envelope: signs known, idle protections dropped
     with console.stage("simplifying the formula for the summary"):
         text, size, digits = readable_formula(model.best_, result.X[result.train_idx],
                                               result.y[result.train_idx],
-                                              exact_file=result.folder / "formula.txt")
-    protected = protections(model.best_)
+                                              exact_file=result.folder / "formula.txt", box=box)
+    protected = protections(model.best_, box)
     train, test = result.metrics["train"], result.metrics["test"]
     runs = result.runs
     best = int(getattr(model, "best_run_", 0))

@@ -110,8 +110,8 @@ def tree_size(formula: Any) -> int:
 
 
 def readable_formula(formula: Any, X: np.ndarray | None = None, y: np.ndarray | None = None,
-                     *, digits: int = 6, tol: float = 1e-6, exact_file: Any = None
-                     ) -> tuple[str, int, int | None]:
+                     *, digits: int = 6, tol: float = 1e-6, exact_file: Any = None,
+                     box: Any = None) -> tuple[str, int, int | None]:
     """``(text, size, digits)``: the formula as ``formula.tex`` prints it, in plain text.
 
     With the training rows ``X`` (and ``y``) the form is the one of
@@ -126,7 +126,8 @@ def readable_formula(formula: Any, X: np.ndarray | None = None, y: np.ndarray | 
     from gepwb.export.faithful import faithful_expression
 
     size = tree_size(formula)
-    form = None if X is None else faithful_expression(formula, X, y=y, digits=digits, tol=tol)
+    form = None if X is None else faithful_expression(formula, X, y=y, digits=digits, tol=tol,
+                                                      box=box)
     if form is None:
         if exact_file is not None and Path(exact_file).is_file():
             return Path(exact_file).read_text().strip(), size, None
@@ -134,12 +135,22 @@ def readable_formula(formula: Any, X: np.ndarray | None = None, y: np.ndarray | 
     return _text(form.expr), size, form.digits
 
 
-def protections(formula: Any) -> list[str]:
+def protections(formula: Any, box: Any = None) -> list[str]:
     """The protected primitives the formula uses, each with its one-line rule (the summary's
-    formula is the plain form, as formula.tex's; formula.txt is exact)."""
+    formula is the plain form, as formula.tex's; formula.txt is exact). With the envelope
+    ``box``: only those that can trigger in it, and how many the box proves idle."""
+    from gepwb.export.protections import find_protections
     from gepwb.export.sympy_export import primitives_used
 
-    return [f"{p.name}: {p.protected}" for p in primitives_used(formula) if p.protected]
+    used = [p for p in primitives_used(formula) if p.protected]
+    if box is None:
+        return [f"{p.name}: {p.protected}" for p in used]
+    prot = find_protections(formula, box)
+    kept = set(prot.kept())
+    rules = [f"{p.name}: {p.protected} (can trigger in the box)" for p in used
+             if p.name in kept or p.guarded_arg is None]
+    return rules + ([f"{prot.n_idle} of {prot.n_total} proven idle over the box and dropped"]
+                    if prot.n_total else [])
 
 
 def _text(expr: Any) -> str:

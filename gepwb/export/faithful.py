@@ -26,6 +26,7 @@ import numpy as np
 import sympy as sp
 
 from gepwb.engine.karva import Formula
+from gepwb.export.protections import Box
 from gepwb.export.sympy_export import gene_exprs, link
 
 MAX_NODES = 4000  # larger formulas are printed as they are (simplifying them costs too much)
@@ -124,11 +125,14 @@ def faithful_expression(
     y: np.ndarray | None = None,
     digits: int | None = 6,
     tol: float = 1e-6,
+    box: Box | None = None,
 ) -> FaithfulForm | None:
     """The simplified, rounded form of the formula with the fewest digits (at least
     ``digits``) that agrees with the unrounded plain formula within ``tol`` times the range of
     ``y`` (else of the formula) on the rows ``X``; None when it cannot be evaluated (a formula
-    too large, nested too deeply)."""
+    too large, nested too deeply). With the envelope ``box`` the features carry their signs
+    over it (:func:`gepwb.export.sympy_export.feature_symbols`), so ``|x|`` of a feature that
+    is positive in the box is printed ``x``."""
     from gepwb.export.latex_export import _latex, expression_latex
 
     X = np.asarray(X, dtype=float)
@@ -137,7 +141,7 @@ def faithful_expression(
     n = X.shape[0]
     cols = {name: X[:, j] for j, name in enumerate(formula.feature_names)}
     try:
-        linked = link(formula, gene_exprs(formula, exact=False, real=True))
+        linked = link(formula, gene_exprs(formula, exact=False, real=True, box=box))
         if _n_nodes(linked, MAX_NODES) > MAX_NODES:
             return None
         reference = evaluate_expr(_structured_rounded(formula, linked, 17), cols, n)
@@ -164,10 +168,11 @@ def faithful_expression(
                 if best is None or err < best[2]:
                     best = (printed, simplified, err, d, form)
                 if err <= allowed:
-                    tex = _latex(printed) if simplified else expression_latex(formula, digits=d)
+                    tex = _latex(printed) if simplified else \
+                        expression_latex(formula, digits=d, box=box)
                     return FaithfulForm(printed, tex, d, err, allowed, simplified)
     except (RecursionError, ValueError, TypeError, OverflowError):
         return None
     printed, simplified, err, d, _ = best
-    tex = _latex(printed) if simplified else expression_latex(formula, digits=d)
+    tex = _latex(printed) if simplified else expression_latex(formula, digits=d, box=box)
     return FaithfulForm(printed, tex, d, err, allowed, simplified)

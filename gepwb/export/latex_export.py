@@ -37,9 +37,12 @@ def _number(x: float, digits: int | None) -> str:
     return sp.latex(round_decimal(x, digits) if digits is not None else sp.Float(x))
 
 
-def expression_latex(formula: Formula, *, digits: int | None = 6) -> str:
-    """The right-hand side alone: ``intercept + slope (link of the genes)`` in LaTeX."""
-    linked = _round_floats(link(formula, gene_exprs(formula, exact=False, real=True)), digits)
+def expression_latex(formula: Formula, *, digits: int | None = 6,
+                     box: Box | None = None) -> str:
+    """The right-hand side alone: ``intercept + slope (link of the genes)`` in LaTeX (with
+    ``box``: the features' signs over it known, so ``|speed|`` is ``speed`` there)."""
+    linked = _round_floats(link(formula, gene_exprs(formula, exact=False, real=True, box=box)),
+                           digits)
     body = _latex(linked)
     slope, intercept = float(formula.slope), float(formula.intercept)
     if slope == 1.0 and intercept == 0.0:
@@ -57,8 +60,12 @@ def expression_latex(formula: Formula, *, digits: int | None = 6) -> str:
 
 
 def _latex(expr: sp.Expr) -> str:
+    """``sp.latex`` with the column names printed whole; products are written with ``\\cdot``
+    when a name is a word (``2 \\cdot \\mathrm{speed\\_rpm} \\cdot \\mathrm{torque\\_nm}``)."""
     names = {s: name_latex(s.name) for s in expr.free_symbols}
-    return sp.latex(expr, symbol_names=names).replace(r"\text{NaN}", r"\mathrm{NaN}")
+    words = any(tex.startswith(r"\mathrm") for tex in names.values())
+    return sp.latex(expr, symbol_names=names, mul_symbol="dot" if words else None).replace(
+        r"\text{NaN}", r"\mathrm{NaN}")
 
 
 def to_latex(
@@ -99,7 +106,8 @@ def to_latex(
         extra = box_samples(np.asarray(prot.box[0]), np.asarray(prot.box[1]), 0, BOX_LOG2)
         X = np.vstack([np.asarray(X, dtype=float), extra])
         where = f"the training rows and {extra.shape[0]} points of the box"
-    faithful = None if X is None else faithful_expression(formula, X, y=y, digits=digits, tol=tol)
+    faithful = None if X is None else faithful_expression(formula, X, y=y, digits=digits,
+                                                          tol=tol, box=box)
     if faithful is not None and faithful.simplified:
         lines = [f"% GEP formula (gepwb): intercept + slope * ({genes}), expanded and its "
                  "numbers combined"]
@@ -118,7 +126,8 @@ def to_latex(
         lines.append(f"% {what} (the formula below shows the plain form):")
         lines += [f"%   {p.name}: {p.protected}" for p in protected]
     if any(p.name in ("sqrt", "pow") for p in primitives_used(formula)):
-        lines.append("%   sqrt and pow act on |x| (shown)")
+        lines.append("%   sqrt and pow act on |x| (shown" + (", and left out where the box "
+                     "fixes the sign)" if box is not None else ")"))
     used_digits = faithful.digits if faithful is not None else digits
     if used_digits is not None:
         lines.append(
@@ -131,7 +140,7 @@ def to_latex(
                      f"the unrounded one on {where} (largest difference {faithful.error:.3g})")
         rhs = faithful.latex
     else:
-        rhs = expression_latex(formula, digits=digits)
+        rhs = expression_latex(formula, digits=digits, box=box)
     lines.append(f"{name_latex(target)} = {rhs}" if target else rhs)
     return "\n".join(lines) + "\n"
 

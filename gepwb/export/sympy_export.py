@@ -37,7 +37,7 @@ from gepwb.engine.karva import Formula, Tree
 from gepwb.engine.primitives import PRIMITIVES, Primitive
 from gepwb.errors import GepwbError
 from gepwb.export.names import check_feature_names, code_names
-from gepwb.export.protections import Box, find_protections
+from gepwb.export.protections import Box, check_box, find_protections
 from gepwb.export.sympy_text import (  # noqa: F401 - re-exported (the older import path)
     SYMPY_TEXT_NAMES,
     check_sympy_text,
@@ -66,9 +66,29 @@ def primitives_used(formula: Formula) -> list[Primitive]:
     return [p for name, p in PRIMITIVES.items() if name in names]
 
 
-def feature_symbols(formula: Formula) -> list[sp.Symbol]:
-    """One real SymPy symbol per feature, named by the feature name."""
-    return [sp.Symbol(name, real=True) for name in formula.feature_names]
+def feature_symbols(formula: Formula, box: Box | None = None) -> list[sp.Symbol]:
+    """One real SymPy symbol per feature, named by the feature name.
+
+    With the envelope ``box`` a feature whose interval has one sign is declared so
+    (``positive``, ``nonnegative``, ...): inside the box SymPy may then drop ``|x|``
+    (``sqrt|x| = sqrt(x)`` for a speed in [701, 5500]), an identity there."""
+    if box is None:
+        return [sp.Symbol(name, real=True) for name in formula.feature_names]
+    lo, hi = check_box(box, formula.feature_names)
+    return [sp.Symbol(name, **_sign(a, b)) for name, a, b in
+            zip(formula.feature_names, lo, hi, strict=True)]
+
+
+def _sign(lo: float, hi: float) -> dict[str, bool]:
+    if lo > 0:
+        return {"positive": True}
+    if lo >= 0:
+        return {"nonnegative": True}
+    if hi < 0:
+        return {"negative": True}
+    if hi <= 0:
+        return {"nonpositive": True}
+    return {"real": True}
 
 
 def _has_variable(tree: Tree) -> bool:
@@ -175,13 +195,15 @@ def gene_exprs(formula: Formula, *, exact: bool = True, real: bool = False,
     """The SymPy expression of each gene (before linking and scaling).
 
     ``real=True`` declares the symbols real (the data are), which lets SymPy simplify ``Abs``
-    (``|x|^2 = x^2``) in the readable form. With the envelope ``box`` (``(lows, highs)`` per
+    (``|x|^2 = x^2``) in the readable form; with ``box`` too, their signs over the box
+    (:func:`feature_symbols`). With the envelope ``box`` (``(lows, highs)`` per
     feature), the exact form drops each protection proven idle over the box
     (:mod:`gepwb.export.protections`): it is then exact inside the box only. Formulas beyond
     :data:`MAX_SYMPY_NODES` expressed nodes raise :class:`GepwbError`.
     """
     check_sympy_size(formula)
-    symbols = feature_symbols(formula) if real else [sp.Symbol(n) for n in formula.feature_names]
+    symbols = feature_symbols(formula, box if real else None) if real else \
+        [sp.Symbol(n) for n in formula.feature_names]
     idle = find_protections(formula, box).idle if box is not None and exact else frozenset()
     return [_gene_expr(g, symbols, exact, idle, (i,)) for i, g in enumerate(formula.genes)]
 
@@ -267,8 +289,9 @@ def to_sympy_string(formula: Formula, *, box: Box | None = None) -> str:
     names = list(formula.feature_names)
     codes = code_names(names)
     if codes != names:  # columns like "Speed (rpm)" print as their code names (Speed_rpm)
-        expr = expr.xreplace({sp.Symbol(n, real=True): sp.Symbol(c, real=True)
-                              for n, c in zip(names, codes, strict=True)})
+        code = dict(zip(names, codes, strict=True))
+        expr = expr.xreplace({s: sp.Symbol(code[s.name], **s.assumptions0)
+                              for s in expr.free_symbols if s.name in code})
     return _RoundTripPrinter().doprint(expr)
 
 
