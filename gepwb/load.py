@@ -14,8 +14,9 @@ names); no code from the folder is imported or executed. Predictions are those o
 evaluator itself (:meth:`gepwb.engine.karva.Formula.evaluate`), so they reproduce
 ``formula.py`` to rounding.
 
-A NARX run (thesis Eq. 8.17: y(t) = f(y(t-1..na), u(t-nk..t-nk-nb+1))) predicts by free-run
-simulation: from the record's input and its first ``max_lag`` measured outputs, the formula is
+A NARX run (thesis Eq. 8.17: y(t) = f(y(t-1..na), u_i(t-nk_i..t-nk_i-nb_i+1) for each input
+u_i) predicts by free-run
+simulation: from the record's inputs and its first ``max_lag`` measured outputs, the formula is
 fed back its own outputs (:meth:`RunModel.simulate`), as ``GEPNARX.simulate`` does; samples
 from a divergence on (non-finite, or beyond the fitted model's bound, which is recomputed from
 the training record when it is still there unchanged) are NaN. :meth:`RunModel.one_step` gives
@@ -101,19 +102,32 @@ class RunModel:
         return len(self.formula.feature_names)
 
     @property
+    def lags(self) -> Any:
+        """A NARX run's orders (:class:`gepwb.dynamic.Lags`; None for a steady model)."""
+        if self.narx is None:
+            return None
+        from gepwb.dynamic import Lags
+
+        n = self.narx
+        return Lags(n["na"], n["nb"], n["nk"], len(n["inputs"]))
+
+    @property
     def max_lag(self) -> int:
         """Samples of measured output a NARX free run starts from (0 for a steady model)."""
-        if self.narx is None:
-            return 0
-        na, nb, nk = (int(self.narx[k]) for k in ("na", "nb", "nk"))
-        return max(na, nk + nb - 1 if nb else 0, 1)
+        return 0 if self.narx is None else int(self.lags.max_lag)
+
+    @property
+    def inputs(self) -> list[str]:
+        """A NARX run's input columns, in order (empty for a steady model)."""
+        return [] if self.narx is None else list(self.narx["inputs"])
 
     @property
     def input_names(self) -> list[str]:
-        """The data columns :meth:`predict` needs by name."""
+        """The data columns :meth:`predict` needs by name (a NARX run: its inputs, then its
+        output, whose first :attr:`max_lag` values start the free run)."""
         if self.narx is None:
             return self.feature_names
-        return [self.narx["input"], self.narx["output"]]
+        return [*self.narx["inputs"], self.narx["output"]]
 
     def __repr__(self) -> str:
         return (f"RunModel({str(self.folder)!r}, kind={self.kind!r}, target={self.target!r}, "
@@ -125,13 +139,15 @@ class RunModel:
 
         Steady model: a 2-D array with the columns in :attr:`feature_names` order (1-D for a
         single feature), or a mapping / DataFrame with those columns by name. NARX model: the
-        free-run simulation (:meth:`simulate`) from a mapping / DataFrame with the input and
-        output columns (only the first :attr:`max_lag` outputs are used) or an (n, 2) array
-        holding input and output.
+        free-run simulation (:meth:`simulate`) from a mapping / DataFrame with the input
+        columns and the output column (only its first :attr:`max_lag` values are used) or an
+        array holding them in :attr:`input_names` order.
         """
         if self.narx is not None:
-            X = _columns(data, self.input_names) if _by_name(data) else self._array(data, 2)
-            return self.simulate(X[:, 0], X[:, 1])
+            width = len(self.input_names)
+            X = _columns(data, self.input_names) if _by_name(data) else \
+                self._array(data, width)
+            return self.simulate(X[:, :-1], X[:, -1])
         X = _columns(data, self.feature_names) if _by_name(data) else \
             self._array(data, self.n_features_in_)
         if not np.all(np.isfinite(X)):
@@ -149,47 +165,53 @@ class RunModel:
             raise DataError(f"expected a 2-D array with {width} column(s), got shape {X.shape}")
         return X
 
-    def _regressors(self, u: np.ndarray, y: np.ndarray, t: int) -> np.ndarray:
-        na, nb, nk = (int(self.narx[k]) for k in ("na", "nb", "nk"))
-        return np.array([[*(y[t - i] for i in range(1, na + 1)),
-                          *(u[t - nk - j] for j in range(nb))]])
+    def _inputs(self, u: Any, what: str) -> np.ndarray:
+        """The input signals as (samples, inputs): 1-D for one input, else one column each."""
+        from gepwb.dynamic import as_inputs
+
+        if self.narx is None:
+            raise GepwbError(f"{what} needs a NARX run (gepwb evolve-narx)")
+        U = as_inputs(u)
+        if U.shape[1] != len(self.inputs):
+            raise DataError(f"the run has {len(self.inputs)} input(s) "
+                            f"({', '.join(self.inputs)}), the data {U.shape[1]}")
+        return U
 
     def simulate(self, u: Any, y_init: Any) -> np.ndarray:
-        """NARX free run: outputs fed back from the first :attr:`max_lag` values of ``y_init``.
+        """NARX free run: outputs fed back from the first :attr:`max_lag` values of ``y_init``;
+        ``u`` is 1-D for one input, (samples, inputs) in :attr:`inputs` order for several.
 
         NaN from the sample where the simulation leaves the finite numbers (or the run's
         divergence bound, when its parameters record one)."""
-        if self.narx is None:
-            raise GepwbError("simulate needs a NARX run (gepwb evolve-narx)")
-        u = np.asarray(u, dtype=float).ravel()
+        from gepwb.dynamic import free_run
+
+        U = self._inputs(u, "simulate")
         y0 = np.asarray(y_init, dtype=float).ravel()
         m = self.max_lag
         if y0.size < m:
             raise DataError(f"the free run needs {m} initial outputs, got {y0.size}")
-        if not np.all(np.isfinite(u)) or not np.all(np.isfinite(y0[:m])):
+        if not np.all(np.isfinite(U)) or not np.all(np.isfinite(y0[:m])):
             raise DataError("the input or the initial outputs hold NaN or inf")
+        if U.shape[0] <= m:
+            out = np.full(U.shape[0], np.nan)
+            out[:U.shape[0]] = y0[:U.shape[0]]
+            return out
         bound = float(self.narx.get("bound") or np.inf)
-        ys = np.full(u.size, np.nan)
-        ys[:m] = y0[:m]
-        for t in range(m, u.size):
-            v = float(self.formula.evaluate(self._regressors(u, ys, t))[0])
-            if not np.isfinite(v) or abs(v) > bound:
-                break
-            ys[t] = v
+        ys, _ = free_run(lambda row: float(self.formula.evaluate(row[None, :])[0]), U, y0,
+                         self.lags, bound=bound)
         return ys
 
     def one_step(self, u: Any, y: Any) -> np.ndarray:
         """NARX one-step-ahead prediction from measured outputs (first :attr:`max_lag` kept)."""
-        if self.narx is None:
-            raise GepwbError("one_step needs a NARX run (gepwb evolve-narx)")
-        u = np.asarray(u, dtype=float).ravel()
+        from gepwb.dynamic import one_step
+
+        U = self._inputs(u, "one_step")
         y = np.asarray(y, dtype=float).ravel()
-        out = y.copy()
-        m = self.max_lag
-        if u.size > m:
-            rows = np.vstack([self._regressors(u, y, t) for t in range(m, u.size)])
-            out[m:] = self.formula.evaluate(rows)
-        return out
+        if U.shape[0] != y.size:
+            raise DataError(f"input has {U.shape[0]} samples but output has {y.size}")
+        if y.size <= self.max_lag:
+            return y.copy()
+        return one_step(self.formula.evaluate, U, y, self.lags)
 
     # ------------------------------------------------------------------ forms
     def sympy(self, exact: bool = True):
@@ -198,9 +220,19 @@ class RunModel:
 
     def latex(self, digits: int | None = 6) -> str:
         """``formula.tex`` text; made faithful on the run's training rows when the data file
-        named in the manifest is still there, unchanged (same SHA-256)."""
+        named in the manifest is still there, unchanged (same SHA-256); over the run's envelope
+        box (``envelope.json``) as the run wrote it (protections the box proves idle dropped)."""
         X = self.training_rows() if digits is not None else None
-        return to_latex(self.formula, target=self.target, digits=digits, X=X)
+        return to_latex(self.formula, target=self.target, digits=digits, X=X, box=self.box())
+
+    def box(self) -> tuple[tuple[float, ...], tuple[float, ...]] | None:
+        """The envelope box of ``envelope.json`` (validated), or None without one."""
+        from gepwb.export.protections import box_from_record
+
+        path = self.folder / "envelope.json"
+        if self.narx is not None or not path.is_file():
+            return None
+        return box_from_record(_read_json(path, "envelope"), list(self.feature_names))
 
     def training_rows(self) -> np.ndarray | None:
         """The training rows of a steady run's data file, or None when not available as run."""
@@ -300,24 +332,42 @@ def _training_bound(manifest: Mapping[str, Any], output: str) -> float | None:
         return None
 
 
+def _order(key: str, v: Any) -> int | tuple[int, ...]:
+    """An order of parameters.json: a non-negative integer, or (nb, nk) one per input."""
+    def ok(x: Any) -> bool:
+        return not isinstance(x, bool) and isinstance(x, int) and x >= 0
+
+    if ok(v):
+        return int(v)
+    if key != "na" and isinstance(v, list) and v and all(ok(x) for x in v):
+        return tuple(int(x) for x in v)
+    raise GepwbError(f"parameters.json: {key} must be a non-negative integer"
+                     + (" or a list of them, one per input" if key != "na" else ""))
+
+
 def _narx_spec(params: Mapping[str, Any], manifest: Mapping[str, Any],
                formula: Formula) -> dict[str, Any]:
-    spec: dict[str, Any] = {}
-    for key in ("na", "nb", "nk"):
-        v = params.get(key)
-        if isinstance(v, bool) or not isinstance(v, int) or v < 0:
-            raise GepwbError(f"parameters.json: {key} must be a non-negative integer")
-        spec[key] = v
-    want = spec["na"] + spec["nb"]
-    if want != len(formula.feature_names) or want == 0:
-        raise GepwbError(f"parameters.json: na + nb = {want} but the formula has "
-                         f"{len(formula.feature_names)} inputs")
+    from gepwb.dynamic import Lags
+
+    spec: dict[str, Any] = {key: _order(key, params.get(key)) for key in ("na", "nb", "nk")}
     given = manifest.get("parameters") if isinstance(manifest.get("parameters"), dict) else {}
-    for key in ("input", "output"):
-        name = given.get(key, params.get(key))
-        if not isinstance(name, str):
-            raise GepwbError(f"the run does not record its {key} column")
-        spec[key] = check_feature_name(name, f"{key} column")
+    inputs = given.get("inputs", params.get("inputs"))
+    if inputs is None:
+        inputs = [given.get("input", params.get("input"))]
+    name = given.get("output", params.get("output"))
+    if not isinstance(name, str) or not isinstance(inputs, list) or not inputs \
+            or not all(isinstance(c, str) for c in inputs):
+        raise GepwbError("the run does not record its input and output columns")
+    spec["inputs"] = [check_feature_name(c, "input column") for c in inputs]
+    spec["output"] = check_feature_name(name, "output column")
+    spec["input"] = ",".join(spec["inputs"])
+    try:
+        lags = Lags(spec["na"], spec["nb"], spec["nk"], len(inputs))
+    except GepwbError as exc:
+        raise GepwbError(f"parameters.json: {exc}") from None
+    if lags.n_regressors != len(formula.feature_names):
+        raise GepwbError(f"parameters.json: the orders give {lags.n_regressors} regressors but "
+                         f"the formula has {len(formula.feature_names)} inputs")
     bound = params.get("bound")
     if isinstance(bound, (int, float)) and not isinstance(bound, bool) and bound > 0:
         spec["bound"] = float(bound)

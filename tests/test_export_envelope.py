@@ -22,7 +22,7 @@ import sympy as sp
 from gepwb.engine.karva import Formula
 from gepwb.engine.primitives import PRIMITIVES
 from gepwb.export import load_python_model, parse_sympy_string, to_c, to_python, to_sympy
-from gepwb.export.latex_export import to_latex
+from gepwb.export.latex_export import latex_expression_line, to_latex
 from gepwb.export.protections import find_protections, plain_python
 from gepwb.export.sympy_export import to_sympy_string
 
@@ -198,6 +198,18 @@ def test_latex_legend_says_what_the_box_proves() -> None:
     assert "none is needed inside the box" in tex and "points of the box" in tex
 
 
+def test_signs_fixed_by_the_box_drop_the_absolute_values() -> None:
+    f = formula(F_("sqrt", X_(0)), F_("mul", F_("pow", X_(1), C_(0.5)), X_(0)))
+    assert "Abs" in to_sympy_string(f)
+    for box, abs_left in ((([1, 0], [2, 3])), False), ((([1, -1], [2, 3])), True):
+        text = to_sympy_string(f, box=box)
+        assert ("Abs(throttle_pct)" in text) is abs_left and "Abs(speed_rpm)" not in text
+        X = box_points(box)
+        assert close(sympy_values(parse_sympy_string(text, list(NAMES)), X), f.evaluate(X))
+        line = latex_expression_line(to_latex(f, box=box, X=X[:200]))
+        assert (r"\left|" in line) is abs_left
+
+
 # ----------------------------------------------------------------------------- evolved models
 
 
@@ -217,6 +229,13 @@ def evolved():
                              random_state=seed)
             m.fit(X, ds.column(target), feature_names=feats)
             out.append((target, seed, m))
+    saturn = Path(__file__).resolve().parents[2] / "shared/data/advisor/saturn_1p9l_fuel_map.csv"
+    if saturn.is_file():  # a real map: speed and torque never negative, so |x| drops too
+        ds = read_csv(saturn)
+        m = GEPRegressor(functions="+,-,*,/,sqrt,exp,ln,sq", generations=300, random_state=1)
+        m.fit(ds.matrix(["speed_rpm", "torque_nm"]), ds.column("fuel_g_per_s"),
+              feature_names=["speed_rpm", "torque_nm"])
+        out.append(("fuel_g_per_s", 1, m))
     return out
 
 
@@ -235,6 +254,7 @@ def test_evolved_exports_with_the_box_agree_with_predict_on_20000_points(evolved
         text = to_sympy_string(m.best_, box=box)
         assert close(sympy_values(parse_sympy_string(text, list(names)), X, names), ref)
         assert text.count("Piecewise") <= prot.n_total - prot.n_idle
+        assert close(sympy_values(to_sympy(m.best_, box=box), X, names), ref)
     assert total > 0 and dropped > 0  # the fits use protected functions, and some are dropped
 
 
