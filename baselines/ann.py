@@ -5,9 +5,10 @@ and the output layer) maps normalised inputs to a normalised output::
 
     h = logsig(W1 @ x_n + b1),   y_n = logsig(W2 @ h + b2)
 
-It is trained by Levenberg-Marquardt (Eq. 5.31), here MINPACK's implementation
-``scipy.optimize.least_squares(method="lm")`` fed an exact analytic Jacobian (Eq. 5.25), from
-several random starts; the start with the lowest training cost is kept.
+It is trained by Levenberg-Marquardt (Eq. 5.31), here :func:`gepwb.levmar.levenberg_marquardt`
+(Marquardt's scaling; it repeats to the bit in any process, which scipy's MINPACK does not) fed an
+exact analytic Jacobian (Eq. 5.25), from several random starts; the start with the lowest training
+cost is kept.
 
 Normalisation (Table 8.1, "a simple normalization method"): every variable is divided by a
 normalisation value. The thesis's input values are the ranges' maxima (SA 10, TP 100,
@@ -19,9 +20,10 @@ divides inputs by max |x| and the output by max |y| rounded up to its leading di
 the rule with explicit values (e.g. Table 8.1's). ``normalisation="minmax"`` maps each input's
 training range to [0, 1] and the output's to [0.1, 0.9].
 
-With 63 training rows a 3-13-1 network has 66 weights, more than residuals, which MINPACK's LM
-refuses; a small weight decay (``weight_decay`` * sum w^2, as extra residuals) makes the problem
-well posed in that case and in general keeps the weights modest.
+With 63 training rows a 3-13-1 network has 66 weights, more than residuals, which leaves the
+weights undetermined (and is refused); a small weight decay (``weight_decay`` * sum w^2, as
+extra residuals) makes the problem well posed in that case and in general keeps the weights
+modest.
 """
 
 from __future__ import annotations
@@ -30,10 +32,10 @@ import math
 from collections.abc import Iterable, Sequence
 
 import numpy as np
-from scipy.optimize import least_squares
 from scipy.special import expit
 
 from gepwb.errors import GepwbError, ModelError, check_is_fitted
+from gepwb.levmar import levenberg_marquardt
 from gepwb.metrics import r, r2
 from gepwb.params import ParamsMixin
 
@@ -231,22 +233,19 @@ class SteadyANN(ParamsMixin):
         decay = float(self.weight_decay)
         if decay == 0 and t.size < p:
             raise ModelError(
-                f"{t.size} training rows for {p} weights: Levenberg-Marquardt (MINPACK) needs at "
-                "least as many residuals as weights; use a positive weight_decay or fewer units"
+                f"{t.size} training rows for {p} weights: Levenberg-Marquardt needs at least as "
+                "many residuals as weights; use a positive weight_decay or fewer units"
             )
         best, costs = None, []
         args = (Xn, t, hidden, decay)
         for _ in range(int(self.n_restarts)):
             w0 = self._initial_weights(rng, n, hidden)
             with np.errstate(over="ignore"):
-                res = least_squares(
-                    self.residuals,
+                res = levenberg_marquardt(
+                    lambda w: self.residuals(w, *args),
+                    lambda w: self.jacobian(w, *args),
                     w0,
-                    jac=self.jacobian,
-                    args=args,
-                    method="lm",
                     max_nfev=int(self.max_nfev),
-                    x_scale="jac",
                 )
             cost = float(res.cost) if np.all(np.isfinite(res.x)) else math.nan
             costs.append(cost)

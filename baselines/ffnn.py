@@ -5,8 +5,9 @@ The thesis's FFNN (§8.2.5.2.1, Fig. 8.25) is an 8-10-1 network: the regressors
 (Eq. 8.26, ``1 - 2 / (1 + exp(2v)) = tanh(v)``) and a linear output, trained by the
 Levenberg-Marquardt update of Eq. 5.31 / 8.29 on the one-step (series-parallel, Fig. 8.24) error.
 
-Here the LM iteration is MINPACK's, through ``scipy.optimize.least_squares(method="lm")``, fed an
-exact analytic Jacobian (:func:`jacobian`). Regressors and output are standardised inside the
+Here the LM iteration is :func:`gepwb.levmar.levenberg_marquardt` (Marquardt's scaling; it
+repeats to the bit in any process, which scipy's MINPACK does not), fed an exact analytic
+Jacobian (:func:`jacobian`). Regressors and output are standardised inside the
 model (the thesis scaled to [-0.5, 0.5]; standardising is equivalent up to an affine map of the
 first-layer weights). Weights start from a Nguyen-Widrow draw; several restarts keep the one with
 the lowest *finite* training error.
@@ -22,7 +23,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from baselines.common import check_int
 from baselines.simulation_fit import WARM_START_NFEV, fit_for_simulation
@@ -30,6 +30,7 @@ from gepwb.data import DataError
 from gepwb.dynamic import Lags, regressors
 from gepwb.dynamic_model import DynamicModel, check_focus
 from gepwb.errors import GepwbError, ModelError
+from gepwb.levmar import levenberg_marquardt
 
 
 @dataclass(frozen=True)
@@ -169,11 +170,10 @@ class FFNNNARX(DynamicModel):
             w2 = rng.uniform(-0.5, 0.5, size=hidden)
             theta0 = np.concatenate([w1.ravel(), b1, w2, [0.0]])
             with np.errstate(over="ignore", invalid="ignore"):
-                res = least_squares(
+                res = levenberg_marquardt(
                     lambda th: forward(th, xs, hidden)[0] - ys,
+                    lambda th: jacobian(th, xs, hidden),
                     theta0,
-                    jac=lambda th: jacobian(th, xs, hidden),
-                    method="lm",
                     max_nfev=nfev,
                 )
             theta = res.x.copy()

@@ -20,8 +20,9 @@ Estimation (prediction-error minimisation, Ljung; the thesis used MATLAB's ``nla
 linear part ``L, d`` is first fitted by least squares; the units get random dilations and
 translations that put each sigmoid's transition inside the data, their ``a_k`` by least squares
 on the linear residual; then all parameters are refined together by Levenberg-Marquardt
-(``scipy.optimize.least_squares(method="lm")``) with the analytic Jacobian of the one-step
-residuals. ``n_restarts`` random starts are made and the lowest finite training cost is kept.
+(:func:`gepwb.levmar.levenberg_marquardt`, which repeats to the bit in any process) with the
+analytic Jacobian of the one-step residuals. ``n_restarts`` random starts are made and the lowest
+finite training cost is kept.
 That is ``focus="prediction"``, the thesis's fit. With ``focus="simulation"`` (default) each
 start is fitted one-step briefly (at most ``WARM_START_NFEV`` evaluations) and then on the
 free-run error (:func:`baselines.simulation_fit.fit_for_simulation`, ``max_iter`` evaluations
@@ -36,7 +37,6 @@ import time
 from typing import Any
 
 import numpy as np
-from scipy.optimize import least_squares
 from scipy.special import expit
 
 from baselines.common import check_int
@@ -45,6 +45,7 @@ from gepwb.data import DataError
 from gepwb.dynamic import regressors
 from gepwb.dynamic_model import DynamicModel, check_focus
 from gepwb.errors import ModelError
+from gepwb.levmar import levenberg_marquardt
 
 #: Principal axes with singular value below this fraction of the largest are dropped.
 RANK_TOL = 1e-9
@@ -169,11 +170,10 @@ class SigmoidNARX(DynamicModel):
         for _ in range(self.n_restarts if n_units or simulation else 1):
             theta0 = self._start(z, target, rng)
             if n_units:
-                sol = least_squares(
+                sol = levenberg_marquardt(
                     lambda th: self._eval(z, th, p, p) - target,
+                    lambda th: self._jacobian(z, th, p, p),
                     theta0,
-                    jac=lambda th: self._jacobian(z, th, p, p),
-                    method="lm",
                     max_nfev=nfev,
                 )
                 theta, nfev_used, msg = sol.x, int(sol.nfev), str(sol.message)

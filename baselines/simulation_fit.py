@@ -3,9 +3,9 @@
 MATLAB's ``nlarx`` offers ``Focus', 'simulation'``: the parameters minimise the error of the
 model run on its *own* past outputs (the thesis's parallel model, §5.7), not the one-step error.
 :func:`refine_on_free_run` does this for any NARX map ``y(t) = f(theta, phi(t))`` by
-Levenberg-Marquardt (``scipy.optimize.least_squares``, :data:`METHODS`) on the simulation residuals,
-started from a one-step fit (:func:`fit_for_simulation`: short stretches first, then the whole
-record). Its Jacobian is exact, by forward sensitivities: with
+Levenberg-Marquardt (:data:`METHODS`: ours first, then scipy's trust-region reflective one) on
+the simulation residuals, started from a one-step fit (:func:`fit_for_simulation`: short
+stretches first, then the whole record). Its Jacobian is exact, by forward sensitivities: with
 ``S(t) = dy_sim(t)/dtheta``,
 
     S(t) = df/dtheta (phi(t)) + sum_i df/dy(t-i) (phi(t)) S(t-i),
@@ -27,10 +27,14 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from gepwb.dynamic import Lags, input_regressors
+from gepwb.levmar import levenberg_marquardt, one_blas_thread
 
-#: scipy.optimize.least_squares methods, tried in turn until one lowers the cost: MINPACK's LM
-#: (fast), then the trust-region reflective one, whose radius copes better with the sharp
-#: free-run cost of a model near its stability limit (where LM can stop at its start).
+#: Methods tried in turn until one lowers the cost: Levenberg-Marquardt
+#: (:func:`gepwb.levmar.levenberg_marquardt`, fast; scipy's MINPACK "lm" is not used because its
+#: result depends on heap memory it reads past the Jacobian), then scipy's trust-region
+#: reflective ``least_squares(method="trf")``, whose radius copes better with the sharp free-run
+#: cost of a model near its stability limit (where LM can stop at its start). Both run with BLAS
+#: on one thread, so the fit is the same in any process.
 METHODS = ("lm", "trf")
 #: Simulated outputs are clipped to mean +- CLIP standard deviations while fitting.
 CLIP = 20.0
@@ -104,8 +108,13 @@ def refine_on_free_run(fj: JacobianMap, theta0: np.ndarray, U: np.ndarray, y: np
     if not np.isfinite(start):
         return theta0.copy(), start, start
     for method in METHODS:
-        sol = least_squares(lambda th: run(th)[0], theta0, jac=lambda th: run(th)[1],
-                            method=method, max_nfev=int(max_nfev), x_scale="jac")
+        if method == "lm":
+            sol = levenberg_marquardt(lambda th: run(th)[0], lambda th: run(th)[1], theta0,
+                                      max_nfev=int(max_nfev))
+        else:
+            with one_blas_thread():
+                sol = least_squares(lambda th: run(th)[0], theta0, jac=lambda th: run(th)[1],
+                                    method=method, max_nfev=int(max_nfev), x_scale="jac")
         final = float(np.mean(sol.fun**2))
         if np.isfinite(final) and np.all(np.isfinite(sol.x)) and final < start * (1 - 1e-6):
             return sol.x.copy(), start, final
