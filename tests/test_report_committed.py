@@ -5,8 +5,9 @@ every deterministic number that needs no long fit is recomputed and must agree (
 the thesis's formulas on our data, the audit's evidence, the Hammerstein Tables 8.7/8.8, the
 published Table 8.6 model); the steady ANN and default GEP torque fits are re-run with the
 budget recorded in report.json and must give the same scores; and report.md shows the numbers
-of report.json's tables. The neural and NARX sweeps (minutes) are not re-run here: regenerate
-with the command in results/replication/README.md and compare report.json.
+of report.json's tables. The neural and NARX sweeps (minutes) are not re-run here: the full
+check is ``python tools/check_replication.py`` (it regenerates the report and compares every
+value of report.json; its comparison is tested here on edited copies).
 """
 
 from __future__ import annotations

@@ -47,6 +47,12 @@ class Table:
     digits: int = 5
     key: str = ""
 
+    def text_column(self, i: int) -> bool:
+        """Whether column ``i`` holds text only (left-aligned, its header too); the first
+        column always does. Numbers are right-aligned."""
+        cells = [row[i] for row in self.rows if i < len(row) and row[i] is not None]
+        return i == 0 or bool(cells) and all(isinstance(c, str) for c in cells)
+
     def as_json(self) -> dict[str, Any]:
         return {"caption": self.caption, "source": self.source, "digits": self.digits,
                 "columns": self.columns,

@@ -216,8 +216,10 @@ def pareto(panels: Sequence[dict]) -> str:
                 ys = [v for v in (q["train_loss"], q.get("validation_loss")) if v is not None]
                 ax.plot([q["complexity"]] * len(ys), ys, "o", ms=11, mfc="none", mew=1.4,
                         color="tab:red", label=f"chosen (complexity {q['complexity']})")
-        if np.all(tr[np.isfinite(tr)] > 0):
-            ax.set_yscale("log")
+        both = np.concatenate([tr, va])
+        both = both[np.isfinite(both)]
+        if both.size and both.min() > 0 and both.max() > 10 * both.min():
+            ax.set_yscale("log")  # only over more than a decade: plain tick labels otherwise
         ax.set_xlabel("complexity [nodes]")
         ax.set_ylabel(f"loss ({p['loss'].upper()})")
         ax.set_title(p["title"], fontsize=9)

@@ -26,7 +26,7 @@ h3 { margin-top: 1.6em; }
 table { border-collapse: collapse; margin: .6em 0 .2em; font-size: 0.88em; }
 th, td { border: 1px solid #bbc; padding: 2px 7px; text-align: right; }
 th { background: #e8ebf3; }
-td.t { text-align: left; }
+td.t, th.t { text-align: left; }
 td:first-child, th:first-child { text-align: left; }
 caption { caption-side: top; text-align: left; font-weight: bold; padding: .3em 0; }
 p.source { font-size: .8em; color: #445; margin-top: 0; }
@@ -43,25 +43,30 @@ nav ul { columns: 2; }
 
 def inline(text: str) -> str:
     """Escape ``text`` and apply the two inline marks (``code``, **bold**) and 10^n powers."""
-    out = html.escape(text, quote=False)
-    out = re.sub(r"`([^`]+)`", r"<code>\1</code>", out)
-    out = re.sub(r"\*\*([^*]+)\*\*", r"<b>\1</b>", out)
-    return re.sub(r"×10\^(-?\d+)", r"×10<sup>\1</sup>", out)
+    parts = html.escape(text, quote=False).split("`")
+    if len(parts) % 2 == 0:  # an unpaired backtick is shown as it is
+        parts[-2:] = [parts[-2] + "`" + parts[-1]]
+    for i in range(0, len(parts), 2):  # outside code spans only: a formula's ** stays as is
+        parts[i] = re.sub(r"\*\*([^*]+)\*\*", r"<b>\1</b>", parts[i])
+        parts[i] = re.sub(r"×10\^(-?\d+)", r"×10<sup>\1</sup>", parts[i])
+    return "".join(f"<code>{p}</code>" if i % 2 else p for i, p in enumerate(parts))
 
 
 NUMERIC = re.compile(r"[-+0-9.,×^e–−\s]*")
 
 
-def _td(c, digits: int) -> str:
+def _td(c, digits: int, text_column: bool) -> str:
     text = cell_text(c, digits)
-    left = isinstance(c, str) and not NUMERIC.fullmatch(text)
+    left = text_column or isinstance(c, str) and not NUMERIC.fullmatch(text)
     return f'<td class="t">{inline(text)}</td>' if left else f"<td>{inline(text)}</td>"
 
 
 def _table(t: Table) -> str:
-    head = "".join(f"<th>{inline(c)}</th>" for c in t.columns)
-    body = "\n".join("<tr>" + "".join(_td(c, t.digits) for c in row) + "</tr>"
-                     for row in t.rows)
+    texts = [t.text_column(i) for i in range(len(t.columns))]
+    head = "".join(f'<th class="t">{inline(c)}</th>' if left else f"<th>{inline(c)}</th>"
+                   for c, left in zip(t.columns, texts, strict=True))
+    body = "\n".join("<tr>" + "".join(_td(c, t.digits, texts[i]) for i, c in enumerate(row))
+                     + "</tr>" for row in t.rows)
     src = f'<p class="source">Made by: {inline(t.source)}</p>' if t.source else ""
     return (f"<table><caption>{inline(t.caption)}</caption>\n<thead><tr>{head}</tr></thead>\n"
             f"<tbody>\n{body}\n</tbody></table>\n{src}")

@@ -19,16 +19,9 @@ def _esc(text: str) -> str:
     return text.replace("|", "\\|")
 
 
-def _text_column(t: Table, i: int) -> bool:
-    """A column of text only (left-aligned, as in the HTML); numbers are right-aligned."""
-    cells = [row[i] for row in t.rows if i < len(row) and row[i] is not None]
-    return i == 0 or bool(cells) and all(isinstance(c, str) for c in cells)
-
-
 def _table(t: Table) -> list[str]:
-    align = ":---"
     lines = [f"**{t.caption}**", "", "| " + " | ".join(_esc(c) for c in t.columns) + " |",
-             "|" + "|".join(align if _text_column(t, i) else "---:"
+             "|" + "|".join(":---" if t.text_column(i) else "---:"
                             for i in range(len(t.columns))) + "|"]
     lines += ["| " + " | ".join(_esc(cell_text(c, t.digits)) for c in row) + " |"
               for row in t.rows]

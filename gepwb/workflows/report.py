@@ -168,10 +168,14 @@ def _readme(command: str, seconds: float) -> str:
         "Regenerate this folder from the committed datasets with:", "",
         "```", command, "```", "",
         f"It took {seconds:.0f} s on the machine that wrote it. "
-        "`tests/test_report_committed.py` checks that this copy matches what the command "
-        "produces: the data hashes, the deterministic numbers (Table 8.1, the thesis's "
-        "formulas on our data, the audit, the Hammerstein tables) exactly, and the steady ANN "
-        "and GEP scores by re-running those fits with the budget recorded in report.json.", ""])
+        "`python tools/check_replication.py` (from the repository root, as long as the "
+        "report) checks that this copy is what the command produces: it runs the command into "
+        "a temporary folder and compares every value of the two report.json files exactly "
+        "(timings, package versions and the output folder left out). "
+        "`tests/test_report_committed.py` checks a part in seconds: the data hashes, the "
+        "deterministic numbers (Table 8.1, the thesis's formulas on our data, the audit, the "
+        "Hammerstein tables), and the steady ANN and GEP torque scores by re-running those "
+        "fits with the budget recorded in report.json.", ""])
 
 
 def write_report(out_dir: str | os.PathLike[str], *, steady_csv: str,

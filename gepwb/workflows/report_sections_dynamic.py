@@ -165,18 +165,19 @@ def focus_table(ctx: dict[str, Any], R: dict[str, Any]) -> Table:
         focus = focus_label(kind, res)
         # the thesis's figure beside its own kind of fit: one-step (prediction focus)
         pub = TABLE_8_13.get((kind, "test"), {}) if focus != "simulation" else {}
-        rows.append([LABELS[kind], focus, "yes" if chosen else "", orders_text(res["model"]),
-                     res["fit_seconds"], t["one_step"]["R"], t["free_run"]["R"],
-                     v["one_step"]["R"], v["one_step"]["MSE"], v["free_run"]["R"],
-                     v["free_run"]["MSE"], v["free_run"]["MAPE"], pub.get("R")])
-    return Table("Both focuses side by side — what each model was fitted on (simulation: the "
-                 "free-run error, our default; prediction: the thesis's one-step error) and "
-                 "how it scores one-step and in free run",
-                 ["model", "fitted on (focus)", "in Table 8.13", "orders", "fit s",
-                  "train one-step R",
-                  "train free-run R", "validation one-step R", "validation one-step MSE",
-                  "validation free-run R", "validation free-run MSE",
-                  "validation free-run MAPE %", "thesis test R (one-step)"], rows,
+        rows.append([SHORT[kind] + (" *" if chosen else ""), focus,
+                     orders_text(res["model"]).replace(" ", "\u00a0"), res["fit_seconds"],
+                     t["one_step"]["R"], t["free_run"]["R"], v["one_step"]["R"],
+                     v["free_run"]["R"], v["free_run"]["MSE"], v["free_run"]["MAPE"],
+                     pub.get("R")])
+    return Table("Both focuses side by side — each model fitted on the free-run error "
+                 "(simulation focus, our default) and on the one-step error (prediction focus, "
+                 "the thesis's fit), each scored one-step and in free run; * the model of "
+                 "Table 8.13",
+                 ["model", "fitted on (focus)", "orders", "fit s", "train one-step R",
+                  "train free-run R", "validation one-step R", "validation free-run R",
+                  "validation free-run MSE", "validation free-run MAPE %",
+                  "thesis test R (one-step)"], rows,
                  source=_src(ctx, "each model of the settings table below, with "
                                   "`focus='simulation'` and `focus='prediction'` where it has "
                                   "that parameter (RBF and Elman have one fit)"),

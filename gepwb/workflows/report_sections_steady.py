@@ -125,7 +125,8 @@ def pareto_table(ctx: dict[str, Any], target: str, res: dict[str, Any]) -> Table
     from gepwb.export import to_sympy
 
     def text(f) -> str:
-        return str(rounded(to_sympy(f, exact=False), 4)) if hasattr(f, "genes") else str(f)
+        return (f"`{rounded(to_sympy(f, exact=False), 4)}`" if hasattr(f, "genes")
+                else str(f))
 
     rows = [[p["complexity"], p["train_loss"], p.get("validation_loss"),
              "yes" if p.get("chosen") else "", text(p["formula"])] for p in front]
@@ -157,6 +158,9 @@ def formulas(ctx: dict[str, Any], steady: dict, envelopes: dict[str, Any]
             note=f"{n_w} weights; logsig(x) = 1/(1 + e^−x); the input and output scalings are "
                  "folded into the coefficients, so the formula takes raw SA (deg), TP (%) and "
                  "n (rpm)."))
+    fig = pareto_figure(steady)
+    if fig is not None:
+        blocks.append(fig)
     blocks.append(lines_equation(
         "The thesis's printed GEP formulas, Eqs. 8.1 and 8.2 (evaluated on our data below; "
         "log read as ln)", [("T", thesis_eq_8_1_expr()), ("BSFC", thesis_eq_8_2_expr())],
@@ -188,6 +192,25 @@ def _envelope_rejected(model: Any) -> list[int]:
             if (m := re.match(r"archived model of complexity (\d+) blows up", n))]
 
 
+def pareto_figure(steady: dict) -> Figure | None:
+    """Loss against complexity of each default GEP fit's archive, the chosen model circled."""
+    fronts = [{"title": f"{KIND_LABEL['GEP']}: {TARGETS[t][0]}",
+               "loss": fits["GEP"]["model"].get_params()["fitness"],
+               "points": fits["GEP"]["model"].pareto_,
+               "rejected": _envelope_rejected(fits["GEP"]["model"])}
+              for t, fits in steady.items() if getattr(fits["GEP"]["model"], "pareto_", None)]
+    if not fronts:
+        return None
+    gp = next(iter(steady.values()))["GEP"]["model"].get_params()
+    return Figure("pareto", "Pareto front of each default GEP fit: the loss of the archive's "
+                  "non-dominated models against their complexity, on the training rows and on "
+                  "the validation rows carved from them (never the test rows); circled: the "
+                  f"model the engine chose (select_final={gp['select_final']!r}, tolerance "
+                  f"{gp['tolerance']:g} of the best validation loss, envelope "
+                  f"{gp['envelope']!r}: a model that blows up inside the training box is "
+                  "passed over, crossed), the formulas shown above.", figures.pareto(fronts))
+
+
 def steady_figures(ctx: dict[str, Any], steady: dict, y: dict[str, np.ndarray]) -> list[Figure]:
     tr, te = ctx["train_idx"], ctx["test_idx"]
     panels = [{"title": f"{KIND_LABEL[k]}: {TARGETS[t][0]}", "unit": TARGETS[t][1],
@@ -204,22 +227,6 @@ def steady_figures(ctx: dict[str, Any], steady: dict, y: dict[str, np.ndarray]) 
                            f"Percentage error (predicted − measured)/measured of each {split} "
                            f"row (the thesis's Fig. {fig}).",
                            figures.percentage_error(pe, split)))
-    fronts = [{"title": f"{KIND_LABEL['GEP']}: {TARGETS[t][0]}",
-               "loss": fits["GEP"]["model"].get_params()["fitness"],
-               "points": fits["GEP"]["model"].pareto_,
-               "rejected": _envelope_rejected(fits["GEP"]["model"])}
-              for t, fits in steady.items() if getattr(fits["GEP"]["model"], "pareto_", None)]
-    if fronts:
-        gp = next(iter(steady.values()))["GEP"]["model"].get_params()
-        figs.append(Figure("pareto", "Pareto front of each default GEP fit: the loss of the "
-                           "archive's non-dominated models against their complexity, on the "
-                           "training rows and on the validation rows carved from them (never "
-                           "the test rows); circled: the model the engine chose "
-                           f"(select_final={gp['select_final']!r}, tolerance "
-                           f"{gp['tolerance']:g} of the best validation loss, envelope "
-                           f"{gp['envelope']!r}: a model that blows up inside the training box "
-                           "is passed over, crossed), the formula shown above.",
-                           figures.pareto(fronts)))
     for t, fig in zip(steady, ("8.8", "8.9"), strict=False):
         figs.append(Figure(f"tree_{TARGETS[t][0].lower()}",
                            f"Expression tree of our default GEP formula for {TARGETS[t][0]}, "
