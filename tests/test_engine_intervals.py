@@ -60,3 +60,40 @@ def test_hand_worked_bounds():
     assert iv.pow_((0, 2), (-1, 1)) == iv.UNBOUNDED
     assert near(iv.pow_((2, 4), (0.5, 2)), (math.sqrt(2), 16))
     assert iv.add((math.nan, 1), (0, 1)) == iv.UNBOUNDED
+
+
+#: correctly rounded in IEEE arithmetic: the compiled and the numpy form agree to the bit
+EXACT = {"add", "sub", "mul", "div", "inv", "sq", "cube", "sqrt"}
+
+
+def _random_intervals(rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Ordinary, tiny (around the 1e-10 threshold), huge and special intervals, some of them
+    degenerate, some reversed (lo > hi)."""
+    kind = rng.integers(0, 4, n)
+    special = rng.choice([0.0, -0.0, EPS, -EPS, math.inf, -math.inf, math.nan, 1.0, 700.0], n)
+    a = np.select([kind == 0, kind == 1, kind == 2],
+                  [rng.normal(0, 3, n), rng.normal(0, 1e-9, n), rng.normal(0, 400, n)], special)
+    w = np.where(rng.random(n) < 0.2, 0.0, np.abs(rng.normal(0, 2, n)))
+    w = np.where(rng.random(n) < 0.05, -1.0, w)
+    with np.errstate(invalid="ignore"):
+        return np.ascontiguousarray(a), np.ascontiguousarray(a + w)
+
+
+@pytest.mark.parametrize("name", sorted(PRIMITIVES))
+def test_compiled_forms_agree_with_the_vectorised_ones(name):
+    prim = primitive(name)
+    scalar = prim.interval.scalar
+    rng = np.random.default_rng(5)
+    args = [_random_intervals(rng, 3000) for _ in range(prim.arity)]
+    lo, hi = prim.interval(*args)
+    with np.errstate(all="ignore"):
+        got = np.array([scalar(*((a[0][i], a[1][i]) for a in args)) for i in range(3000)])
+    if name in EXACT:
+        assert np.array_equal(got[:, 0], lo) and np.array_equal(got[:, 1], hi)
+        return
+    # the C library's elementary functions and numpy's agree within a couple of ulps
+    for g, want in ((got[:, 0], lo), (got[:, 1], hi)):
+        same = (g == want) | (np.isnan(g) & np.isnan(want))
+        close = np.abs(g - want) <= 4 * np.spacing(np.abs(want))
+        assert np.all(same | close), name
+        assert np.array_equal(np.isinf(g), np.isinf(want))

@@ -17,6 +17,7 @@ from gepwb.engine.envelope import (
     target_band,
     write_envelope_json,
 )
+from gepwb.engine.evaluate import HAVE_NUMBA
 from gepwb.engine.genome import GenomeSpec
 from gepwb.engine.karva import Formula, decode
 
@@ -108,11 +109,12 @@ def test_population_intervals_are_sound_and_match_the_tree_walk(functions):
                             n_constants=3, constant_range=(-3.0, 3.0))
     genes, consts = spec.random_population(rng, 150)
     lo, hi = np.array([-2.0, 0.5]), np.array([1.5, 4.0])
-    ilo, ihi = population_intervals(spec, genes, consts, lo, hi, "add", 0.3, 1.7)
+    ilo, ihi = population_intervals(spec, genes, consts, lo, hi, "add", 0.3, 1.7,
+                                    backend="numpy")
     cache: dict = {}
     for part in (slice(0, 70), slice(40, 150), slice(0, 150)):  # cold, warm, all cached
         clo, chi = population_intervals(spec, genes[part], consts[part], lo, hi, "add", 0.3,
-                                        1.7, cache)
+                                        1.7, cache, backend="numpy")
         assert np.array_equal(clo, ilo[part]) and np.array_equal(chi, ihi[part])
     pts = box_samples(lo, hi, seed=1, log2_n=11)
     n_finite = 0
@@ -196,3 +198,61 @@ def test_gated_evaluator_takes_fitness_from_unbounded_individuals():
     band = target_band(y)
     bfit = gated_evaluator(raw, spec, "add", lo, hi, band)(genes, consts)[0]
     assert np.all(bfit[~(bounded & (ilo >= band[0]) & (ihi <= band[1]))] == 0.0)
+
+
+@pytest.mark.skipif(not HAVE_NUMBA, reason="numba not installed")
+@pytest.mark.parametrize("functions,linker", [("+,-,*,/,sqrt,sq,cube,1/x", "add"),
+                                              ("+,-,*,/", "mul"),
+                                              ("+,-,*,/,sqrt,exp,ln,sq", "add"),
+                                              ("+,-,*,/,pow,log10,sin,cos,tanh", "mul")])
+def test_compiled_population_bounds_are_the_numpy_pass(functions, linker):
+    """One compiled call per population: the same bits as the numpy pass on IEEE-exact
+    primitives, within a few ulps (and the same unbounded individuals) on the others, and
+    sound on a dense sample of the box either way."""
+    rng = np.random.default_rng(3)
+    spec = GenomeSpec.build(head=6, n_genes=3, feature_names=["a", "b"], functions=functions,
+                            n_constants=4, constant_range=(-3.0, 3.0))
+    genes, consts = spec.random_population(rng, 400)
+    lo, hi = np.array([-2.0, 1e-3]), np.array([1.5, 4.0])
+    a, b = rng.normal(size=400), rng.normal(size=400)
+    bounds = env.population_bounds(spec, linker, lo, hi)
+    assert bounds is not None
+    clo, chi = bounds(genes, consts, a, b)
+    nlo, nhi = population_intervals(spec, genes, consts, lo, hi, linker, a, b,
+                                    backend="numpy")
+    auto = population_intervals(spec, genes, consts, lo, hi, linker, a, b)
+    assert np.array_equal(auto[0], clo) and np.array_equal(auto[1], chi)  # auto = compiled
+    exact = "exp" not in functions and "pow" not in functions
+    for got, want in ((clo, nlo), (chi, nhi)):
+        assert np.array_equal(np.isfinite(got), np.isfinite(want))
+        if exact:
+            assert np.array_equal(got, want)
+        else:
+            fin = np.isfinite(want)
+            np.testing.assert_allclose(got[fin], want[fin], rtol=1e-13, atol=0)
+    assert 40 < np.isfinite(clo).sum() < 400
+    pts = box_samples(lo, hi, seed=2, log2_n=9)
+    for i in np.flatnonzero(np.isfinite(clo) & np.isfinite(chi))[:60]:
+        vals = decode(spec, genes[i], consts[i], linker, a[i], b[i]).evaluate(pts)
+        assert np.all(np.isfinite(vals)) and np.all((vals >= clo[i]) & (vals <= chi[i]))
+
+
+def test_the_gate_takes_the_compiled_bounds_and_keeps_its_verdicts():
+    from gepwb.engine import algorithm as alg
+    from gepwb.engine.envelope import gated_evaluator
+
+    rng = np.random.default_rng(4)
+    spec = GenomeSpec.build(head=6, n_genes=3, feature_names=["a", "b"],
+                            functions="+,-,*,/,sqrt,sq", n_constants=3)
+    X = rng.uniform([0.0, -1.0], [2.0, 1.0], size=(40, 2))
+    y = X[:, 0] / (2.0 + X[:, 1])
+    raw = alg.build_toolbox(spec, alg.GEPConfig(population=80),
+                            alg.Data(np.ascontiguousarray(X.T), y)).evaluate
+    lo, hi = X.min(axis=0), X.max(axis=0)
+    genes, consts = spec.random_population(rng, 80)
+    band = target_band(y)
+    fast = gated_evaluator(raw, spec, "add", lo, hi, band)(genes, consts)
+    slow = gated_evaluator(raw, spec, "add", lo, hi, band, backend="numpy")(genes, consts)
+    for f, s in zip(fast, slow, strict=True):
+        assert np.array_equal(f, s)
+    assert 0 < np.count_nonzero(fast[0]) < 80

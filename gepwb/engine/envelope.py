@@ -250,9 +250,17 @@ def population_intervals(
     spec: GenomeSpec, genes: np.ndarray, consts: np.ndarray, lo: Sequence[float],
     hi: Sequence[float], linker: str, intercept: np.ndarray | float = 0.0,
     slope: np.ndarray | float = 1.0, cache: dict[bytes, tuple[float, float]] | None = None,
+    backend: str = "auto",
 ) -> Interval:
     """Output intervals of chromosomes ``genes`` (P, G, L) over a box: arrays ``(P,)``, ``(P,)``
-    (gene intervals of :func:`gene_intervals`, linked, then ``intercept + slope *``)."""
+    (gene intervals of :func:`gene_intervals`, linked, then ``intercept + slope *``).
+
+    ``backend`` "auto" takes the compiled bounds (:func:`population_bounds`) when every
+    primitive has a compiled interval form, "numpy" the per-position numpy pass here (its
+    ``cache`` remembers genes bounded in earlier calls)."""
+    compiled = population_bounds(spec, linker, lo, hi, backend)
+    if compiled is not None:
+        return compiled(genes, consts, intercept, slope)
     P = genes.shape[0]
     glo, ghi = gene_intervals(spec, genes, consts, lo, hi, cache)
     a = np.broadcast_to(np.asarray(intercept, dtype=float), (P,))
@@ -260,20 +268,48 @@ def population_intervals(
     return _link_and_scale([(glo[:, g], ghi[:, g]) for g in range(spec.n_genes)], linker, a, b)
 
 
+def population_bounds(spec: GenomeSpec, linker: str, lo: Sequence[float], hi: Sequence[float],
+                      backend: str = "auto") -> Callable[..., Interval] | None:
+    """``bounds(genes, consts, intercept, slope)``: the compiled form of
+    :func:`population_intervals` (numba, one call per population: the records' ``.scalar``
+    interval forms under the same pole rule), or None where it does not apply (``backend``
+    "numpy", numba absent, or a primitive without a compiled interval form). On add, sub,
+    mul, div, inv, sq, cube and sqrt it gives the numpy pass's bits; elsewhere the C
+    library's elementary functions may move a bound by an ulp (each bound is still widened
+    outward by one)."""
+    from gepwb.engine.evaluate import HAVE_NUMBA
+
+    if backend not in ("auto", "numba", "numpy"):
+        raise ValueError(f"unknown evaluation backend {backend!r}")
+    if backend == "numpy" or not HAVE_NUMBA:
+        return None
+    from gepwb.engine import kernel_numba
+
+    return kernel_numba.interval_evaluator(spec, linker, lo, hi)
+
+
 def gated_evaluator(
     evaluate: Callable[[np.ndarray, np.ndarray], tuple], spec: GenomeSpec, linker: str,
     lo: Sequence[float], hi: Sequence[float], band: tuple[float, float] | None = None,
+    backend: str = "auto",
 ) -> Callable[[np.ndarray, np.ndarray], tuple]:
     """Wrap a toolbox's ``evaluate(genes, consts) -> (fitness, loss, intercept, slope)`` so an
     individual whose output interval over the box is unbounded (or, with ``band``, not inside
-    it) gets no fitness: fitness 0 and loss inf, as the fitness module scores NaN outputs."""
+    it) gets no fitness: fitness 0 and loss inf, as the fitness module scores NaN outputs.
+    The bounds are compiled where they can be (:func:`population_bounds`)."""
 
     cache: dict[bytes, tuple[float, float]] = {}
+    compiled = population_bounds(spec, linker, lo, hi, backend)
+    limits = band if band is not None else (-np.inf, np.inf)
 
     def gated(genes: np.ndarray, consts: np.ndarray) -> tuple:
         fit, loss, a, b = evaluate(genes, consts)
-        ilo, ihi = population_intervals(spec, genes, consts, lo, hi, linker, a, b, cache)
-        ok = inside_band(ilo, ihi, band if band is not None else (-np.inf, np.inf))
+        if compiled is not None:
+            ilo, ihi = compiled(genes, consts, a, b)
+        else:
+            ilo, ihi = population_intervals(spec, genes, consts, lo, hi, linker, a, b, cache,
+                                            "numpy")
+        ok = inside_band(ilo, ihi, limits)
         return np.where(ok, fit, 0.0), np.where(ok, loss, np.inf), a, b
 
     return gated

@@ -24,6 +24,8 @@ from functools import wraps
 
 import numpy as np
 
+from gepwb.engine.jit import HAVE_NUMBA
+
 Interval = tuple[float, float]
 UNBOUNDED: Interval = (-math.inf, math.inf)
 EPS = 1e-10  # the protection threshold (kept equal to primitives.EPS by a test)
@@ -206,3 +208,179 @@ def sin(x):
 @_vectorised
 def cos(x):
     return _periodic(np.cos, x, 0.0)
+
+
+# ----------------------------------------------------------------------------- compiled forms
+# The same bounds for one (lo, hi) pair of floats per argument, written for numba (plain
+# Python without it): the envelope gate bounds a whole population in one compiled call
+# (:func:`gepwb.engine.kernel_numba.interval_evaluator`). Each vectorised function above
+# carries its form as ``.scalar``; on add, sub, mul, div, inv, sq, cube and sqrt both give the
+# same bits, elsewhere the C library's functions may differ from numpy's by an ulp (a test
+# checks every function against its vectorised form).
+
+if HAVE_NUMBA:
+    from numba import njit
+
+    _compiled = njit(cache=True, error_model="numpy")
+else:
+    def _compiled(fn):
+        return fn
+
+
+@_compiled
+def _s_out(lo, hi, good):
+    if not good or lo != lo or hi != hi:
+        return -_INF, _INF
+    return np.nextafter(lo, -_INF), np.nextafter(hi, _INF)
+
+
+@_compiled
+def _s_ok(x):
+    return not (x[0] != x[0] or x[1] != x[1]) and x[0] <= x[1]
+
+
+@_compiled
+def _s_abs(x):
+    lo, hi = x
+    m = 0.0 if (lo < 0 and hi > 0) else min(abs(lo), abs(hi))
+    return m, max(abs(lo), abs(hi))
+
+
+@_compiled
+def _s_corners(v0, v1, v2, v3, good):
+    if v0 != v0 or v1 != v1 or v2 != v2 or v3 != v3:
+        return -_INF, _INF
+    return _s_out(min(min(v0, v1), min(v2, v3)), max(max(v0, v1), max(v2, v3)), good)
+
+
+@_compiled
+def _s_mul(a, b, good):
+    return _s_corners(a[0] * b[0], a[0] * b[1], a[1] * b[0], a[1] * b[1], good)
+
+
+@_compiled
+def _s_inv(x):
+    good = _s_ok(x) and not (x[0] <= EPS and x[1] >= -EPS)
+    r0, r1 = 1.0 / x[0], 1.0 / x[1]
+    return _s_corners(r0, r1, r0, r1, good), good
+
+
+@_compiled
+def add_s(a, b):
+    return _s_out(a[0] + b[0], a[1] + b[1], _s_ok(a) and _s_ok(b))
+
+
+@_compiled
+def sub_s(a, b):
+    return _s_out(a[0] - b[1], a[1] - b[0], _s_ok(a) and _s_ok(b))
+
+
+@_compiled
+def mul_s(a, b):
+    return _s_mul(a, b, _s_ok(a) and _s_ok(b))
+
+
+@_compiled
+def inv_s(x):
+    return _s_inv(x)[0]
+
+
+@_compiled
+def div_s(a, b):
+    rb, good = _s_inv(b)
+    return _s_mul(a, rb, good and _s_ok(a))
+
+
+@_compiled
+def pow_s(a, b):
+    m, big = _s_abs(a)
+    good = _s_ok(a) and _s_ok(b) and not (m == 0.0 and b[0] < 0)
+    v0, v1 = np.power(m, b[0]), np.power(m, b[1])
+    v2, v3 = np.power(big, b[0]), np.power(big, b[1])
+    v4 = 1.0 if (m == 0.0 and b[0] <= 0.0 and b[1] >= 0.0) else v0  # 0^0 = 1
+    if v0 != v0 or v1 != v1 or v2 != v2 or v3 != v3 or v4 != v4:
+        return -_INF, _INF
+    return _s_out(min(min(min(v0, v1), min(v2, v3)), v4),
+                  max(max(max(v0, v1), max(v2, v3)), v4), good)
+
+
+@_compiled
+def exp_s(x):
+    return _s_out(np.exp(x[0]), np.exp(x[1]), _s_ok(x))
+
+
+@_compiled
+def tanh_s(x):
+    return _s_out(np.tanh(x[0]), np.tanh(x[1]), _s_ok(x))
+
+
+@_compiled
+def cube_s(x):
+    return _s_out(x[0] * x[0] * x[0], x[1] * x[1] * x[1], _s_ok(x))
+
+
+@_compiled
+def sqrt_s(x):
+    m, big = _s_abs(x)
+    return _s_out(np.sqrt(m), np.sqrt(big), _s_ok(x))
+
+
+@_compiled
+def sq_s(x):
+    m, big = _s_abs(x)
+    return _s_out(m * m, big * big, _s_ok(x))
+
+
+@_compiled
+def _s_log(x, base10):
+    m, big = _s_abs(x)
+    if not (_s_ok(x) and m > EPS):
+        return -_INF, _INF
+    if base10:
+        return _s_out(np.log10(m), np.log10(big), True)
+    return _s_out(np.log(m), np.log(big), True)
+
+
+@_compiled
+def ln_s(x):
+    return _s_log(x, False)
+
+
+@_compiled
+def log10_s(x):
+    return _s_log(x, True)
+
+
+@_compiled
+def _s_periodic(x, f_lo, f_hi, peak):
+    """sin or cos from its values at the ends (see :func:`_periodic`)."""
+    lo, hi = x
+    if not (_s_ok(x) and np.isfinite(lo) and np.isfinite(hi)):
+        return -_INF, _INF
+    two_pi = 2 * math.pi
+    crest = trough = f_lo
+    if np.ceil((lo - peak) / two_pi - 1e-12) <= np.floor((hi - peak) / two_pi + 1e-12):
+        crest = 1.0
+    t = peak + math.pi
+    if np.ceil((lo - t) / two_pi - 1e-12) <= np.floor((hi - t) / two_pi + 1e-12):
+        trough = -1.0
+    clo, chi = _s_corners(f_lo, f_hi, crest, trough, True)
+    if hi - lo >= two_pi:
+        return -1.0, 1.0
+    return max(clo, -1.0), min(chi, 1.0)
+
+
+@_compiled
+def sin_s(x):
+    return _s_periodic(x, np.sin(x[0]), np.sin(x[1]), math.pi / 2)
+
+
+@_compiled
+def cos_s(x):
+    return _s_periodic(x, np.cos(x[0]), np.cos(x[1]), 0.0)
+
+
+for _v, _s in ((add, add_s), (sub, sub_s), (mul, mul_s), (div, div_s), (inv, inv_s),
+               (pow_, pow_s), (exp, exp_s), (tanh, tanh_s), (cube, cube_s), (sqrt, sqrt_s),
+               (sq, sq_s), (ln, ln_s), (log10, log10_s), (sin, sin_s), (cos, cos_s)):
+    _v.scalar = _s

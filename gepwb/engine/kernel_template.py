@@ -27,11 +27,25 @@ import numpy as np
 from numba import njit
 
 from gepwb.engine.kernel_numba import _dedupe, _keys
+from gepwb.engine.primitives import EPS
 
 if TYPE_CHECKING:  # defined by the generated text placed before this file's
-    from gepwb.engine.kernel_numba import CACHE, _apply, _loss, _select, _term
+    from gepwb.engine.kernel_numba import CACHE, _apply, _interval, _loss, _select, _term
 
 BLOCK = 512  # rows evaluated together: (coding length x BLOCK) values stay in cache
+
+
+@njit(cache=CACHE, inline="always", nogil=True)
+def _layout(genes, g, arity, first_child):
+    """ORF length of gene ``g``; ``first_child[p]``: where the arguments of position p start
+    (Karva's breadth-first layout)."""
+    need = 1
+    i = 0
+    while i < need:
+        first_child[i] = need
+        need += arity[genes[g, i]]
+        i += 1
+    return need
 
 
 @njit(cache=CACHE, error_model="numpy", nogil=True)
@@ -41,13 +55,7 @@ def _eval_block(genes, consts, XT, r0, r1, arity, opcode, n_func, n_feat, const_
     n = genes.shape[0]
     rows = r1 - r0
     for g in range(n):
-        need = 1
-        i = 0
-        while i < need:
-            first_child[i] = need
-            need += arity[genes[g, i]]
-            i += 1
-        length = need
+        length = _layout(genes, g, arity, first_child)
         rank = 0
         for p in range(length):
             s = genes[g, p]
@@ -205,3 +213,74 @@ def _evaluate_and_score(genes, consts, XT, y, arity, opcode, n_func, n_feat, con
     _eval_link(ug, uc, XT, 0, rows, arity, opcode, n_func, n_feat, const_sym, coding_len,
                index, mul, out)
     _score(out, y, 0, P, kind, linear, M, precision, fit, loss, a_out, b_out)
+
+
+# ----------------------------------------------------------------------------- intervals
+
+
+@njit(cache=CACHE, error_model="numpy", nogil=True)
+def _pole_free(op, guarded, alo, ahi, blo, bhi, two):
+    """A node's interval under the pole rule of :func:`gepwb.engine.envelope.apply_interval`:
+    unbounded where an argument interval is not finite or the guarded argument (``guarded``:
+    its index, -1 for none) reaches ``|x| <= EPS``; else the record's compiled interval."""
+    if not (math.isfinite(alo) and math.isfinite(ahi)):
+        return -math.inf, math.inf
+    if two and not (math.isfinite(blo) and math.isfinite(bhi)):
+        return -math.inf, math.inf
+    if guarded >= 0:
+        xlo, xhi = (alo, ahi) if guarded == 0 else (blo, bhi)
+        m = 0.0 if (xlo <= 0 and xhi >= 0) else min(abs(xlo), abs(xhi))
+        if m <= EPS:
+            return -math.inf, math.inf
+    return _interval(op, alo, ahi, blo, bhi)
+
+
+@njit(cache=CACHE, error_model="numpy", nogil=True)
+def _gene_bounds(ug, uc, lo, hi, arity, opcode, guarded, n_func, n_feat, const_sym,
+                 coding_len, glo, ghi):
+    """Root intervals of genes (n, L) over the box [lo, hi]: expressed positions only, from
+    the end of the ORF back to the root (the Karva layout of ``_eval``)."""
+    vlo = np.empty(coding_len)
+    vhi = np.empty(coding_len)
+    first_child = np.empty(coding_len, dtype=np.int64)
+    for g in range(ug.shape[0]):
+        need = _layout(ug, g, arity, first_child)
+        rank = 0
+        for p in range(need):
+            s = ug[g, p]
+            if s == const_sym:
+                c = uc[g, ug[g, coding_len + rank]]
+                rank += 1
+                vlo[p], vhi[p] = c, c
+            elif n_func <= s < n_func + n_feat:
+                vlo[p], vhi[p] = lo[s - n_func], hi[s - n_func]
+        for p in range(need - 1, -1, -1):
+            s = ug[g, p]
+            if s < n_func:
+                c0 = first_child[p]
+                two = arity[s] == 2
+                b = c0 + 1 if two else c0
+                vlo[p], vhi[p] = _pole_free(opcode[s], guarded[s], vlo[c0], vhi[c0], vlo[b],
+                                            vhi[b], two)
+        glo[g], ghi[g] = vlo[0], vhi[0]
+
+
+@njit(cache=CACHE, error_model="numpy", nogil=True)
+def _population_bounds(genes, consts, lo, hi, intercept, slope, arity, opcode, guarded,
+                       n_func, n_feat, const_sym, coding_len, dc_len, link_op, add_op, mul_op,
+                       plo, phi):
+    """Output intervals of chromosomes (P, G, L) over a box: distinct genes bounded once,
+    linked left to right, then ``intercept + slope *`` (as ``envelope._link_and_scale``)."""
+    ug, uc, index = _distinct(genes, consts, arity, const_sym, coding_len, dc_len)
+    glo = np.empty(ug.shape[0])
+    ghi = np.empty(ug.shape[0])
+    _gene_bounds(ug, uc, lo, hi, arity, opcode, guarded, n_func, n_feat, const_sym,
+                 coding_len, glo, ghi)
+    P, G = index.shape
+    for i in range(P):
+        olo, ohi = glo[index[i, 0]], ghi[index[i, 0]]
+        for g in range(1, G):
+            k = index[i, g]
+            olo, ohi = _pole_free(link_op, -1, olo, ohi, glo[k], ghi[k], True)
+        olo, ohi = _pole_free(mul_op, -1, slope[i], slope[i], olo, ohi, True)
+        plo[i], phi[i] = _pole_free(add_op, -1, intercept[i], intercept[i], olo, ohi, True)
