@@ -292,3 +292,27 @@ def test_evolve_run_folder_drops_idle_protections_and_says_so(tmp_path: Path, ca
     assert out.err == "" and "BOX = " not in out.out
     assert main(["export", str(runs[0]), "--format", "latex"]) == 0
     assert capsys.readouterr().out == (runs[0] / "formula.tex").read_text()
+
+
+def test_latex_keeps_a_protection_that_triggers_on_the_rows() -> None:
+    # (sqrt(x0) x1) / x1 + x1: SymPy's plain form cancels x1 to sqrt(x0), but at x1 = 0 the
+    # formula's protected division is 1 (the Saturn map's rows at torque 0 hit exactly this)
+    from gepwb.export.faithful import evaluate_expr, faithful_expression
+
+    f = formula(F_("add", F_("div", F_("mul", F_("sqrt", X_(0)), X_(1)), X_(1)), X_(1)))
+    box = ([701, 0], [5500, 135])
+    rows = np.array([[701.0, 0.0], [3000.0, 0.0], [5500.0, 0.0], [1200.0, 40.0],
+                     [4000.0, 135.0], [2500.0, 80.0]])
+    assert find_protections(f, box).kept() == ["div"]
+    form = faithful_expression(f, rows, box=box)
+    assert form.protected == ("pdiv",) and form.error <= form.allowed
+    cols = {n: rows[:, j] for j, n in enumerate(NAMES)}
+    assert np.allclose(evaluate_expr(form.expr, cols, len(rows)), f.evaluate(rows), rtol=1e-5)
+    plain = to_sympy(f, exact=False)  # what used to be printed: wrong by ~100 at x1 = 0
+    assert np.max(np.abs(sympy_values(plain, rows) - f.evaluate(rows))) > 10
+    tex = to_latex(f, target="torque_nm", X=rows, box=box)
+    assert r"\operatorname{pdiv}" in latex_expression_line(tex)
+    assert "%   pdiv: a / b is 1 where |b| <= 1e-10" in tex and "NOT within" not in tex
+    free = formula(F_("add", F_("div", F_("mul", F_("sqrt", X_(0)), X_(1)), X_(1)), X_(1)))
+    tex = to_latex(free, X=rows[3:], box=box)  # no row on the trigger: the plain form is exact
+    assert "pdiv" not in tex and "NOT within" not in tex

@@ -24,8 +24,10 @@ from dataclasses import dataclass
 
 import numpy as np
 import sympy as sp
+from sympy.core.function import AppliedUndef
 
 from gepwb.engine.karva import Formula
+from gepwb.engine.primitives import PRIMITIVES
 from gepwb.export.protections import Box
 from gepwb.export.sympy_export import gene_exprs, link
 
@@ -42,6 +44,7 @@ class FaithfulForm:
     error: float  # largest |printed - unrounded| on the rows
     allowed: float  # tol times the range
     simplified: bool
+    protected: tuple[str, ...] = ()  # opaque protected functions printed (``pdiv``, ...)
 
 
 def _n_nodes(expr: sp.Basic, limit: int) -> int:
@@ -88,6 +91,8 @@ def evaluate_expr(expr: sp.Expr, columns: Mapping[str, np.ndarray], n: int) -> n
             return np.prod(args, axis=0)
         if isinstance(e, sp.Pow):
             return np.power(args[0], args[1])
+        if isinstance(e, AppliedUndef) and e.func.__name__[1:] in PRIMITIVES:
+            return PRIMITIVES[e.func.__name__[1:]].numpy(*args)  # pdiv(a, b): protected
         if isinstance(e, sp.log):
             out = np.log(args[0])
             return out / np.log(args[1]) if len(args) == 2 else out
@@ -128,51 +133,78 @@ def faithful_expression(
     box: Box | None = None,
 ) -> FaithfulForm | None:
     """The simplified, rounded form of the formula with the fewest digits (at least
-    ``digits``) that agrees with the unrounded plain formula within ``tol`` times the range of
-    ``y`` (else of the formula) on the rows ``X``; None when it cannot be evaluated (a formula
-    too large, nested too deeply). With the envelope ``box`` the features carry their signs
-    over it (:func:`gepwb.export.sympy_export.feature_symbols`), so ``|x|`` of a feature that
-    is positive in the box is printed ``x``."""
-    from gepwb.export.latex_export import _latex, expression_latex
+    ``digits``) that agrees with the formula itself (the evaluator's numbers, protections
+    included) within ``tol`` times the range of ``y`` (else of the formula) on the rows ``X``;
+    None when it cannot be evaluated (a formula too large, nested too deeply).
 
+    The plain form is tried first. Where a protection triggers on the rows (``a / b`` is 1 at
+    ``b = 0``), the plain form, and SymPy's simplification across the protected node
+    (``(x y) / y = x``), would print other numbers than the formula's: the protections that
+    can trigger (all, or with ``box`` those the box does not prove idle) are then kept as
+    opaque functions (``pdiv(a, b)``, :func:`gepwb.export.sympy_export.protected_function`)
+    and the search repeated; the closer form is returned. With the envelope ``box`` the
+    features carry their signs over it (:func:`gepwb.export.sympy_export.feature_symbols`),
+    so ``|x|`` of a feature that is positive in the box is printed ``x``."""
     X = np.asarray(X, dtype=float)
     if X.ndim != 2 or X.shape[0] == 0 or X.shape[1] != len(formula.feature_names):
         return None
     n = X.shape[0]
     cols = {name: X[:, j] for j, name in enumerate(formula.feature_names)}
     try:
-        linked = link(formula, gene_exprs(formula, exact=False, real=True, box=box))
-        if _n_nodes(linked, MAX_NODES) > MAX_NODES:
-            return None
-        reference = evaluate_expr(_structured_rounded(formula, linked, 17), cols, n)
+        reference = formula.evaluate(X)
         ref = np.asarray(y, dtype=float) if y is not None else reference
         finite = ref[np.isfinite(ref)]
         span = float(np.ptp(finite)) if finite.size else 0.0
         allowed = tol * (span or float(np.max(np.abs(finite), initial=0.0)) or 1.0)
-        folded = sp.Float(float(formula.intercept)) + sp.Float(float(formula.slope)) * linked
-        candidates: list[tuple[sp.Expr, bool]] = []
-        expanded = sp.expand(folded, mul=True, multinomial=False, power_exp=False,
-                             power_base=False, log=False)
-        for form in (expanded, folded):
-            if (_n_nodes(form, 2 * MAX_NODES) <= 2 * MAX_NODES
-                    and all(form is not c for c, _ in candidates)
-                    and _difference(evaluate_expr(form, cols, n), reference) <= allowed):
-                candidates.append((form, True))
-        candidates.append((None, False))  # the printed structure, intercept + slope (...)
-        best = None
-        for d in range(digits or 17, 18):
-            for form, simplified in candidates:
-                printed = round_floats(form, d) if simplified else \
-                    _structured_rounded(formula, linked, d)
-                err = _difference(evaluate_expr(printed, cols, n), reference)
-                if best is None or err < best[2]:
-                    best = (printed, simplified, err, d, form)
-                if err <= allowed:
-                    tex = _latex(printed) if simplified else \
-                        expression_latex(formula, digits=d, box=box)
-                    return FaithfulForm(printed, tex, d, err, allowed, simplified)
+        first = _search(formula, frozenset(), box, cols, n, reference, allowed, digits)
+        if first is None or first.error <= allowed:
+            return first
+        from gepwb.export.protections import find_protections
+
+        kept = frozenset(p for p, _, idle in find_protections(formula, box).sites if not idle)
+        second = _search(formula, kept, box, cols, n, reference, allowed, digits) if kept \
+            else None
     except (RecursionError, ValueError, TypeError, OverflowError):
         return None
-    printed, simplified, err, d, _ = best
-    tex = _latex(printed) if simplified else expression_latex(formula, digits=d, box=box)
-    return FaithfulForm(printed, tex, d, err, allowed, simplified)
+    return second if second is not None and second.error < first.error else first
+
+
+def _search(formula: Formula, explicit: frozenset[tuple[int, ...]], box: Box | None,
+            cols: Mapping[str, np.ndarray], n: int, reference: np.ndarray, allowed: float,
+            digits: int | None) -> FaithfulForm | None:
+    """The fewest digits at which a simplified (or the structured) rounded form, with the
+    nodes ``explicit`` kept protected, is within ``allowed`` of ``reference``; else the
+    closest form found."""
+    from gepwb.export.latex_export import _latex, expression_latex
+
+    linked = link(formula, gene_exprs(formula, exact=False, real=True, box=box,
+                                      explicit=explicit))
+    if _n_nodes(linked, MAX_NODES) > MAX_NODES:
+        return None
+    shown = tuple(sorted({f.func.__name__ for f in linked.atoms(AppliedUndef)}))
+    folded = sp.Float(float(formula.intercept)) + sp.Float(float(formula.slope)) * linked
+    candidates: list[tuple[sp.Expr | None, bool]] = []
+    expanded = sp.expand(folded, mul=True, multinomial=False, power_exp=False,
+                         power_base=False, log=False)
+    for form in (expanded, folded):
+        if (_n_nodes(form, 2 * MAX_NODES) <= 2 * MAX_NODES
+                and all(form is not c for c, _ in candidates)
+                and _difference(evaluate_expr(form, cols, n), reference) <= allowed):
+            candidates.append((form, True))
+    candidates.append((None, False))  # the printed structure, intercept + slope (...)
+    best = None
+    for d in range(digits or 17, 18):
+        for form, simplified in candidates:
+            printed = round_floats(form, d) if simplified else \
+                _structured_rounded(formula, linked, d)
+            err = _difference(evaluate_expr(printed, cols, n), reference)
+            if best is None or err < best[2]:
+                best = (printed, simplified, err, d)
+            if err <= allowed:
+                break
+        if best[2] <= allowed:
+            break
+    printed, simplified, err, d = best
+    tex = _latex(printed) if simplified else \
+        expression_latex(formula, digits=d, box=box, explicit=explicit)
+    return FaithfulForm(printed, tex, d, err, allowed, simplified, shown)

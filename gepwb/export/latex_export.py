@@ -38,11 +38,13 @@ def _number(x: float, digits: int | None) -> str:
 
 
 def expression_latex(formula: Formula, *, digits: int | None = 6,
-                     box: Box | None = None) -> str:
+                     box: Box | None = None,
+                     explicit: frozenset[tuple[int, ...]] = frozenset()) -> str:
     """The right-hand side alone: ``intercept + slope (link of the genes)`` in LaTeX (with
-    ``box``: the features' signs over it known, so ``|speed|`` is ``speed`` there)."""
-    linked = _round_floats(link(formula, gene_exprs(formula, exact=False, real=True, box=box)),
-                           digits)
+    ``box``: the features' signs over it known, so ``|speed|`` is ``speed`` there; the nodes
+    ``explicit`` printed as their protected functions, ``\\operatorname{pdiv}``)."""
+    linked = _round_floats(link(formula, gene_exprs(formula, exact=False, real=True, box=box,
+                                                    explicit=explicit)), digits)
     body = _latex(linked)
     slope, intercept = float(formula.slope), float(formula.intercept)
     if slope == 1.0 and intercept == 0.0:
@@ -121,10 +123,14 @@ def to_latex(
             lines.append(f"% {prot.note()}" + ("" if kept else ": none is needed inside the "
                                                 "box"))
         protected = [p for p in protected if p.name in kept or p.guarded_arg is None]
+    shown = set(faithful.protected) if faithful is not None else set()
     if protected:
         what = "can trigger inside the box" if prot is not None else "protected functions"
-        lines.append(f"% {what} (the formula below shows the plain form):")
-        lines += [f"%   {p.name}: {p.protected}" for p in protected]
+        how = "shown as p<name>(...) where the plain form would change the numbers, else plain" \
+            if shown else "the formula below shows the plain form"
+        lines.append(f"% {what} ({how}):")
+        lines += [f"%   {'p' + p.name if 'p' + p.name in shown else p.name}: {p.protected}"
+                  for p in protected]
     if any(p.name in ("sqrt", "pow") for p in primitives_used(formula)):
         lines.append("%   sqrt and pow act on |x| (shown" + (", and left out where the box "
                      "fixes the sign)" if box is not None else ")"))
@@ -137,7 +143,8 @@ def to_latex(
     if faithful is not None:
         ok = "within" if faithful.error <= faithful.allowed else "NOT within"
         lines.append(f"% printed form {ok} {tol:g} of the range ({faithful.allowed:.3g}) of "
-                     f"the unrounded one on {where} (largest difference {faithful.error:.3g})")
+                     f"the formula's own values on {where} (largest difference "
+                     f"{faithful.error:.3g})")
         rhs = faithful.latex
     else:
         rhs = expression_latex(formula, digits=digits, box=box)

@@ -110,13 +110,22 @@ def fold_constant(tree: Tree) -> float:
     return float(Formula((tree,), "add", ("_",)).evaluate(np.zeros((1, 1)))[0])
 
 
+def protected_function(prim: Primitive) -> type[sp.Function]:
+    """The opaque SymPy function ``p<name>`` (``pdiv``, ``pln``, ...) that stands for a
+    protected primitive in a readable form where its protection can matter; LaTeX prints
+    ``\\operatorname{pdiv}``, :func:`gepwb.export.faithful.evaluate_expr` evaluates it by the
+    record's numpy form."""
+    return sp.Function(f"p{prim.name}")
+
+
 def _gene_expr(tree: Tree, symbols: Sequence[sp.Symbol], exact: bool,
-               idle: frozenset[tuple[int, ...]] = frozenset(), path: tuple[int, ...] = ()
-               ) -> sp.Expr:
+               idle: frozenset[tuple[int, ...]] = frozenset(), path: tuple[int, ...] = (),
+               explicit: frozenset[tuple[int, ...]] = frozenset()) -> sp.Expr:
     """SymPy form of a tree; subtrees without variables are folded to the evaluator's number
     (so ``exp(exp(9))`` is ``oo`` as in numpy, and protection of constants is already applied
     in the plain form too). A node whose ``path`` is in ``idle`` (its protection proven idle
-    over the envelope box) takes the plain form in the exact expression too."""
+    over the envelope box) takes the plain form in the exact expression too; in the plain
+    form, one in ``explicit`` is the opaque :func:`protected_function` of its primitive."""
     kind = tree[0]
     if kind == "x":
         return symbols[tree[1]]
@@ -125,7 +134,7 @@ def _gene_expr(tree: Tree, symbols: Sequence[sp.Symbol], exact: bool,
     if not _has_variable(tree):
         return _sympy_number(fold_constant(tree))
     prim = PRIMITIVES[tree[1]]
-    args = [_gene_expr(child, symbols, exact, idle, (*path, k))
+    args = [_gene_expr(child, symbols, exact, idle, (*path, k), explicit)
             for k, child in enumerate(tree[2])]
     # SymPy may collapse a subtree with variables to a number (x - x = 0, so |x - x|^-0.5 is
     # zoo); take the evaluator's IEEE value of it instead (here inf), as for constant subtrees
@@ -135,7 +144,9 @@ def _gene_expr(tree: Tree, symbols: Sequence[sp.Symbol], exact: bool,
     ]
     if any(a is sp.nan for a in args):
         return _sympy_number(_nan_argument_value(prim, args))
-    return prim.sympy(*args) if exact and path not in idle else prim.sympy_plain(*args)
+    if exact:
+        return prim.sympy(*args) if path not in idle else prim.sympy_plain(*args)
+    return protected_function(prim)(*args) if path in explicit else prim.sympy_plain(*args)
 
 
 def _collapsed_value(tree: Tree, expr: sp.Expr, n_features: int) -> sp.Expr:
@@ -191,7 +202,8 @@ def check_sympy_size(formula: Formula) -> None:
 
 
 def gene_exprs(formula: Formula, *, exact: bool = True, real: bool = False,
-               box: Box | None = None) -> list[sp.Expr]:
+               box: Box | None = None, explicit: frozenset[tuple[int, ...]] = frozenset()
+               ) -> list[sp.Expr]:
     """The SymPy expression of each gene (before linking and scaling).
 
     ``real=True`` declares the symbols real (the data are), which lets SymPy simplify ``Abs``
@@ -199,13 +211,15 @@ def gene_exprs(formula: Formula, *, exact: bool = True, real: bool = False,
     (:func:`feature_symbols`). With the envelope ``box`` (``(lows, highs)`` per
     feature), the exact form drops each protection proven idle over the box
     (:mod:`gepwb.export.protections`): it is then exact inside the box only. Formulas beyond
-    :data:`MAX_SYMPY_NODES` expressed nodes raise :class:`GepwbError`.
+    :data:`MAX_SYMPY_NODES` expressed nodes raise :class:`GepwbError`. In the plain form the
+    nodes in ``explicit`` keep their protection as an opaque function (``pdiv(a, b)``).
     """
     check_sympy_size(formula)
     symbols = feature_symbols(formula, box if real else None) if real else \
         [sp.Symbol(n) for n in formula.feature_names]
     idle = find_protections(formula, box).idle if box is not None and exact else frozenset()
-    return [_gene_expr(g, symbols, exact, idle, (i,)) for i, g in enumerate(formula.genes)]
+    return [_gene_expr(g, symbols, exact, idle, (i,), explicit)
+            for i, g in enumerate(formula.genes)]
 
 
 def link(formula: Formula, parts: Sequence[sp.Expr]) -> sp.Expr:
