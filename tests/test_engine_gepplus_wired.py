@@ -67,9 +67,12 @@ def test_final_formula_never_blows_up_inside_the_box(seed):
         comp = np.array([r["complexity"] for r in front])
         loss = np.array([r["train_loss"] for r in front])
         assert non_dominated_mask(comp, loss).all()
-        # the choice: simplest within 2 % of the best validation loss, among those that pass
-        val = np.array([r["validation_loss"] for r in front])
-        assert chosen["validation_loss"] <= np.nanmin(val) * 1.02 or model.notes_
+        # the choice: simplest within 2 % of the best loss on every training row (evolution
+        # rows and validation carve-out pooled), computed here independently (RMSE on X, y)
+        pooled = np.array([np.sqrt(np.mean((r["formula"].evaluate(X) - y) ** 2)) for r in front])
+        ok = pooled <= pooled.min() * 1.02
+        assert ok[front.index(chosen)] or model.notes_
+        assert chosen["complexity"] == comp[ok].min() or model.notes_
 
 
 def test_a_blow_up_never_wins_even_without_the_gate():

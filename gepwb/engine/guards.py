@@ -14,10 +14,17 @@ The bare generational loop (:mod:`gepwb.engine.algorithm`, Ferreira's algorithm,
   (complexity, training loss) models of every generation, returned with the run;
 - **NSGA-II selection** (``selection="nsga2"``): :class:`gepwb.engine.pareto.NSGA2Selector`.
 
-After the runs, :func:`final_model` picks the model: the simplest archived one whose validation
-loss (rows carved from the training rows, never the test set) is within ``tolerance`` of the best,
-then checks it on a dense sample of the box (:func:`gepwb.engine.envelope.check_envelope`): one
-that blows up never wins; the next candidate is taken instead.
+With the envelope check on, the archive admits only models that do not blow up inside the box
+(:func:`archive_validity`), so a more accurate blow-up cannot push a valid model out of it.
+After the runs, :func:`final_model` picks the model. With ``select_final="validation"`` the runs
+evolve on the training rows less a validation carve-out (never the test set); the choice is the
+simplest archived model whose loss on *every* training row (the evolution rows and the carve-out,
+which evolution never saw) is within ``tolerance`` of the best such loss. Pooling the rows keeps
+the carve-out's check against over-fitting without letting a dozen validation rows alone decide
+(measured: on 63-70 rows, the validation loss alone picked models of test R 0.59 and R^2 0.947
+where the pooled loss picks 0.67 and 0.98; see README, "How the defaults were chosen"). The
+choice is then checked on a dense sample of the box (:func:`gepwb.engine.envelope.
+check_envelope`): one that blows up never wins; the next candidate is taken instead.
 """
 
 from __future__ import annotations
@@ -113,9 +120,50 @@ def install(toolbox: Any, spec: GenomeSpec, config: Any, data: Any) -> list[Call
                                linear_scaling=config.fitness.linear_scaling)
         callbacks.append(LamarckianStep(spec, co, data.XT, data.y, config.linker,
                                         toolbox.evaluate, config.backend))
-    toolbox.pareto = pareto.ParetoRecorder(spec)
+    valid = None
+    if guards.envelope != "off":
+        valid = archive_validity(spec, config.linker, lo, hi, env.target_band(data.y),
+                                 config.backend)
+    toolbox.pareto = pareto.ParetoRecorder(spec, valid)
     callbacks.append(toolbox.pareto)
     return callbacks
+
+
+#: Sobol' points (plus corners and centre) of the archive's admission check: the same as the
+#: final check's (:func:`gepwb.engine.envelope.check_envelope`), so an archived model passes it
+ARCHIVE_SAMPLES_LOG2 = env.N_SAMPLES_LOG2
+
+
+def archive_validity(spec: GenomeSpec, linker: str, lo: np.ndarray, hi: np.ndarray,
+                     band: tuple[float, float], backend: str = "auto",
+                     log2_n: int = ARCHIVE_SAMPLES_LOG2) -> Callable[..., np.ndarray]:
+    """``valid(genes, consts, a, b)``: True for chromosomes that do not blow up in the box.
+
+    An interval bound inside ``band`` certifies; otherwise the scaled output on a fixed
+    scrambled Sobol' sample of the box (corners and centre included) must be finite and inside
+    ``band`` everywhere: the final check's own points, so an archived model passes it (up to
+    the last bits where numba's and numpy's ``exp``/``log`` differ).
+    """
+    from gepwb.engine.evaluate import population_outputs
+
+    pts = np.ascontiguousarray(env.box_samples(lo, hi, seed=0, log2_n=log2_n).T)
+    cache: dict[bytes, tuple[float, float]] = {}
+
+    def valid(genes: np.ndarray, consts: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        genes, consts = np.ascontiguousarray(genes), np.ascontiguousarray(consts)
+        with np.errstate(all="ignore"):
+            ilo, ihi = env.population_intervals(spec, genes, consts, lo, hi, linker, a, b, cache)
+        ok = env.inside_band(ilo, ihi, band)
+        rest = np.flatnonzero(~ok)
+        if rest.size:
+            out = population_outputs(spec, genes[rest], consts[rest], pts, linker, backend)
+            with np.errstate(all="ignore"):
+                v = a[rest, None] + b[rest, None] * out
+                good = np.all(np.isfinite(v) & (v >= band[0]) & (v <= band[1]), axis=1)
+            ok[rest] = good
+        return ok
+
+    return valid
 
 
 # ----------------------------------------------------------------------------- final choice
@@ -132,6 +180,8 @@ class Candidate:
     genes: np.ndarray
     consts: np.ndarray
     validation_loss: float = float("nan")
+    #: loss on every training row (evolution rows and validation carve-out): what the choice uses
+    pooled_loss: float = float("nan")
 
 
 def merged_archive(spec: GenomeSpec, linker: str, archives: Sequence[Any]) -> list[Candidate]:
@@ -150,14 +200,20 @@ def merged_archive(spec: GenomeSpec, linker: str, archives: Sequence[Any]) -> li
 
 
 def validation_losses(cands: list[Candidate], fitness: Any, X_val: np.ndarray,
-                      y_val: np.ndarray) -> None:
-    """Each candidate's loss (the run's measure, its own scaling) on the validation rows."""
+                      y_val: np.ndarray, X_all: np.ndarray | None = None,
+                      y_all: np.ndarray | None = None) -> None:
+    """Each candidate's loss (the run's measure, its own scaling) on the validation rows, and
+    with ``X_all``/``y_all`` (every training row) its pooled loss."""
     from gepwb.engine.fitness import losses
 
     for c in cands:
         with np.errstate(all="ignore"):
             pred = np.asarray(c.formula.evaluate(X_val), dtype=float)
         c.validation_loss = float(losses(fitness, pred[None, :], y_val)[0])
+        if X_all is not None and y_all is not None:
+            with np.errstate(all="ignore"):
+                pred = np.asarray(c.formula.evaluate(X_all), dtype=float)
+            c.pooled_loss = float(losses(fitness, pred[None, :], y_all)[0])
 
 
 def final_model(cands: list[Candidate], lo: np.ndarray, hi: np.ndarray,
@@ -165,13 +221,14 @@ def final_model(cands: list[Candidate], lo: np.ndarray, hi: np.ndarray,
                 check: bool) -> tuple[int, env.EnvelopeResult | None, list[str]]:
     """Index of the final model in ``cands``, its envelope verdict and notes.
 
-    The choice (:func:`gepwb.engine.pareto.final_choice`) is repeated without a candidate that
+    The choice (:func:`gepwb.engine.pareto.final_choice`, on the pooled loss of every training
+    row when ``use_validation``, else on the training loss) is repeated without a candidate that
     fails the dense-sample check (``check``), until one passes; if none does, the first choice
     is kept and a note says so.
     """
     comp = np.array([c.complexity for c in cands], dtype=float)
     tl = np.array([c.train_loss for c in cands], dtype=float)
-    vl = np.array([c.validation_loss for c in cands], dtype=float) if use_validation else None
+    vl = np.array([c.pooled_loss for c in cands], dtype=float) if use_validation else None
     alive = np.ones(len(cands), dtype=bool)
     notes: list[str] = []
     first = None

@@ -21,7 +21,7 @@ from __future__ import annotations
 import csv
 import io
 import os
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -148,21 +148,59 @@ def update_archive(
 class ParetoRecorder:
     """A per-generation callback (``callback(state)`` of the GEP loop) that keeps the archive
     of non-dominated (complexity, training loss) individuals seen in any generation; items are
-    ``(genes, consts, intercept, slope)`` copies. Call it once on the initial population too."""
+    ``(genes, consts, intercept, slope)`` copies. Call it once on the initial population too.
 
-    def __init__(self, spec: GenomeSpec) -> None:
+    ``valid(genes, consts, a, b) -> bool mask``, when given, admits only the individuals it
+    accepts (e.g. those that do not blow up inside the envelope): the archive is then the
+    non-dominated set of *valid* models, so a blow-up that is more accurate cannot crowd a
+    valid model out of it. It is asked only about individuals that would enter the archive,
+    and each distinct chromosome once (its verdict is remembered).
+    """
+
+    def __init__(self, spec: GenomeSpec,
+                 valid: Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+                                 np.ndarray] | None = None) -> None:
         self.spec = spec
         self.archive = empty_archive()
+        self.valid = valid
+        self._verdicts: dict[bytes, bool] = {}
+        self.n_checked = 0
 
     def __call__(self, state: Any) -> None:
         pop = state.pop
         orf = expressed_lengths(self.spec, pop.genes[..., : self.spec.coding_length])
         comp = population_complexity(orf)
         mask = non_dominated_mask(comp, pop.loss)  # only these can enter the archive
-        idx = np.flatnonzero(mask)
+        idx = np.flatnonzero(mask & entering_mask(self.archive, comp, pop.loss))
+        if self.valid is not None and idx.size:
+            idx = idx[self._admitted(pop, idx)]
         items = [(pop.genes[i].copy(), pop.consts[i].copy(), float(pop.a[i]), float(pop.b[i]))
                  for i in idx]
         self.archive = update_archive(self.archive, comp[idx], pop.loss[idx], items)
+
+    def _admitted(self, pop: Any, idx: np.ndarray) -> np.ndarray:
+        """``valid``'s verdict on the individuals ``idx`` (remembered per chromosome)."""
+        keys = [pop.genes[i].tobytes() + pop.consts[i].tobytes()
+                + np.array([pop.a[i], pop.b[i]]).tobytes() for i in idx]
+        todo = [j for j, k in enumerate(keys) if k not in self._verdicts]
+        if todo:
+            sub = idx[todo]
+            ok = np.asarray(self.valid(pop.genes[sub], pop.consts[sub], pop.a[sub],
+                                       pop.b[sub]), dtype=bool)
+            self.n_checked += len(todo)
+            for j, v in zip(todo, ok, strict=True):
+                self._verdicts[keys[j]] = bool(v)
+        return np.array([self._verdicts[k] for k in keys], dtype=bool)
+
+
+def entering_mask(archive: Archive, complexity: np.ndarray, loss: np.ndarray) -> np.ndarray:
+    """True for the points that no archived point weakly dominates (so they would enter)."""
+    c = np.asarray(complexity, dtype=float).ravel()
+    f = np.asarray(loss, dtype=float).ravel()
+    if len(archive) == 0:
+        return np.isfinite(c) & np.isfinite(f)
+    covered = (archive.complexity[None, :] <= c[:, None]) & (archive.loss[None, :] <= f[:, None])
+    return ~covered.any(axis=1) & np.isfinite(c) & np.isfinite(f)
 
 
 # ----------------------------------------------------------------------------- NSGA-II

@@ -276,7 +276,7 @@ class GEPRegressor(ParamsMixin):
         cands = merged_archive(spec, self.linker, [r.archive for r in results])
         use_val = val.size > 0
         if use_val:
-            validation_losses(cands, config.fitness, Xa[val], ya[val])
+            validation_losses(cands, config.fitness, Xa[val], ya[val], Xa, ya)
         if cands:
             j, self.envelope_, notes = final_model(cands, box[0], box[1], target_band(ya),
                                                    guards.tolerance, use_val,
