@@ -17,7 +17,7 @@ from gepwb.engine.karva import Formula
 from gepwb.export.faithful import faithful_expression, round_decimal, round_floats
 from gepwb.export.names import latex_name
 from gepwb.export.protections import Box, find_protections
-from gepwb.export.sympy_export import gene_exprs, link, primitives_used
+from gepwb.export.sympy_export import check_sympy_size, gene_exprs, link, primitives_used
 
 #: with an envelope box whose protections are all idle, ``2**BOX_LOG2`` Sobol' points of the
 #: box (plus corners and centre) join the training rows in the faithfulness check
@@ -99,6 +99,8 @@ def to_latex(
     n = len(formula.genes)
     joiner = " + " if formula.linker == "add" else " * "
     genes = joiner.join(f"gene_{i + 1}" for i in range(n))
+    if box is not None:
+        check_sympy_size(formula)  # before walking a huge formula's intervals for nothing
     prot = find_protections(formula, box) if box is not None else None
     where = "the training rows"
     if X is not None and prot is not None and not prot.kept():

@@ -31,7 +31,7 @@ from sympy.printing.numpy import NumPyPrinter
 from sympy.printing.precedence import PRECEDENCE
 
 from gepwb.engine.karva import Formula, Tree
-from gepwb.engine.primitives import EPS, PRIMITIVES, Primitive, guarded_args
+from gepwb.engine.primitives import EPS, PRIMITIVES, Primitive, guarded_args, registry_version
 from gepwb.errors import GepwbError
 
 #: a node of a formula: (gene index, child index, child index, ...)
@@ -175,10 +175,19 @@ def find_protections(formula: Formula, box: Box | None = None) -> Protections:
             walk(gene, (g,))
         return Protections(names, None, tuple(sorted(sites)))
     lo, hi = check_box(box, names)
+    return _over_box(formula, lo, hi, registry_version())
+
+
+@lru_cache(maxsize=8)
+def _over_box(formula: Formula, lo: tuple[float, ...], hi: tuple[float, ...],
+              version: int) -> Protections:
+    """:func:`find_protections` over a checked box, remembered for one registry ``version``
+    (every export of a run asks for the same formula and box)."""
+    sites: list[tuple[Path, str, bool]] = []
     with np.errstate(all="ignore"):
         for g, gene in enumerate(formula.genes):
             _interval(gene, (g,), np.asarray(lo), np.asarray(hi), sites)
-    return Protections(names, (lo, hi), tuple(sorted(sites)))
+    return Protections(tuple(formula.feature_names), (lo, hi), tuple(sorted(sites)))
 
 
 # ----------------------------------------------------------------------------- plain sources
