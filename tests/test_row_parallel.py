@@ -7,6 +7,8 @@ compared bit for bit with one thread and with the pure-numpy evaluator.
 
 from __future__ import annotations
 
+import os
+import signal
 from dataclasses import replace
 
 import numpy as np
@@ -123,3 +125,35 @@ def test_a_changed_template_gets_another_cached_module(monkeypatch):
     original = nb.template_text
     monkeypatch.setattr(nb, "template_text", lambda: original() + "\n# changed")
     assert nb.module_name(nb.generated_source()[0], sources) != name
+
+
+@needs_numba
+def test_runs_on_worker_threads_with_row_threads_repeat_the_sequential_runs():
+    spec, data = _problem(600, seed=2)
+    config = GEPConfig(population=20, generations=8, threads=2)
+    want = parallel.run_many(spec, replace(config, threads=1), data, 11, n_runs=2)
+    # two runs at once share the process's row pool
+    got = parallel.run_many(spec, config, data, 11, n_runs=2, n_jobs=2, backend="threading")
+    for w, g in zip(want, got, strict=True):
+        np.testing.assert_array_equal(g.genes, w.genes)
+        assert (g.loss, g.n_evaluations) == (w.loss, w.n_evaluations)
+
+
+@needs_numba
+@pytest.mark.skipif(not hasattr(os, "fork"), reason="no fork here")
+def test_a_forked_child_makes_its_own_row_pool():
+    spec, data = _problem(600, seed=4)
+    evaluate = make_evaluator(spec, GEPConfig(threads=2), data)
+    genes, consts = spec.random_population(np.random.default_rng(1), 30)
+    want = evaluate(genes, consts)  # the parent's pool threads exist now
+    pid = os.fork()
+    if pid == 0:  # the child: the parent's threads are gone; a hang is ended by the alarm
+        signal.alarm(60)
+        try:
+            got = evaluate(genes, consts)
+            os._exit(0 if all(np.array_equal(g, w) for g, w in zip(got, want, strict=True))
+                     else 1)
+        except BaseException:  # noqa: BLE001 - any failure is the child's exit status
+            os._exit(2)
+    _, status = os.waitpid(pid, 0)
+    assert os.WIFEXITED(status) and os.WEXITSTATUS(status) == 0, status

@@ -363,15 +363,18 @@ def _chunks(n: int, k: int) -> list[tuple[int, int]]:
     return [(a, b) for a, b in zip(edges[:-1], edges[1:], strict=True) if b > a]
 
 
-_POOLS: dict[int, ThreadPoolExecutor] = {}
+_POOLS: dict[tuple[int, int], ThreadPoolExecutor] = {}
 _POOL_LOCK = threading.Lock()
 
 
 def _pool(n: int) -> ThreadPoolExecutor:
+    """A pool of ``n`` threads kept for the process (a forked child makes its own: the
+    parent's threads do not exist there)."""
+    key = (os.getpid(), n)
     with _POOL_LOCK:
-        if n not in _POOLS:
-            _POOLS[n] = ThreadPoolExecutor(max_workers=n, thread_name_prefix="gepwb-rows")
-        return _POOLS[n]
+        if key not in _POOLS:
+            _POOLS[key] = ThreadPoolExecutor(max_workers=n, thread_name_prefix="gepwb-rows")
+        return _POOLS[key]
 
 
 def _on_threads(n: int, tasks: list[tuple]) -> None:
