@@ -13,7 +13,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from gepwb.cli.common import positive_int
+from gepwb.cli.common import nonneg_int, positive_int
 from gepwb.engine.fitness import fitness_names
 from gepwb.engine.primitives import function_help
 
@@ -83,8 +83,9 @@ def add_engine_args(p: argparse.ArgumentParser, *, generations: int = 200, runs:
     g.add_argument("--runs", type=positive_int, default=runs,
                    help="independent runs (seeds spawned from --seed); the best is kept")
     g.add_argument("--jobs", type=jobs_count, default=1,
-                   help="workers for the independent runs: parallelises across --runs only "
-                   "(one run uses one core); -1 uses every core")
+                   help="workers for the independent runs: parallelises across --runs "
+                   "(one run uses several cores only on large data, see --threads); -1 uses "
+                   "every core")
     g.add_argument("--backend", choices=BACKEND_CHOICES, default=None,
                    help="joblib backend for --jobs other than 1 (default: loky); dask needs "
                    "gepwb[dask]")
@@ -94,6 +95,10 @@ def add_engine_args(p: argparse.ArgumentParser, *, generations: int = 200, runs:
     g.add_argument("--evaluator", choices=EVALUATOR_CHOICES, default="auto",
                    help="formula evaluator: compiled numba, plain numpy, or auto (numba when "
                    "installed)")
+    g.add_argument("--threads", type=nonneg_int, default=0,
+                   help="threads one run evaluates its rows on: 0 (auto) uses every core from "
+                   "4000 rows on, shared out between --jobs workers; the result is the same "
+                   "for any number")
     g.add_argument("--checkpoint", default=None,
                    help="checkpoint file, written during the run and resumed from when present "
                    "(default: none)")
@@ -203,6 +208,7 @@ def engine_kwargs(args: argparse.Namespace, functions: tuple[str, ...] | str) ->
         "n_jobs": args.jobs,
         "backend": args.backend,
         "eval_backend": args.evaluator,
+        "threads": getattr(args, "threads", 0),
         "random_state": args.seed,
         "checkpoint": args.checkpoint,
     }
@@ -222,6 +228,8 @@ def engine_flags(args: argparse.Namespace) -> list[str]:
         parts += ["--backend", args.backend]
     if args.evaluator != "auto":
         parts += ["--evaluator", args.evaluator]
+    if getattr(args, "threads", 0):
+        parts += ["--threads", str(args.threads)]
     if args.checkpoint:
         parts += ["--checkpoint", args.checkpoint]
     for flag in ("tournament_size", "target_fitness", "checkpoint_every", "envelope", "bounds",
