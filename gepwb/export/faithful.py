@@ -7,10 +7,15 @@ Rounding every constant to 6 significant digits is harmless unless constants can
 
 1. the plain formula is first simplified: the output map distributed over the genes and the
    numbers folded (SymPy's own arithmetic on the exact doubles), and also fully expanded when
-   that stays small; each form is kept only if it agrees with the unsimplified one;
+   that stays small; each form is kept only if it agrees with the formula's own values;
 2. constants are rounded (decimal rounding to ``d`` significant digits, as printed), and
-   ``d`` is raised from the requested digits until the rounded form agrees with the unrounded
-   plain formula within ``tol`` times the target's (or the formula's) range on those rows.
+   ``d`` is raised from the requested digits until the rounded form agrees with the formula's
+   own values (:meth:`Formula.evaluate`, protections included) within ``tol`` times the
+   target's (or the formula's) range on those rows;
+3. if no plain form agrees (a protection triggers on the rows: ``a / b`` is 1 at ``b = 0``,
+   which the plain ``a / b``, or SymPy's cancelling of ``(x y) / y``, does not give), steps 1-2
+   are repeated with the protections that can trigger kept as opaque functions ``pdiv(a, b)``,
+   ``pln(x)``, ... (in the envelope box, only those the box does not prove idle).
 
 The rounded forms are evaluated by :func:`evaluate_expr`, a small numpy walker of SymPy trees
 (no code is generated or executed).

@@ -4,8 +4,16 @@ The expression is the plain (readable) SymPy form of each primitive put through
 ``sympy.latex``; the output map of linear scaling is shown as ``a + b (\\ldots)``. Protection
 cannot be read off a plain formula, so LaTeX comment lines (``%``) state each protection the
 formula uses, word for word from :data:`gepwb.engine.primitives.PRIMITIVES`. ``sqrt`` and
-``pow`` act on ``|x|``, which the formula shows. Everything on the expression line is within
-what matplotlib's mathtext renders (no ``cases`` environment, no ``\\text``).
+``pow`` act on ``|x|``, which the formula shows. Column names print whole
+(:func:`gepwb.export.names.latex_name`: ``\\mathrm{spark\\_advance\\_deg}``), products of
+them with ``\\cdot``. Everything on the expression line is within what matplotlib's mathtext
+renders (no ``cases`` environment, no ``\\text``).
+
+With the envelope box (``envelope.json``) the legend says which protections the box proves
+idle (:mod:`gepwb.export.protections`) and the features' signs over the box are known (``|x|``
+of a positive speed is ``x``). With the training rows the printed form is checked against the
+formula's own values (:mod:`gepwb.export.faithful`); where a protection triggers on them, the
+protections that can trigger are printed as ``\\operatorname{pdiv}(a, b)`` and the like.
 """
 
 from __future__ import annotations
