@@ -156,3 +156,87 @@ def test_chosen_orders_and_model_do_not_depend_on_validate(tmp_path):
     assert (a.model.na, a.model.nb, a.model.nk) == (b.model.na, b.model.nb, b.model.nk)
     assert (tmp_path / "a" / "formula.json").read_text() == \
         (tmp_path / "b" / "formula.json").read_text()
+
+
+# -- the simulation fitness inside the loop (gepwb.engine.narx_kernel) -------------------------
+def _population(n: int, seed: int, functions: str = "+,-,*,/,sq,tanh"):
+    from gepwb.engine.regressor import GEPRegressor
+
+    spec = GEPRegressor(functions=functions)._spec(Lags(2, 1, 1).names())
+    rng = np.random.default_rng(seed)
+    genes, consts = spec.random_population(rng, n)
+    return spec, genes, consts, rng.normal(size=n), 0.3 * rng.normal(size=n)
+
+
+@pytest.mark.parametrize("window", [0, 7])
+def test_compiled_population_runs_equal_the_formulas_own(window):
+    """The compiled kernel's run of each chromosome equals the numpy free run (or windowed
+    multiple-shooting run) of its decoded formula, NaN where it diverges."""
+    from gepwb.engine import narx_kernel as nk
+    from gepwb.engine.evaluate import HAVE_NUMBA
+
+    if not HAVE_NUMBA:
+        pytest.skip("numba not installed")
+    u, y = system(200, 10)
+    lags = Lags(2, 1, 1)
+    spec, genes, consts, a, b = _population(40, 0)
+    alive = np.ones(40, dtype=bool)
+    alive[3] = False
+    args = (spec, genes, consts, a, b, alive, u, y, lags, "add", 50.0, window)
+    fast = nk.simulate_population(*args, backend="numba")
+    slow = nk.simulate_population(*args, backend="numpy")
+    assert np.array_equal(np.isnan(fast), np.isnan(slow))
+    assert np.isnan(fast).any() and np.isfinite(fast[:, -1]).any()  # both kinds present
+    assert np.allclose(fast[np.isfinite(fast)], slow[np.isfinite(slow)], rtol=1e-9, atol=1e-9)
+    assert np.all(np.isnan(fast[3, 2:])) and np.array_equal(fast[:, :2], np.tile(y[:2], (40, 1)))
+    if window:  # each window starts again from the measured outputs
+        from gepwb.engine.karva import decode
+
+        i = int(np.flatnonzero(~np.isnan(fast[:, -1]))[0])
+        c = nf.compile_formula(decode(spec, genes[i], consts[i], "add", a[i], b[i]))
+        free = nf.free_run_batch(c.fn, c.theta[None, :], u, y, lags, 50.0)[0]
+        # the first window is the free run; the second starts again from measured outputs
+        w = slice(2, 2 + window)
+        assert np.allclose(fast[i, w], free[w], rtol=1e-9, atol=1e-12)
+        second = nf.free_run_batch(c.fn, c.theta[None, :], u[window:], y[window:], lags,
+                                   50.0)[0]
+        assert np.allclose(fast[i, window + 2:2 * window + 2], second[2:window + 2],
+                           rtol=1e-9, atol=1e-12)
+
+
+def test_simulation_fitness_gives_a_diverging_chromosome_nothing():
+    from gepwb.engine import narx_kernel as nk
+    from gepwb.engine.fitness import FitnessSpec
+
+    u, y = system(200, 11)
+    lags = Lags(2, 1, 1)
+    spec, genes, consts, a, b = _population(30, 1, "+,-,*")
+
+    def one_step(g, c):  # scaling that makes every chromosome explode, one that keeps it
+        n = g.shape[0]
+        return np.ones(n), np.ones(n), np.zeros(n), np.where(np.arange(n) % 2, 1e6, 1e-9)
+
+    ev = nk.simulation_evaluator(spec, FitnessSpec("rmse"), "add", "numpy", u, y, lags,
+                                 1e3)(one_step)
+    fit, loss, _, _ = ev(genes, consts)
+    odd = np.arange(30) % 2 == 1
+    assert np.all(np.isinf(loss[odd])) and np.all(fit[odd] == 0.0)
+    assert np.all(np.isfinite(loss[~odd])) and np.all(fit[~odd] > 0.0)
+
+
+def test_warm_start_switches_to_the_simulation_fitness():
+    """With a warm start the run's champion is scored by its free run (the hall of fame
+    restarts at the switch), the same with the switch at generation 0; the same seed gives the
+    same model, whatever the number of jobs."""
+    u, y = system(300, 12)
+    kw = dict(na=2, nb=1, nk=1, functions="+,-,*", generations=40, n_runs=2, random_state=3)
+    for warm in (0.0, 0.5):
+        m = GEPNARX(warm_start=warm, **kw).fit(u, y)
+        for run in m.runs_:  # free-run RMSE of the run's champion, never its one-step loss
+            assert run["loss"] >= 0.0
+        assert m.training_error_ == pytest.approx(
+            nf.formula_error(m.formula_, "simulation", u, y, m.lags_, m.bound_), rel=1e-12)
+        again = GEPNARX(warm_start=warm, n_jobs=2, **kw).fit(u, y)
+        assert again.formula_ == m.formula_
+    with pytest.raises(Exception, match="warm_start"):
+        GEPNARX(warm_start=1.5, **kw).fit(u, y)

@@ -2,6 +2,7 @@
 
     gepwb evolve-narx --data prbs_2000 --validate square_wave --input throttle_pct \\
         --output torque_nm --na 2 --nb 2 --nk 1 --generations 1000 --seed 0 --out DIR
+    gepwb evolve-narx ... --input throttle_pct,speed_rpm --nb 2,1 --nk 1,2 ...
 
 Every engine flag is the one of ``gepwb evolve`` (:func:`gepwb.cli.options.add_engine_args`).
 Scored one-step-ahead and in free-run simulation on both records, in the dynamic run folder
@@ -14,7 +15,7 @@ import argparse
 import shlex
 import time
 
-from gepwb.cli.common import nonneg_int
+from gepwb.cli.common import nonneg_int, positive_int
 from gepwb.cli.console import Console, compile_note
 from gepwb.cli.options import (
     Formatter,
@@ -48,27 +49,41 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="training record: a CSV or a bundled dataset name (e.g. prbs_2000)")
     g.add_argument("--validate", default=None,
                    help="independent validation record, CSV or bundled name (e.g. square_wave)")
-    g.add_argument("--input", required=True, help="input column u, e.g. throttle_pct")
+    g.add_argument("--input", required=True,
+                   help="input column(s) u, e.g. throttle_pct, or several comma-separated: "
+                   "throttle_pct,speed_rpm")
     g.add_argument("--output", required=True, help="output column y, e.g. torque_nm")
     g.add_argument("--na", type=nonneg_int, default=None,
                    help="past outputs y(t-1..t-na) (default: chosen, see below)")
-    g.add_argument("--nb", type=nonneg_int, default=None,
-                   help="input terms u(t-nk..t-nk-nb+1) (default: chosen)")
-    g.add_argument("--nk", type=nonneg_int, default=None,
-                   help="input delay in samples (default: chosen). Orders not given are "
-                   "chosen from na, nb in 1..3 and nk in 0, 1 by the free-run error of a "
-                   "polynomial NARX on the last quarter of the training record (never on "
-                   "--validate)")
+    g.add_argument("--nb", type=order_list, default=None, metavar="NB[,NB...]",
+                   help="input terms u(t-nk..t-nk-nb+1): one value for every input or one "
+                   "per input, e.g. 2,1 (default: chosen)")
+    g.add_argument("--nk", type=order_list, default=None, metavar="NK[,NK...]",
+                   help="input delay in samples, one value or one per input (default: "
+                   "chosen). Orders not given are chosen from na, nb in 1..3 and nk in 0, 1 "
+                   "(then per input) by the free-run error of a polynomial NARX on the last "
+                   "quarter of the training record (never on --validate)")
     g.add_argument("--focus", choices=("simulation", "prediction", "k-step"),
                    default="simulation",
-                   help="training error the formula is chosen and refined on: free run "
-                   "(simulation), one-step (prediction, the thesis's fit) or k-step-ahead")
-    g.add_argument("--k-steps", type=int, default=10, metavar="K",
+                   help="training error the evolution's fitness, the final choice and the "
+                   "constant refinement use: free run (simulation), one-step (prediction, "
+                   "the thesis's fit) or k-step (multiple shooting)")
+    g.add_argument("--k-steps", type=positive_int, default=10, metavar="K",
                    help="horizon of --focus k-step (multiple shooting over windows of K)")
-    add_engine_args(p, generations=1000, runs=3, functions="+,-,*,/,sq,tanh")
+    add_engine_args(p, generations=1000, runs=3, functions="+,-,*,/,sq,tanh", genes=3)
     add_output_args(p)
     p.add_argument("--out", required=True, help="run folder to write")
     p.set_defaults(func=run)
+
+
+def order_list(text: str) -> int | tuple[int, ...]:
+    """``"2"`` -> 2, ``"2,1"`` -> (2, 1): an order for every input or one per input."""
+    vals = tuple(nonneg_int(t.strip()) for t in text.split(","))
+    return vals[0] if len(vals) == 1 else vals
+
+
+def order_text(value: int | tuple[int, ...]) -> str:
+    return ",".join(map(str, value)) if isinstance(value, (tuple, list)) else str(value)
 
 
 def command_line(args: argparse.Namespace) -> str:
@@ -77,7 +92,7 @@ def command_line(args: argparse.Namespace) -> str:
         parts += ["--validate", str(args.validate)]
     parts += ["--input", args.input, "--output", args.output]
     parts += [x for k in ("na", "nb", "nk") if getattr(args, k) is not None
-              for x in (f"--{k}", str(getattr(args, k)))]
+              for x in (f"--{k}", order_text(getattr(args, k)))]
     parts += ["--focus", args.focus,
               "--k-steps", str(args.k_steps), *engine_flags(args), "--out", args.out]
     return shlex.join(parts)
@@ -107,12 +122,14 @@ def run(args: argparse.Namespace) -> int:
         console.close_bar(completed=False)
     model = result.model
     args.na, args.nb, args.nk = model.na, model.nb, model.nk  # as given or chosen
+    inputs = ", ".join(c.strip() for c in args.input.split(","))
     losses = [r.get("loss") for r in getattr(model, "runs_", [])]
     best = int(min(range(len(losses)), key=lambda i: (losses[i] is None, losses[i] or 0.0))
                if losses else 0)
     evaluations = int(getattr(model, "n_evaluations_", 0))
     payload = {
         "command": "evolve-narx", "input": args.input, "output": args.output,
+        "inputs": [c.strip() for c in args.input.split(",")],
         "orders": {"na": args.na, "nb": args.nb, "nk": args.nk},
         "formula": text, "formula_digits": digits, "size": size,
         "protected": protections(model.formula_),
@@ -134,6 +151,6 @@ def run(args: argparse.Namespace) -> int:
               ("time", f"{secs(result.seconds)} fitting and scoring, {evaluations:,} "
                        f"evaluations; {secs(time.perf_counter() - started)} in all"),
               ("folder", str(result.folder))]
-    emit(f"gepwb evolve-narx: {args.output} from {args.input} (na {args.na}, nb {args.nb}, "
-         f"nk {args.nk})", lines, payload, args.json)
+    emit(f"gepwb evolve-narx: {args.output} from {inputs} (na {args.na}, "
+         f"nb {order_text(args.nb)}, nk {order_text(args.nk)})", lines, payload, args.json)
     return 0

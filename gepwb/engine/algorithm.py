@@ -330,12 +330,21 @@ def run_gep(
     on_generation: GenerationHook | None = None,
     run_index: int = 0,
     callbacks: Sequence[Callable[[RunState], None]] = (),
+    evaluator: Callable[[Callable[..., tuple]], Callable[..., tuple]] | None = None,
+    evaluator_from: int = 0,
 ) -> RunResult:
     """One GEP run, deterministic for a given ``seed``. ``progress(gen)``,
     ``on_generation(run_index, gen, best_loss)`` and each of ``callbacks(state)`` (e.g. an
     archive of the population) are called after every generation, generation 0 included;
-    they must not change the state if the run is to stay reproducible."""
+    they must not change the state if the run is to stay reproducible. ``evaluator(evaluate)``,
+    if given, returns the evaluation the run uses instead of the one-step ``evaluate`` (e.g.
+    GEP-NARX's free-run fitness, :mod:`gepwb.engine.narx_kernel`) from generation
+    ``evaluator_from`` on: there the population is scored again and the hall of fame restarts
+    (a one-step warm start before)."""
     toolbox = build_toolbox(spec, config, data)
+    swap = evaluator(toolbox.evaluate) if evaluator is not None else None
+    if swap is not None and evaluator_from <= 0:
+        toolbox.register("evaluate", swap)
     guarded: list[Callable[[RunState], None]] = []
     if config.guards is not None:
         from gepwb.engine.guards import install
@@ -356,6 +365,23 @@ def run_gep(
     for row in rows if rows is not None else [record(state, best, len(state.pop))]:
         logbook.record(**row)
     callbacks = guarded + list(callbacks)
+    if swap is not None and evaluator_from > 0:
+        swapped = [state.gen >= evaluator_from]  # resumed after the switch
+        if swapped[0]:
+            toolbox.register("evaluate", swap)
+
+        def switch(s: RunState) -> None:
+            if s.gen == evaluator_from and not swapped[0]:
+                swapped[0] = True
+                toolbox.register("evaluate", swap)
+                s.pop = Population.scored(s.pop.genes, s.pop.consts,
+                                          swap(s.pop.genes, s.pop.consts))
+                s.n_evals += len(s.pop)
+                hof.clear()
+                s.extra.pop("elite_key", None)  # same genes, new fitness: rebuild the elite
+                update_hall_of_fame(hof, s)
+
+        callbacks.insert(len(guarded), switch)
     if config.checkpoint:
         callbacks.append(checkpointer(config.checkpoint, config.checkpoint_every, fp, logbook))
     if progress is not None:

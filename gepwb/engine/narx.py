@@ -1,4 +1,4 @@
-"""GEP in NARX form: evolve y(t) = f(y(t-1..na), u(t-nk..t-nk-nb+1)) as a closed formula.
+"""GEP in NARX form: evolve y(t) = f(y(t-1..na), u_i(t-nk_i..t-nk_i-nb_i+1), ...) as a formula.
 
 The lagged signals are ordinary named terminals (``y_lag1``, ``u_lag1``, ... from
 :func:`gepwb.dynamic.lag_name`; thesis Eq. 8.17), so the engine is the steady-state
@@ -8,18 +8,25 @@ fits it on the regressor table of :func:`gepwb.dynamic.regressors`. The predicti
 (one-step, k-step, free run with divergence detection) are
 :class:`gepwb.dynamic_model.DynamicModel`'s.
 
-``focus`` is what the fit minimises on the training record (:mod:`gepwb.engine.narx_fitness`):
+``focus`` is what the fit minimises on the training record:
 
 - ``"prediction"``: the thesis's one-step (series-parallel) fit, the engine's fitness only;
-- ``"simulation"`` (default): the free-run error. The engine's vectorised evaluator scores a
-  chromosome over every row at once, which only the one-step error allows, so the evolution is
-  a one-step warm start: every ``rescore_every`` generations the ``archive_size`` best distinct
-  chromosomes of each run are archived; at the end the archived formulas are screened by their
-  20-step-ahead (multiple-shooting) error, which is vectorised over the rows, the best 24 are
-  simulated on the training record, a diverging one is dropped, and the ``refine`` best are
-  refined by least squares on the free-run error (constants, intercept, slope; Jacobian
-  columns simulated in one batch). The lowest free-run error wins;
-- ``"k-step"``: the same with the ``k``-step-ahead (multiple-shooting) error.
+- ``"simulation"`` (default): the free-run error. After a one-step warm start (the first
+  ``warm_start`` share of the generations, default half, on the engine's vectorised one-step
+  fitness), the evolution's fitness is each chromosome's free run over the training record
+  (:mod:`gepwb.engine.narx_kernel`, compiled; a diverging chromosome gets no fitness). Every
+  ``rescore_every`` generations the ``archive_size`` best distinct chromosomes of each run are
+  archived (:mod:`gepwb.engine.narx_fitness`); at the end the archived formulas are screened
+  by their 20-step-ahead (multiple-shooting) error, the best 24 are simulated on the training
+  record, a diverging one is dropped, and the ``refine`` best are refined by least squares on
+  the free-run error (constants, intercept, slope; Jacobian columns simulated in one batch).
+  The lowest free-run error wins;
+- ``"k-step"``: the same with multiple shooting: the evolution scores windows of ``k``
+  samples, each started from measured outputs, and the final choice the ``k``-step-ahead
+  error y(t | t-k).
+
+``warm_start=1`` evolves on the one-step fitness throughout (the simulation error then only
+chooses among the archived formulas and refines their constants).
 
 Learned: ``formula_`` (the champion :class:`~gepwb.engine.karva.Formula`), ``best_loss_``,
 ``runs_`` and ``n_evaluations_`` of the evolution; the fitted engine itself is not kept, so a
@@ -33,6 +40,7 @@ from typing import Any
 
 import numpy as np
 
+from gepwb import dynamic
 from gepwb.data import DataError
 from gepwb.dynamic import Lags, regressors
 from gepwb.dynamic_model import DynamicModel
@@ -43,10 +51,11 @@ from gepwb.errors import GepwbError, ModelError
 #: Engine defaults of GEP-NARX where they differ from GEPRegressor's.
 NARX_ENGINE_DEFAULTS: dict[str, Any] = {
     "generations": 1000, "functions": "+,-,*,/,sq,tanh", "n_runs": 3, "random_state": 0,
+    "genes": 3,
 }
 LAG_PARAMS = ("na", "nb", "nk")
 #: GEP-NARX's own parameters besides the orders (the simulation-focused selection)
-FOCUS_PARAMS = ("focus", "k", "rescore_every", "archive_size", "refine")
+FOCUS_PARAMS = ("focus", "k", "rescore_every", "archive_size", "refine", "warm_start")
 OWN_PARAMS = LAG_PARAMS + FOCUS_PARAMS
 #: archived formulas simulated in full (the best by the SCREEN_K-step error, vectorised)
 SCREEN, SCREEN_K = 24, 20
@@ -64,7 +73,7 @@ class GEPNARX(DynamicModel):
 
     def __init__(self, *, na: int = 2, nb: int = 2, nk: int = 1, focus: str = "simulation",
                  k: int = 10, rescore_every: int = 50, archive_size: int = 5, refine: int = 3,
-                 **engine: Any) -> None:
+                 warm_start: float = 1.0, **engine: Any) -> None:
         self.na = na
         self.nb = nb
         self.nk = nk
@@ -73,6 +82,7 @@ class GEPNARX(DynamicModel):
         self.rescore_every = rescore_every
         self.archive_size = archive_size
         self.refine = refine
+        self.warm_start = warm_start
         try:
             self.regressor = GEPRegressor(**{**NARX_ENGINE_DEFAULTS, **engine})
         except TypeError:
@@ -106,13 +116,20 @@ class GEPNARX(DynamicModel):
         to the orders given in ``params``) by the free-run error on the last ``holdout`` of the
         training record of a degree-2 polynomial NARX surrogate fitted on the rest
         (:func:`gepwb.engine.narx_fitness.select_orders`): one least-squares fit per entry
-        instead of one evolution. The training record only; a diverging entry never wins."""
+        instead of one evolution. With several inputs the grid's entries give every input the
+        same nb and nk; then each input's own nb and nk not given are chosen in turn
+        (:func:`gepwb.engine.narx_fitness.select_per_input`). The training record only; a
+        diverging entry never wins."""
         if not 0.0 < float(holdout) < 1.0:
             raise GepwbError(f"holdout must be in (0, 1), got {holdout!r}")
         given = {k: params[k] for k in LAG_PARAMS if params.get(k) is not None}
         entries = [{**dict(g), **given} for g in (nf.ORDER_GRID if grid is None else grid)]
         entries = [dict(t) for t in dict.fromkeys(tuple(sorted(g.items())) for g in entries)]
         chosen, rows = nf.select_orders(u, y, float(holdout), tuple(entries))
+        free = [k for k in ("nb", "nk") if k not in given]
+        if free and dynamic.as_inputs(u).shape[1] > 1 and grid is None:
+            chosen, more = nf.select_per_input(u, y, float(holdout), chosen, free)
+            rows += more
         if not np.isfinite(min(r["tail_free_run_MSE"] for r in rows)):
             raise ModelError("no order in the grid simulates the hold-out tail of the "
                              "training record without diverging")
@@ -136,6 +153,10 @@ class GEPNARX(DynamicModel):
         if isinstance(self.refine, bool) or not isinstance(self.refine, (int, np.integer)) \
                 or self.refine < 0:
             raise GepwbError(f"refine must be an integer >= 0, got {self.refine!r}")
+        if isinstance(self.warm_start, bool) or not isinstance(
+                self.warm_start, (int, float, np.integer, np.floating)) \
+                or not 0.0 <= float(self.warm_start) <= 1.0:
+            raise GepwbError(f"warm_start must be a fraction in [0, 1], got {self.warm_start!r}")
         lags, U, y = self._fit_lags(u, y)
         names = self.regressor_names(lags.n_inputs)
         phi, target = regressors(U, y, lags)
@@ -153,8 +174,21 @@ class GEPNARX(DynamicModel):
             self.training_error_ = nf.formula_error(self.formula_, "prediction", U, y, lags,
                                                     self.bound_)
             return self
+        evaluator_for, warm = None, float(self.warm_start)
+        switch = int(round(warm * int(engine.generations)))
+        if warm < 1.0:
+            window = 0 if self.focus == "simulation" else int(self.k)
+            bound = self.bound_
+
+            def evaluator_for(spec: Any, config: Any) -> Any:
+                from gepwb.engine.evaluate import resolve_backend
+                from gepwb.engine.narx_kernel import simulation_evaluator
+
+                backend = resolve_backend(config.backend, spec, config.fitness.name)
+                return simulation_evaluator(spec, config.fitness, config.linker, backend, U, y,
+                                            lags, bound, window)
         archive, runs = nf.evolve_archive(engine, phi, target, names, int(self.rescore_every),
-                                       int(self.archive_size))
+                                       int(self.archive_size), evaluator_for, switch)
         if self.focus == "simulation" and len(archive) > SCREEN:
             # multiple-shooting prescreen (all rows at once), then the full free run
             pre = sorted((nf.formula_error(f, "k-step", U, y, lags, self.bound_, SCREEN_K), i)

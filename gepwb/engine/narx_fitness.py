@@ -109,19 +109,24 @@ def with_theta(formula: Formula, theta: np.ndarray) -> Formula:
 
 
 def free_run_batch(fn: BatchMap, thetas: np.ndarray, U: np.ndarray, y_init: np.ndarray,
-                   lags: Lags, bound: float) -> np.ndarray:
+                   lags: Lags, bound: float, window: int = 0) -> np.ndarray:
     """Free runs of B parameter vectors (rows of ``thetas``), shape (B, samples); the first
-    ``max_lag`` samples are ``y_init``, a diverged member NaN from where it left ``bound``."""
+    ``max_lag`` samples are ``y_init``, a diverged member NaN from where it left ``bound``.
+    ``window`` k > 0: multiple shooting instead, every window of k samples from ``max_lag`` on
+    started from the measured outputs (``y_init`` then holds the whole measured record)."""
     thetas = np.atleast_2d(thetas)
     B, m, na = thetas.shape[0], lags.max_lag, int(lags.na)
     u_part = dynamic.input_regressors(U, lags)
     ys = np.full((B, u_part.shape[0] + m), np.nan)
-    ys[:, :m] = np.asarray(y_init, dtype=float)[:m]
+    measured = np.asarray(y_init, dtype=float)
+    ys[:, :m] = measured[:m]
     th = list(thetas.T)
     alive = np.ones(B, dtype=bool)
     with np.errstate(all="ignore"):
         for t in range(m, ys.shape[1]):
-            cols = [ys[:, t - i] for i in range(1, na + 1)]
+            t0 = m if window == 0 else m + ((t - m) // window) * window
+            cols = [ys[:, t - i] if t - i >= t0 else np.full(B, measured[t - i])
+                    for i in range(1, na + 1)]
             cols += [np.full(B, v) for v in u_part[t - m]]
             v = np.broadcast_to(fn(th, *cols), (B,))
             alive &= np.isfinite(v) & (np.abs(v) <= bound)
@@ -216,8 +221,8 @@ def optimise_constants(formula: Formula, focus: str, U: np.ndarray, y: np.ndarra
 
 
 def evolve_archive(engine: GEPRegressor, phi: np.ndarray, target: np.ndarray,
-                   names: list[str], every: int, size: int
-                   ) -> tuple[list[Formula], list[dict[str, Any]]]:
+                   names: list[str], every: int, size: int, evaluator_for: Any = None,
+                   evaluator_from: int = 0) -> tuple[list[Formula], list[dict[str, Any]]]:
     """The one-step warm start: ``engine``'s runs on the regressor table (seeds as
     :func:`gepwb.engine.parallel.run_seeds`, so the same seed gives the same archive), with
     the ``size`` best distinct formulas of each run's population archived every ``every``
@@ -232,6 +237,7 @@ def evolve_archive(engine: GEPRegressor, phi: np.ndarray, target: np.ndarray,
     config = engine._config(target.size)
     data = Data(np.ascontiguousarray(phi.T), np.ascontiguousarray(target))
     archive: dict[Formula, None] = {}
+    evaluator = None if evaluator_for is None else evaluator_for(spec, config)
 
     def keep(state: Any) -> None:
         if not (state.done or state.gen % every == 0):
@@ -254,7 +260,8 @@ def evolve_archive(engine: GEPRegressor, phi: np.ndarray, target: np.ndarray,
         if config.checkpoint and n_runs > 1:
             cfg = replace(config, checkpoint=f"{config.checkpoint}.run{i}")
         res = run_gep(spec, cfg, data, seed, on_generation=engine.on_generation,
-                      run_index=i, callbacks=[keep])
+                      run_index=i, callbacks=[keep], evaluator=evaluator,
+                      evaluator_from=evaluator_from)
         archive.setdefault(decode(spec, res.genes, res.consts, config.linker, res.intercept,
                                   res.slope), None)
         runs.append({"run": i, "loss": res.loss, "fitness": res.fitness,
@@ -309,3 +316,36 @@ def select_orders(U: np.ndarray, y: np.ndarray, holdout: float = 0.25,
         U, y, Lags(g["na"], g["nb"], g["nk"], U.shape[1]), cut)} for g in grid]
     best = min(range(len(rows)), key=lambda i: (rows[i]["tail_free_run_MSE"], i))
     return dict(grid[best]), rows
+
+
+def select_per_input(U: np.ndarray, y: np.ndarray, holdout: float, chosen: dict[str, Any],
+                     free: list[str]) -> tuple[dict[str, Any], list[dict]]:
+    """Each input's own ``nb`` and ``nk`` (those in ``free``), one input after the other, from
+    nb in 1..3 and nk in 0, 1 with the other inputs held at their current values, by the
+    surrogate's free-run error on the tail (:func:`select_orders`). Returns the orders (per
+    input tuples) and the rows tried."""
+    U = dynamic.as_inputs(U)
+    y = np.asarray(y, dtype=float).ravel()
+    n = U.shape[1]
+    cut = int(round(y.size * (1.0 - holdout)))
+    best = {"na": chosen["na"], **{k: list(_per(chosen[k], n)) for k in ("nb", "nk")}}
+
+    def error(o: dict[str, Any]) -> float:
+        return surrogate_error(U, y, Lags(o["na"], tuple(o["nb"]), tuple(o["nk"]), n), cut)
+
+    best_err, rows = error(best), []
+    for i in range(n):
+        for nb in ((1, 2, 3) if "nb" in free else (best["nb"][i],)):
+            for nk in ((1, 0) if "nk" in free else (best["nk"][i],)):
+                trial = {"na": best["na"], "nb": list(best["nb"]), "nk": list(best["nk"])}
+                trial["nb"][i], trial["nk"][i] = nb, nk
+                err = error(trial)
+                rows.append({"na": trial["na"], "nb": tuple(trial["nb"]),
+                             "nk": tuple(trial["nk"]), "tail_free_run_MSE": err})
+                if err < best_err:
+                    best, best_err = trial, err
+    return {"na": best["na"], "nb": tuple(best["nb"]), "nk": tuple(best["nk"])}, rows
+
+
+def _per(value: Any, n: int) -> tuple[int, ...]:
+    return tuple(int(v) for v in value) if np.ndim(value) else (int(value),) * n

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import os
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from gepwb.bundled import resolve_data
+from gepwb.errors import GepwbError
 from gepwb.workflows.evolve import dask_client, read_columns, resolve_functions
 
 
@@ -43,10 +44,45 @@ def regressor_rows(model: Any, u: np.ndarray, y: np.ndarray
 
 
 def _signal_names(model: Any) -> tuple[list[str], list[list[int]]]:
-    """The model's input argument names (``u``, or ``u1``, ``u2``, ...) and their delays."""
+    """The model's own input names in its regressors (``u``, or ``u1``, ``u2``, ...) and
+    their delays."""
     lags = model.lags_
     names = ["u"] if lags.n_inputs == 1 else [f"u{i + 1}" for i in range(lags.n_inputs)]
     return names, lags.input_lags
+
+
+def input_columns(input_col: str | Sequence[str], output_col: str) -> list[str]:
+    """The input columns: ``"throttle_pct,speed_rpm"`` or a list; distinct, not the output."""
+    cols = [c.strip() for c in input_col.split(",")] if isinstance(input_col, str) \
+        else [str(c).strip() for c in input_col]
+    if not cols or not all(cols):
+        raise GepwbError(f"--input needs column names separated by commas, got {input_col!r}")
+    twice = sorted({c for c in cols if cols.count(c) > 1})
+    if twice:
+        raise GepwbError(f"input column {twice[0]} is given twice")
+    if output_col in cols:
+        raise GepwbError(f"the output column {output_col} is also given as an input")
+    return cols
+
+
+def per_input(name: str, value: Any, n_inputs: int) -> Any:
+    """An order given once for every input (``2``), or one per input (``2,1`` / [2, 1]), as
+    an int or a tuple of as many ints as there are inputs; None stays None (chosen)."""
+    if value is None or np.ndim(value) == 0 and not isinstance(value, str):
+        return value
+    items = [v.strip() for v in value.split(",")] if isinstance(value, str) else list(value)
+    try:
+        vals = tuple(int(v) for v in items)
+    except (TypeError, ValueError):
+        raise GepwbError(f"--{name} must be integers, got {value!r}") from None
+    if any(v < 0 for v in vals):
+        raise GepwbError(f"--{name} must be integers >= 0, got {value!r}")
+    if len(vals) == 1:
+        return vals[0]
+    if len(vals) != n_inputs:
+        raise GepwbError(f"--{name} gives {len(vals)} values for {n_inputs} input(s); give one "
+                         "value for all or one per input")
+    return vals
 
 
 def difference_equation_tex(model: Any, inputs: list[str], output: str) -> str:
@@ -73,14 +109,19 @@ def difference_equation_tex(model: Any, inputs: list[str], output: str) -> str:
             f"{name_latex(output)}(t) = {sp.latex(expr)}\n")
 
 
-def simulate_source(model: Any) -> str:
-    """Python source of ``simulate(*, y_init, <inputs>)`` for formula.py: the free run of the
-    one-step ``model``, NaN from the sample where it leaves the finite numbers or the bound."""
+def simulate_source(model: Any, inputs: Sequence[str]) -> str:
+    """Python source of ``simulate(*, y_init, <one keyword per input column>)`` for
+    formula.py: the free run of the one-step ``model``, NaN from the sample where it leaves
+    the finite numbers or the bound."""
+    from gepwb.export.names import code_names
+
     lags = model.lags_
     ours, delays = _signal_names(model)
+    kw = code_names(list(inputs))
     kwargs = [f"y_lag{i}=y[t - {i}]" for i in range(1, lags.na + 1)]
-    for code, ks in zip(ours, delays, strict=True):
-        kwargs += [f"{code}_lag{k}={code}[t - {k}]" if k else f"{code}={code}[t]" for k in ks]
+    for code, arg, ks in zip(ours, kw, delays, strict=True):
+        kwargs += [f"{code}_lag{k}={arg}[t - {k}]" if k else f"{code}={arg}[t]" for k in ks]
+    ours = kw
     args = ", ".join(ours)
     lines = [
         "", "", f"MAX_LAG = {lags.max_lag}", f"BOUND = {float(model.bound_)!r}",
@@ -95,6 +136,9 @@ def simulate_source(model: Any) -> str:
         "    y0 = np.asarray(y_init, dtype=float).ravel()",
         "    if y0.size < MAX_LAG:",
         '        raise ValueError(f"simulate needs {MAX_LAG} initial outputs")',
+        *([f"    if len({{{', '.join(f'{c}.size' for c in ours)}}}) != 1:",
+           '        raise ValueError("the inputs must have the same length")']
+          if len(ours) > 1 else []),
         f"    y = np.full({ours[0]}.size, np.nan)",
         "    y[:MAX_LAG] = y0[:MAX_LAG]",
         "    for t in range(MAX_LAG, y.size):",
@@ -107,10 +151,14 @@ def simulate_source(model: Any) -> str:
     return "\n".join(lines) + "\n"
 
 
-def simulate_c_source(model: Any) -> str:
-    """C99 ``simulate`` for formula.c: the free run of ``model`` over n samples in place."""
+def simulate_c_source(model: Any, inputs: Sequence[str]) -> str:
+    """C99 ``simulate`` for formula.c: the free run of ``model`` over n samples in place, one
+    input array per input column (named after it)."""
+    from gepwb.export.names import code_names
+
     lags = model.lags_
-    ours, delays = _signal_names(model)
+    _, delays = _signal_names(model)
+    ours = code_names(list(inputs))
     args = [f"y[t - {i}]" for i in range(1, lags.na + 1)]
     for code, ks in zip(ours, delays, strict=True):
         args += [f"{code}[t - {k}]" for k in ks]
@@ -141,22 +189,25 @@ def narx_files(model: Any, inputs: list[str], output: str) -> dict[str, str]:
         c_src = "#include <math.h>\n" + c_src
     return {"formula.json": formula_to_json(f), "formula.txt": to_sympy_string(f) + "\n",
             "formula.tex": difference_equation_tex(model, inputs, output),
-            "formula.py": to_python(f) + simulate_source(model),
-            "formula.c": c_src + simulate_c_source(model)}
+            "formula.py": to_python(f) + simulate_source(model, inputs),
+            "formula.c": c_src + simulate_c_source(model, inputs)}
 
 
-def read_record(data: str | os.PathLike[str], u_col: str, y_col: str
+def read_record(data: str | os.PathLike[str], u_col: str | Sequence[str], y_col: str
                 ) -> tuple[Path, tuple[np.ndarray, np.ndarray]]:
-    """The file ``data`` names (a path or a bundled name) and its input and output columns."""
+    """The file ``data`` names (a path or a bundled name) and its input and output columns:
+    u 1-D for one input column, (samples, inputs) for several."""
     path = resolve_data(data)
-    ds = read_columns(path, [u_col, y_col])
-    return path, (ds.column(u_col).copy(), ds.column(y_col).copy())
+    cols = [u_col] if isinstance(u_col, str) else list(u_col)
+    ds = read_columns(path, [*cols, y_col])
+    u = ds.column(cols[0]).copy() if len(cols) == 1 else ds.matrix(cols).copy()
+    return path, (u, ds.column(y_col).copy())
 
 
 def evolve_narx(
     *,
     data: str | os.PathLike[str],
-    input_col: str,
+    input_col: str | Sequence[str],
     output_col: str,
     out: str | os.PathLike[str],
     orders: Mapping[str, Any],
@@ -167,27 +218,33 @@ def evolve_narx(
     on_generation: Callable[[int, int, float], None] | None = None,
     on_start: Callable[[], None] | None = None,
 ) -> NarxResult:
-    """Evolve y(t) = f(y(t-1..na), u(t-nk..t-nk-nb+1)) on ``data``; write the run folder.
+    """Evolve y(t) = f(y(t-1..na), u_i(t-nk_i..t-nk_i-nb_i+1) for each input) on ``data``;
+    write the run folder.
 
-    ``orders`` holds ``na``, ``nb``, ``nk`` and optionally GEP-NARX's ``focus`` and ``k``
+    ``input_col`` is one column, several comma-separated (``"throttle_pct,speed_rpm"``) or a
+    list. ``orders`` holds ``na``, ``nb``, ``nk`` (``nb``/``nk``: one value for every input or
+    one per input) and optionally GEP-NARX's ``focus``, ``k`` and its other parameters
     (:class:`gepwb.engine.narx.GEPNARX`); an order given as None is chosen on the training
     record (:meth:`GEPNARX.select_orders`), never on ``validate``."""
     from gepwb.engine.narx import GEPNARX
     from gepwb.workflows.dynamic_run import run_dynamic
 
+    cols = input_columns(input_col, output_col)
+    orders = dict(orders)
+    for key in ("nb", "nk"):
+        orders[key] = per_input(key, orders.get(key), len(cols))
     engine = dict(engine)
     engine["functions"] = resolve_functions(engine.get("functions", "+,-,*,/,sq,tanh"))
-    train_path, train = read_record(data, input_col, output_col)
+    train_path, train = read_record(data, cols, output_col)
     files = {"train": train_path}
     validation = None
     if validate is not None:
-        files["validation"], validation = read_record(validate, input_col, output_col)
-    orders = dict(orders)
+        files["validation"], validation = read_record(validate, cols, output_col)
     if any(orders.get(k) is None for k in ("na", "nb", "nk")):  # chosen on the training record
         chosen, _ = GEPNARX.select_orders(*train, **orders)
         orders.update(chosen)
     model = GEPNARX(**orders, **engine, on_generation=on_generation)
-    params = {"input": input_col, "output": output_col,
+    params = {"input": ",".join(cols), "inputs": cols, "output": output_col,
               **{k: v for k, v in model.get_params().items()
                  if k not in ("progress", "on_generation")}}
     if on_start is not None:
@@ -196,7 +253,7 @@ def evolve_narx(
     with dask_client(engine.get("backend"), scheduler, int(engine.get("n_jobs", 1))):
         result = run_dynamic(model, train, validation, out, command=command, parameters=params,
                              data_files=files, output_name=output_col,
-                             extra_text=lambda m: narx_files(m, [input_col], output_col))
+                             extra_text=lambda m: narx_files(m, cols, output_col))
     return NarxResult(model=model, metrics=result["metrics"],
                       seconds=time.perf_counter() - t0, folder=Path(result["out_dir"]),
                       data_files=files, train_rows=regressor_rows(model, *train))

@@ -2,7 +2,8 @@
 
 The output CSV holds the data's rows as they are (every column, text included) plus a
 ``y_pred`` column: the steady model's predictions, or a NARX run's free-run simulation from the
-record's input and its first measured outputs (empty cells from a divergence on). The model is
+record's inputs (every input column of the run) and its first measured outputs (empty cells
+from a divergence on). The model is
 :func:`gepwb.load_run`'s: rebuilt from ``formula.json`` without executing anything.
 """
 
@@ -33,8 +34,8 @@ def predict_csv(run_dir: str | os.PathLike[str], data_csv: str | os.PathLike[str
     if PRED_COLUMN in header:
         raise DataError(f"{data_csv} already has a '{PRED_COLUMN}' column; rename it first")
     if model.kind == "narx":
-        u_name, y_name = model.input_names
-        ds = read_csv(data_csv, require=[u_name], sep=sep)
+        *u_names, y_name = model.input_names
+        ds = read_csv(data_csv, require=u_names, sep=sep)
         y = ds.column(y_name)
         m = model.max_lag
         if ds.n_rows <= m:
@@ -42,7 +43,7 @@ def predict_csv(run_dir: str | os.PathLike[str], data_csv: str | os.PathLike[str
         if not np.all(np.isfinite(y[:m])):
             raise DataError(f"the first {m} values of '{y_name}' in {data_csv} must be numbers "
                             "(the free run starts from them)")
-        y_pred = model.simulate(ds.column(u_name), y[:m])
+        y_pred = model.simulate(ds.matrix(u_names), y[:m])
     else:
         ds = read_csv(data_csv, require=model.feature_names, sep=sep)
         y_pred = model.predict(ds.matrix(model.feature_names))
