@@ -280,24 +280,33 @@ def _without_timing(obj):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(reason="known defect, open: the NARX sigmoidnet sweep fitted for simulation "
-                   "(scipy least_squares, MINPACK) gives a different fit in a worker process "
-                   "(train one-step R 0.980 vs 0.954 in one clean-clone CI run); same seed must "
-                   "give the same result for any number of workers", strict=False)
 def test_two_workers_give_the_same_report(report, tmp_path):
+    """Every number of report.json, GEP rows included, is the same to the bit with two workers.
+    (It was not while the fits used scipy's MINPACK, which reads past its Jacobian array:
+    tests/test_determinism.py, gepwb/levmar.py.)"""
     out = tmp_path / "two"
     proc = gepwb("report", "--quick", "--jobs", "2", "--out", str(out), timeout=900)
     assert proc.returncode == 0, proc.stderr
-    one = json.loads((report / "report.json").read_text())
-    two = json.loads((out / "report.json").read_text())
 
-    # GEP rows left out: on 2026-12-14 a 40-generation GEPRegressor fit repeated in one process
-    # gave train R 0.99176276, 0.99176290, 0.99176283 (the engine's own nondeterminism, seen with
-    # numba and numpy evaluators alike; reported in the report helper's note)
-    def no_gep(rows):
-        return [r for r in rows if not str(r["model"]).lower().startswith("gep")]
+    def load(folder):  # the command line (quoted in every table's source) differs, by design
+        text = (folder / "report.json").read_text()
+        command = json.dumps(json.loads(text)["command"])[1:-1]
+        return json.loads(text.replace(command, "<command>"))
 
-    for key in ("steady", "dynamic"):
-        _same(_without_timing(no_gep(one[key])), _without_timing(no_gep(two[key])), key)
-    for key in ("sweeps", "audit", "ranges"):
-        _same(_without_timing(one[key]), _without_timing(two[key]), key)
+    def untimed(obj):  # fit_seconds fields, and the "fit s"/"fit seconds" columns of tables
+        if isinstance(obj, dict) and isinstance(obj.get("columns"), list) and "rows" in obj:
+            keep = [i for i, c in enumerate(obj["columns"]) if not str(c).startswith("fit s")]
+            obj = {**obj, "columns": [obj["columns"][i] for i in keep],
+                   "rows": [[row[i] for i in keep] for row in obj["rows"]]}
+        if isinstance(obj, dict):
+            return {k: untimed(v) for k, v in obj.items()}
+        return [untimed(v) for v in obj] if isinstance(obj, list) else obj
+
+    one, two = load(report), load(out)
+    assert one.keys() == two.keys()
+    assert (one["jobs"], two["jobs"]) == (1, 2)
+    for key in sorted(set(one) - {"seconds", "jobs"}):
+        a, b = untimed(_without_timing(one[key])), untimed(_without_timing(two[key]))
+        _same(a, b, key)  # names the first field that differs by more than rounding
+        # then to the bit (repr of a float is exact; NaN equals NaN here)
+        assert json.dumps(a, sort_keys=True) == json.dumps(b, sort_keys=True), key
