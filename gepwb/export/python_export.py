@@ -24,7 +24,7 @@ from gepwb.engine.primitives import EPS, PRIMITIVES, Primitive
 from gepwb.errors import GepwbError
 from gepwb.export.names import check_feature_names, code_names, code_reserved
 from gepwb.export.protections import Box, Path, Protections, find_protections, operand, plain_python
-from gepwb.export.sympy_export import primitives_used
+from gepwb.export.sympy_export import fold_constant, primitives_used
 
 _ATOM = re.compile(r"^(?:[A-Za-z_][A-Za-z0-9_.]*|\(?-?[0-9][0-9.eE+\-]*\)?)$")
 _TEMP = re.compile(r"^_[gt][0-9]+$")
@@ -48,24 +48,36 @@ def render_tree(
     template repeats and that is not already a name or a literal). A node whose ``path``
     (gene, child, ...) is in ``idle`` (its protection proven idle over the envelope box,
     :mod:`gepwb.export.protections`) uses ``plain(prim)``, the unprotected template, if any.
+    A subtree without variables is folded to its value by the evaluator (IEEE semantics, as
+    the SymPy forms fold it), so ``np.exp(2.5) * x`` reads ``12.182493960703473 * x``.
     """
+    return _render(tree, path, template, variable, constant, bind, plain, idle)[0]
+
+
+def _render(tree: Tree, path: Path, template: Callable[[Primitive], str],
+            variable: Callable[[int], str], constant: Callable[[float], str],
+            bind: Callable[[str], str], plain: Callable[[Primitive], str | None] | None,
+            idle: frozenset[Path]) -> tuple[str, bool]:
+    """:func:`render_tree`'s walk: ``(source, True when the subtree has no variable)``."""
     kind = tree[0]
     if kind == "x":
-        return variable(int(tree[1]))
+        return variable(int(tree[1])), False
     if kind == "c":
-        return constant(float(tree[1]))
+        return constant(float(tree[1])), True
+    kids = [_render(child, (*path, k), template, variable, constant, bind, plain, idle)
+            for k, child in enumerate(tree[2])]
+    if all(const for _, const in kids):  # constants only: the evaluator's own value of it
+        return constant(fold_constant(tree)), True
     prim = PRIMITIVES[tree[1]]
     tpl = plain(prim) if plain is not None and path in idle else None
     wrap = tpl is not None
     tpl = tpl if wrap else template(prim)
     args = []
-    for k, child in enumerate(tree[2]):
-        src = render_tree(child, template=template, variable=variable, constant=constant,
-                          bind=bind, plain=plain, idle=idle, path=(*path, k))
+    for k, (src, _) in enumerate(kids):
         if tpl.count(f"{{{k}}}") > 1 and not _ATOM.match(src):
             src = bind(src)
         args.append(operand(src) if wrap else src)
-    return tpl.format(*args)
+    return tpl.format(*args), False
 
 
 def python_literal(x: float) -> str:

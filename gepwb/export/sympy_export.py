@@ -91,10 +91,14 @@ def _sign(lo: float, hi: float) -> dict[str, bool]:
     return {"real": True}
 
 
-def _has_variable(tree: Tree) -> bool:
+def has_variable(tree: Tree) -> bool:
+    """True when the subtree reads a feature (else it is a constant the exports fold)."""
     if tree[0] == "x":
         return True
-    return tree[0] == "f" and any(_has_variable(c) for c in tree[2])
+    return tree[0] == "f" and any(has_variable(c) for c in tree[2])
+
+
+_has_variable = has_variable
 
 
 def _sympy_number(value: float) -> sp.Expr:
