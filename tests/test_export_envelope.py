@@ -255,6 +255,10 @@ def test_evolved_exports_with_the_box_agree_with_predict_on_20000_points(evolved
         assert close(sympy_values(parse_sympy_string(text, list(names)), X, names), ref)
         assert text.count("Piecewise") <= prot.n_total - prot.n_idle
         assert close(sympy_values(to_sympy(m.best_, box=box), X, names), ref)
+        assert m.to_python(envelope=True) == to_python(m.best_, box=box)  # the estimator's own
+        assert m.to_c(envelope=True) == to_c(m.best_, box=box)
+        assert m.sympy(envelope=True) == to_sympy(m.best_, box=box)
+        assert m.to_python() == to_python(m.best_)  # by default every protection is kept
     assert total > 0 and dropped > 0  # the fits use protected functions, and some are dropped
 
 

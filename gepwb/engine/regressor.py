@@ -346,25 +346,32 @@ class GEPRegressor(ParamsMixin):
         """R^2 of the predictions (scikit-learn's regressor score)."""
         return metrics.r2(np.asarray(y, dtype=float), self.predict(X))
 
-    def sympy(self, exact: bool = True):
+    def _export_box(self, envelope: bool) -> Any:
+        """The fitted envelope's box for the exports' ``box=`` (None unless asked)."""
+        env = getattr(self, "envelope_", None) if envelope else None
+        return None if env is None else (env.lower, env.upper)
+
+    def sympy(self, exact: bool = True, envelope: bool = False):
+        """The SymPy expression; ``envelope=True`` drops the protections the fitted envelope
+        proves idle (exact inside the box only, gepwb.export.protections)."""
         from gepwb.export import to_sympy
 
-        return to_sympy(self._check_fitted(), exact=exact)
+        return to_sympy(self._check_fitted(), exact=exact, box=self._export_box(envelope))
 
-    def latex(self) -> str:
+    def latex(self, envelope: bool = False) -> str:
         from gepwb.export import to_latex
 
-        return to_latex(self._check_fitted())
+        return to_latex(self._check_fitted(), box=self._export_box(envelope))
 
-    def to_python(self, name: str = "model") -> str:
+    def to_python(self, name: str = "model", envelope: bool = False) -> str:
         from gepwb.export import to_python
 
-        return to_python(self._check_fitted(), name=name)
+        return to_python(self._check_fitted(), name=name, box=self._export_box(envelope))
 
-    def to_c(self, name: str = "model") -> str:
+    def to_c(self, name: str = "model", envelope: bool = False) -> str:
         from gepwb.export import to_c
 
-        return to_c(self._check_fitted(), name=name)
+        return to_c(self._check_fitted(), name=name, box=self._export_box(envelope))
 
     def to_torch(self):
         """The formula as a float64, differentiable ``torch.nn.Module`` (export.torch_export)."""
