@@ -199,6 +199,38 @@ def test_the_pareto_figure_marks_the_chosen_model(report):
         assert all(np.diff(np.asarray(train)[order]) <= 1e-12)
 
 
+def test_inline_marks_and_column_alignment():
+    from gepwb.report import html, markdown
+    from gepwb.report.doc import Document, Table
+
+    # a formula in a code span keeps its ** (it was read as bold before)
+    assert html.inline("**b** `x**2 + y**3` 3×10^5") == (
+        "<b>b</b> <code>x**2 + y**3</code> 3×10<sup>5</sup>")
+    t = Table("t", ["model", "set", "R", "version"],
+              [["GEP", "train", 0.5, "1.2.3"], ["ANN", "test", None, "2.13.0+cpu"]])
+    page = html.render(Document("d", [t]))
+    # text columns (every cell a string) are left-aligned with their header; numbers right
+    assert '<th class="t">set</th><th>R</th><th class="t">version</th>' in page
+    assert '<td class="t">1.2.3</td>' in page and "<td>0.5</td>" in page
+    assert "|:---|:---|---:|:---|" in markdown.render(Document("d", [t]))
+
+
+def test_a_long_formula_continues_on_more_lines():
+    import sympy as sp
+
+    from gepwb.report.equations import LINE_WIDTH, _chunks, equation
+
+    SA, TP, n = sp.symbols("SA TP n")
+    expr = sum(sp.Float(1.5 + k) * (SA - k * TP) ** 2 / (n + k) for k in range(12)) - 7 * SA
+    chunks = _chunks(expr)
+    assert len(chunks) > 2 and sp.simplify(sum(sp.Add(*c) for c in chunks) - expr) == 0
+    assert all(len(str(sp.Add(*c))) <= LINE_WIDTH + 40 for c in chunks)
+    eq = equation("long", "T", expr, digits=None)
+    assert len(eq.latex) == len(eq.mathml) == len(chunks)
+    assert eq.latex[0].startswith("T = ") and eq.latex[1].startswith(r"\quad ")
+    assert len(equation("short", "T", SA + TP).latex) == 1
+
+
 def test_bad_input_is_one_line_and_writes_nothing(tmp_path):
     out = tmp_path / "r"
     proc = gepwb("report", "--quick", "--steady", str(tmp_path / "missing.csv"),

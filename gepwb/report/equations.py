@@ -42,11 +42,42 @@ def line(lhs: str, expr: sp.Basic) -> tuple[str, str]:
             f"<mrow>{_lhs_mathml(lhs)}<mo>=</mo>{to_mathml(expr)}</mrow>")
 
 
+#: characters of SymPy's plain text of an expression that one displayed line holds
+LINE_WIDTH = 90
+
+
+def _chunks(expr: sp.Basic, width: int = LINE_WIDTH) -> list[list[sp.Basic]]:
+    """The terms of a long sum in printing order, a line's worth at a time (one chunk when the
+    expression is not a sum or fits on one line)."""
+    if not isinstance(expr, sp.Add) or len(str(expr)) <= width + 20:
+        return [[expr]]
+    chunks: list[list[sp.Basic]] = [[]]
+    used = 0
+    for term in expr.as_ordered_terms():
+        w = len(str(term)) + 3
+        if chunks[-1] and used + w > width:
+            chunks.append([])
+            used = 0
+        chunks[-1].append(term)
+        used += w
+    return chunks
+
+
 def equation(label: str, lhs: str, expr: sp.Basic, *, digits: int = 4,
              note: str = "") -> Equation:
-    """One displayed equation ``lhs = expr`` (floats rounded to ``digits``)."""
-    tex, mm = line(lhs, rounded(sp.sympify(expr), digits))
-    return Equation(label=label, latex=[tex], mathml=[mm], note=note)
+    """One displayed equation ``lhs = expr`` (floats rounded to ``digits``); a sum too long for
+    one line continues on the next lines (``+ ...``), as the thesis prints its long formulas."""
+    chunks = _chunks(rounded(sp.sympify(expr), digits))
+    tex, mm = line(lhs, sp.Add(*chunks[0]))
+    texs, mms = [tex], [mm]
+    for chunk in chunks[1:]:
+        part = sp.Add(*chunk)
+        first = part.as_ordered_terms()[0] if isinstance(part, sp.Add) else part
+        plus = "" if first.could_extract_minus_sign() else "+"  # a minus is printed anyway
+        texs.append(rf"\quad {plus} {to_latex(part)}".replace("  ", " "))
+        mms.append(f'<mrow><mspace width="2em"/>{"<mo>+</mo>" if plus else ""}'
+                   f"{to_mathml(part)}</mrow>")
+    return Equation(label=label, latex=texs, mathml=mms, note=note)
 
 
 def lines_equation(label: str, pairs: Sequence[tuple[str, sp.Basic]], *,

@@ -219,7 +219,12 @@ def pareto(panels: Sequence[dict]) -> str:
         both = np.concatenate([tr, va])
         both = both[np.isfinite(both)]
         if both.size and both.min() > 0 and both.max() > 10 * both.min():
-            ax.set_yscale("log")  # only over more than a decade: plain tick labels otherwise
+            from matplotlib.ticker import FuncFormatter
+
+            ax.set_yscale("log")  # only over more than a decade, with plain tick labels
+            plain = FuncFormatter(lambda v, _pos: f"{v:g}")
+            ax.yaxis.set_major_formatter(plain)
+            ax.yaxis.set_minor_formatter(plain)
         ax.set_xlabel("complexity [nodes]")
         ax.set_ylabel(f"loss ({p['loss'].upper()})")
         ax.set_title(p["title"], fontsize=9)
