@@ -68,7 +68,8 @@ def percentage_error(panels: Sequence[dict], split: str) -> str:
     """Percentage error (pred - measured) / measured per sample of one split, each model a
     series (thesis Fig. 8.4 train, Fig. 8.5 test). A panel: title, y, preds {model: array},
     idx."""
-    fig = _figure(5.2 * len(panels), 3.0)
+    fig = _figure(5.2 * len(panels), 3.3)
+    ax = None
     for k, p in enumerate(panels):
         ax = fig.add_subplot(1, len(panels), k + 1)
         idx = np.asarray(p["idx"])
@@ -81,8 +82,10 @@ def percentage_error(panels: Sequence[dict], split: str) -> str:
         ax.set_title(f"{p['title']} ({split} set)", fontsize=9)
         ax.set_xlabel(f"{split} sample")
         ax.set_ylabel("error [%]")
-        ax.legend(fontsize=7)
-    fig.tight_layout()
+    if ax is not None:  # one legend above the panels: inside, it covered points
+        fig.legend(*ax.get_legend_handles_labels(), loc="upper center", ncol=4, fontsize=7,
+                   frameon=False)
+    fig.tight_layout(rect=(0, 0, 1, 0.9))
     return to_svg(fig)
 
 

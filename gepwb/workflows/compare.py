@@ -150,7 +150,8 @@ def compare_dynamic(train_csv: str, validation_csv: str, input_col: str = "throt
     rows = []
     for name, focus, model in fits:
         if on_model is not None:
-            on_model(f"{name}, focus {focus.split(' ')[0]} ({len(rows) + 1} of {len(fits)})")
+            shown = f", focus {focus}" if focus in FOCUSES else ""
+            on_model(f"{name}{shown} ({len(rows) + 1} of {len(fits)})")
         t0 = time.perf_counter()
         model.fit(u, y)
         secs = time.perf_counter() - t0

@@ -203,12 +203,13 @@ def pareto_figure(steady: dict) -> Figure | None:
         return None
     gp = next(iter(steady.values()))["GEP"]["model"].get_params()
     return Figure("pareto", "Pareto front of each default GEP fit: the loss of the archive's "
-                  "non-dominated models against their complexity, on the training rows and on "
-                  "the validation rows carved from them (never the test rows); circled: the "
-                  f"model the engine chose (select_final={gp['select_final']!r}, tolerance "
-                  f"{gp['tolerance']:g} of the best validation loss, envelope "
-                  f"{gp['envelope']!r}: a model that blows up inside the training box is "
-                  "passed over, crossed), the formulas shown above.", figures.pareto(fronts))
+                  "non-dominated models against their complexity, on the training rows the "
+                  "runs evolved on and on the validation rows carved from them (never the test "
+                  "rows); circled: the engine's final choice (select_final="
+                  f"{gp['select_final']!r}, tolerance {gp['tolerance']:g}, envelope "
+                  f"{gp['envelope']!r}; the rule is `gepwb.engine.guards.final_model`'s), the "
+                  "formulas shown above; crossed, if any: models passed over because they blow "
+                  "up inside the training box.", figures.pareto(fronts))
 
 
 def steady_figures(ctx: dict[str, Any], steady: dict, y: dict[str, np.ndarray]) -> list[Figure]:
