@@ -153,13 +153,14 @@ def test_report_small_budget(tmp_path):
     # the ANN fits the rig's smooth steady map almost exactly (README: test R 0.9999, 0.9998)
     assert by[("ann", "torque_nm")]["test_R"] > 0.995
     assert by[("ann", "bsfc_g_per_kwh")]["test_R"] > 0.995
-    # 20 generations of GEP already correlate well for torque; for BSFC on seed 0 the default
-    # final choice (the simplest archived model within 2 % of the best loss on a validation
-    # carve-out of the 63 training rows) takes a model of test R 0.59 where the best-loss
-    # model reaches 0.99: a known weakness of the carve-out on small data (issue gep-plus),
-    # bounded here so that a further fall is caught
-    assert by[("gep", "torque_nm")]["test_R"] > 0.8
-    assert by[("gep", "bsfc_g_per_kwh")]["test_R"] > 0.5
+    # 20 generations of GEP already correlate well on both targets. The bound was 0.5 for BSFC
+    # while the final choice took the simplest model within 2 % on a 12-row validation
+    # carve-out alone, among an archive crowded by blow-ups (test R 0.59 on seed 0); with an
+    # archive of valid models only, the choice on every training row, constant optimisation
+    # and the envelope gate, seed 0 gives 0.96 (BSFC) and 0.98 (torque) and seeds 0-3 at least
+    # 0.92 (measured with GEPRegressor at the report's budget, 2026-12-15)
+    assert by[("gep", "torque_nm")]["test_R"] > 0.9
+    assert by[("gep", "bsfc_g_per_kwh")]["test_R"] > 0.9
     dynamic = {r["model"].lower(): r for r in rows_of(report, "dynamic")}
     assert dynamic["hammerstein"]["validation_free_run_R"] > 0.99
     assert dynamic["narx"]["validation_free_run_R"] > 0.995

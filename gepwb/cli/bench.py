@@ -50,16 +50,19 @@ def _map(args: argparse.Namespace) -> int:
     from gepwb.bundled import resolve_data
     from gepwb.workflows.bench import map_comparison
 
+    given = {k: getattr(args, a) for k, a in (
+        ("generations", "generations"), ("population", "population"), ("head", "head"),
+        ("genes", "genes"), ("functions", "functions"), ("n_runs", "runs"))
+        if getattr(args, a) is not None}
     res = map_comparison(str(resolve_data(args.data)), args.target, args.features, args.seeds,
-                         generations=args.generations, population=args.population,
-                         head=args.head, genes=args.genes, functions=args.functions,
-                         n_runs=args.runs, n_jobs=args.jobs)
+                         n_jobs=args.jobs, **given)
     if args.json:
         write_json(args.json, res)
     r2 = " ".join(f"{v:.4f}" for v in res["test_r2"])
     print(f"map: {args.target} from {','.join(args.features)}: median test R2 "
           f"{res['median_test_r2']:.4f} (min {res['min_test_r2']:.4f}; per seed {r2}), "
-          f"{res['seconds_per_fit']:.2f} s per fit")
+          f"{res['seconds_per_fit']:.2f} s per fit (CPU {res['cpu_seconds_per_fit']:.2f} s), "
+          f"sizes {' '.join(map(str, res['sizes']))} nodes")
     return 0
 
 
@@ -130,13 +133,19 @@ def register(sub: argparse._SubParsersAction) -> None:
     m.add_argument("--features", required=True, type=lambda s: s.split(","),
                    help="input columns, A,B,C")
     m.add_argument("--seeds", type=positive_int, default=5, help="seeded splits (one fit each)")
-    m.add_argument("--generations", type=positive_int, default=1000, help="generations per run")
-    # defaults: 50 x 1000 x 2 runs = 100,000 evaluations, pyoperon's budget in shared/tools
-    m.add_argument("--population", type=positive_int, default=50, help="chromosomes")
-    m.add_argument("--head", type=positive_int, default=8, help="head length")
-    m.add_argument("--genes", type=positive_int, default=4, help="genes per chromosome")
-    m.add_argument("--functions", default="+,-,*,/,sqrt,sq,exp,ln", help="function set")
-    m.add_argument("--runs", type=positive_int, default=2, help="independent runs per fit")
+    # every engine setting defaults to GEPRegressor's (gepwb evolve's): the map is measured
+    # with the defaults a user gets
+    m.add_argument("--generations", type=positive_int, default=None,
+                   help="generations per run (default: GEPRegressor's)")
+    m.add_argument("--population", type=positive_int, default=None,
+                   help="chromosomes (default: GEPRegressor's)")
+    m.add_argument("--head", type=positive_int, default=None,
+                   help="head length (default: GEPRegressor's)")
+    m.add_argument("--genes", type=positive_int, default=None,
+                   help="genes per chromosome (default: GEPRegressor's)")
+    m.add_argument("--functions", default=None, help="function set (default: GEPRegressor's)")
+    m.add_argument("--runs", type=positive_int, default=None,
+                   help="independent runs per fit (default: GEPRegressor's)")
     m.add_argument("--jobs", type=positive_int, default=1,
                    help="workers for the independent runs (parallelises across --runs)")
     m.add_argument("--json", default=None, metavar="FILE", help="also write the result to FILE")

@@ -53,9 +53,18 @@ def jobs_count(text: str) -> int:
     return v
 
 
-def add_engine_args(p: argparse.ArgumentParser, *, generations: int = 200, runs: int = 1,
-                    functions: str = "add,sub,mul,div") -> None:
-    """The GEP engine's flags (thesis Table 8.4 settings), one group for every GEP command."""
+def add_engine_args(p: argparse.ArgumentParser, *, generations: int | None = None,
+                    runs: int | None = None, functions: str | None = None,
+                    genes: int | None = None) -> None:
+    """The GEP engine's flags (thesis Table 8.4 settings), one group for every GEP command;
+    the budget, genes and function set default to ``GEPRegressor``'s
+    (:data:`gepwb.engine.regressor.DEFAULTS`) unless the command gives its own."""
+    from gepwb.engine.regressor import DEFAULTS
+
+    generations = DEFAULTS["generations"] if generations is None else generations
+    runs = DEFAULTS["n_runs"] if runs is None else runs
+    functions = ",".join(DEFAULTS["functions"]) if functions is None else functions
+    genes = DEFAULTS["genes"] if genes is None else genes
     g = p.add_argument_group("GEP engine (thesis Table 8.4)")
     g.add_argument("--seed", type=int, default=0,
                    help="seed of the evolution (and of the split unless --split-seed is given)")
@@ -63,9 +72,9 @@ def add_engine_args(p: argparse.ArgumentParser, *, generations: int = 200, runs:
                    help="generations per run")
     g.add_argument("--population", type=positive_int, default=50,
                    help="chromosomes in the population")
-    g.add_argument("--head", type=positive_int, default=8,
+    g.add_argument("--head", type=positive_int, default=DEFAULTS["head"],
                    help="head length h of each gene (tail t = h (n_max - 1) + 1)")
-    g.add_argument("--genes", type=positive_int, default=3, help="genes per chromosome")
+    g.add_argument("--genes", type=positive_int, default=genes, help="genes per chromosome")
     g.add_argument("--linker", choices=("add", "mul"), default="add",
                    help="linking function joining the genes")
     g.add_argument("--functions", default=functions, help=FUNCTION_HELP)
@@ -117,18 +126,19 @@ def add_engine_args(p: argparse.ArgumentParser, *, generations: int = 200, runs:
     a.add_argument("--envelope", choices=("gate", "final", "off"), default=None,
                    help="envelope check over the training inputs' box (or --bounds): final = "
                    "the final formula never blows up there, gate = evolution also drops "
-                   "individuals with unbounded interval bounds (about 5x slower), off "
-                   "(default: the engine's, final)")
+                   "individuals with unbounded interval bounds, off (default: the engine's, "
+                   "gate)")
     a.add_argument("--bounds", default=None, metavar="NAME=LO:HI,...",
                    help="the envelope box, every feature named (default: the training inputs' "
                    "bounding box)")
     a.add_argument("--constant-opt", action=argparse.BooleanOptionalAction, default=None,
                    help="Levenberg-Marquardt on the constants of the best individuals "
-                   "(default: the engine's, off)")
+                   "(default: the engine's, on)")
     a.add_argument("--select-final", choices=("validation", "best"), default=None,
-                   help="final model: the simplest within 2%% of the best loss on a validation "
-                   "carve-out of the training rows, or the best training loss (default: the "
-                   "engine's, validation)")
+                   help="final model: validation = evolve on the training rows less a validation "
+                   "carve-out, keep the simplest model within 2%% of the best loss on all "
+                   "training rows; best = evolve on every row, keep the lowest training loss "
+                   "(default: the engine's, validation)")
     a.add_argument("--rates", type=rate_list, default=None, metavar="NAME=P,...",
                    help="operator rates, e.g. mutation=0.05,inversion=0.1; names: "
                    f"{', '.join(RATE_NAMES)} (default: the thesis's Table 8.4 rates)")

@@ -49,29 +49,31 @@ ENVELOPE_MODES = ("gate", "final", "off")
 
 @dataclass(frozen=True)
 class GuardConfig:
-    """The GEP+ settings (defaults chosen by measurement on the Saturn fuel map).
+    """The GEP+ settings (defaults chosen by measurement on real engine maps: README, "How the
+    defaults were chosen").
 
     ``envelope``: "gate" (evolution gives no fitness to an individual whose interval bound
     over the box is unbounded or outside the band, and the final candidates are checked),
-    "final" (only the final candidates are checked: interval bound, else a dense sample; a
-    blow-up never wins) or "off" (True and False mean "gate" and "off"). The default is
-    "final" because the gate costs about 8x a run's time (measured: 1000 generations of 50);
-    ``bounds``: the box as
+    "final" (only the archive's entrants and the final candidates are checked: interval bound,
+    else a dense sample; a blow-up never wins) or "off" (True and False mean "gate" and
+    "off"). The default is "gate": with the compiled interval pass it costs no more CPU time
+    than "final" (2.2 s against 3-5 s per Saturn-map fit of 2 x 1000 generations, LM on), and
+    every final formula of those measurements was then certified by intervals; ``bounds``: the box as
     ``((lo, ...), (hi, ...))`` (None: the training inputs' bounding box);
     ``constant_optimisation`` with its budget ``optimise_best`` individuals every
-    ``optimise_every`` generations, ``optimise_iterations`` LM iterations each;
+    ``optimise_every`` generations, ``optimise_iterations`` LM iterations each (on by
+    default: our own Levenberg-Marquardt, :mod:`gepwb.levmar`, repeats to the bit in any
+    process and with or without numba);
     ``select_final``: "validation" (carve ``validation_fraction`` of the training rows, keep
-    the simplest archived model within ``tolerance`` of the best validation loss) or "best"
-    (the lowest training loss, no carve-out).
+    the simplest archived model within ``tolerance`` of the best loss on every training row,
+    carve-out included) or "best" (the lowest training loss, no carve-out).
     """
 
-    envelope: str | bool = "final"
+    envelope: str | bool = "gate"
     bounds: tuple[tuple[float, ...], tuple[float, ...]] | None = None
-    #: off by default: scipy's MINPACK does not always repeat its steps to the bit from one
-    #: process to the next, so runs with it would not be reproducible
-    constant_optimisation: bool = False
-    optimise_best: int = 2
-    optimise_every: int = 10
+    constant_optimisation: bool = True
+    optimise_best: int = 3
+    optimise_every: int = 5
     optimise_iterations: int = 10
     select_final: str = "validation"
     validation_fraction: float = 0.2

@@ -5,8 +5,9 @@
     >>> model.fit(X, y, feature_names=["sa", "tp", "n"])
     >>> model.predict(X), model.sympy(), model.latex(), model.to_python(), model.to_c()
 
-``__init__`` stores the parameters (defaults: the thesis's Table 8.4 operator rates, a 3-gene
-chromosome with head 8 and additive linking, 10 random numerical constants per gene);
+``__init__`` stores the parameters (defaults: the thesis's Table 8.4 operator rates, a 4-gene
+chromosome with head 8 and additive linking, 10 random numerical constants per gene, and the
+measured budget and function set of :data:`DEFAULTS`);
 ``fit`` validates the data, runs ``n_runs`` independent evolutions on ``n_jobs`` joblib
 workers and keeps the best. Learned attributes end in ``_``.
 """
@@ -28,7 +29,6 @@ from gepwb.engine.guards import GuardConfig
 from gepwb.engine.karva import Formula, decode
 from gepwb.engine.parallel import best_run, run_many
 from gepwb.engine.pareto import carve_validation
-from gepwb.engine.primitives import DEFAULT_FUNCTIONS
 from gepwb.errors import check_is_fitted
 from gepwb.params import ParamsMixin
 
@@ -36,6 +36,16 @@ from gepwb.params import ParamsMixin
 _CONFIG, _RATES, _FITNESS = GEPConfig(), OperatorRates(), FitnessSpec()
 _GENOME = {f.name: f.default for f in fields(GenomeSpec)}
 _GUARDS = GuardConfig()
+
+#: The defaults that ``GEPRegressor`` (and so ``gepwb evolve``, ``gepwb bench map`` and
+#: ``gepwb bench srbench``) uses where the thesis's Table 8.4 leaves a choice, chosen by
+#: measurement on real engine maps (README, "How the defaults were chosen"): 2 runs of 2000
+#: generations of 50 chromosomes (about 270,000 evaluations with constant optimisation), 4
+#: genes of head 8, and a function set with square, square root, exponential and logarithm.
+DEFAULTS: dict[str, Any] = {
+    "generations": 2000, "n_runs": 2, "head": 8, "genes": 4,
+    "functions": ("add", "sub", "mul", "div", "sqrt", "sq", "exp", "ln"),
+}
 
 
 def _check_xy(X: Any, y: Any | None = None) -> tuple[np.ndarray, np.ndarray | None]:
@@ -98,11 +108,11 @@ class GEPRegressor(ParamsMixin):
         self,
         *,
         population: int = _CONFIG.population,
-        generations: int = _CONFIG.generations,
-        head: int = 8,
-        genes: int = 3,
+        generations: int = DEFAULTS["generations"],
+        head: int = DEFAULTS["head"],
+        genes: int = DEFAULTS["genes"],
         linker: str = _CONFIG.linker,
-        functions: Sequence[str] | str = DEFAULT_FUNCTIONS,
+        functions: Sequence[str] | str = DEFAULTS["functions"],
         n_constants: int = 10,
         constant_range: tuple[float, float] = _GENOME["constant_range"],
         mutation: float = _RATES.mutation,
@@ -125,7 +135,7 @@ class GEPRegressor(ParamsMixin):
         precision: float = _FITNESS.precision,
         linear_scaling: bool = _FITNESS.linear_scaling,
         target_fitness: float | None = None,
-        n_runs: int = 1,
+        n_runs: int = DEFAULTS["n_runs"],
         n_jobs: int = 1,
         backend: str | None = None,
         eval_backend: str = _CONFIG.backend,

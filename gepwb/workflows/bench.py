@@ -149,16 +149,21 @@ def map_comparison(csv: str, target: str, features: list[str], seeds: int = 5,
 
     ds = read_csv(csv, require=[target, *features])
     X, y = ds.matrix(features), ds.column(target)
-    r2s, secs, formulas = [], [], []
+    from gepwb.engine.pareto import formula_complexity
+
+    r2s, secs, cpus, sizes, formulas = [], [], [], [], []
     for seed in range(seeds):
         tr, te = sklearn_split(len(y), seed)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         model = GEPRegressor(random_state=seed, **gep_params).fit(X[tr], y[tr],
                                                                    feature_names=features)
         secs.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)  # this process only (workers not counted)
         r2s.append(metrics.r2(y[te], model.predict(X[te])))
+        sizes.append(formula_complexity(model.best_))
         formulas.append(str(model.sympy(exact=False)))
     return {"data": csv, "target": target, "features": features, "seeds": seeds,
             "parameters": gep_params, "test_r2": r2s, "median_test_r2": float(np.median(r2s)),
             "min_test_r2": float(np.min(r2s)), "seconds_per_fit": float(np.mean(secs)),
+            "cpu_seconds_per_fit": float(np.mean(cpus)), "sizes": sizes,
             "formulas": formulas}
