@@ -58,8 +58,8 @@ class GuardConfig:
     else a dense sample; a blow-up never wins) or "off" (True and False mean "gate" and
     "off"). The default is "gate": with the compiled interval pass it costs no more CPU time
     than "final" (2.2 s against 3-5 s per Saturn-map fit of 2 x 1000 generations, LM on), and
-    every final formula of those measurements was then certified by intervals; ``bounds``: the box as
-    ``((lo, ...), (hi, ...))`` (None: the training inputs' bounding box);
+    every final formula of those measurements was then certified by intervals;
+    ``bounds``: the box as ``((lo, ...), (hi, ...))`` (None: the training inputs' bounding box);
     ``constant_optimisation`` with its budget ``optimise_best`` individuals every
     ``optimise_every`` generations, ``optimise_iterations`` LM iterations each (on by
     default: our own Levenberg-Marquardt, :mod:`gepwb.levmar`, repeats to the bit in any
