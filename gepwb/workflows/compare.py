@@ -168,7 +168,7 @@ def compare_dynamic(train_csv: str, validation_csv: str, input_col: str = "throt
                     row[f"{split}_{mode}_{k}"] = block.get(k)
                 if mode == "free_run":
                     row[f"{split}_free_run_diverged"] = block.get("diverged", False)
-        if name in PUBLISHED_DYNAMIC:
+        if name in PUBLISHED_DYNAMIC and focus != "simulation":  # beside the thesis's own fit
             row["thesis_test_R"], row["thesis_test_MAPE"] = PUBLISHED_DYNAMIC[name]
         row["settings"] = {k: v for k, v in model.get_params().items()
                            if isinstance(v, (int, float, str, bool, type(None)))}
