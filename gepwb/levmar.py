@@ -36,7 +36,7 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
+from scipy.linalg.lapack import dpotrf, dpotrs
 
 #: why a fit stopped, by status
 MESSAGES = {
@@ -193,13 +193,16 @@ def _iterate(fun, jac, x, max_nfev, ftol, xtol, gtol, scale, mu0) -> LMResult:
 
 
 def _step(A: np.ndarray, g: np.ndarray, damping: np.ndarray) -> np.ndarray | None:
-    """Solve (A + diag(damping)) h = -g by Cholesky; None when that matrix is not positive
-    definite in floating point (the caller raises mu)."""
+    """Solve (A + diag(damping)) h = -g by Cholesky (LAPACK potrf/potrs, what
+    ``scipy.linalg.cho_factor``/``cho_solve`` call, without their checks: this runs for every
+    trial step); None when that matrix is not positive definite in floating point (the caller
+    then raises mu)."""
     M = A.copy()
     M[np.diag_indices_from(M)] += damping
-    try:
-        c = scipy.linalg.cho_factor(M, lower=True, check_finite=False)
-    except np.linalg.LinAlgError:
+    if not np.all(np.isfinite(M)):
         return None
-    h = scipy.linalg.cho_solve(c, -g, check_finite=False)
-    return h if np.all(np.isfinite(h)) else None
+    c, info = dpotrf(M, lower=1, clean=0)
+    if info != 0:
+        return None
+    h, info = dpotrs(c, -g, lower=1)
+    return h if info == 0 and np.all(np.isfinite(h)) else None

@@ -100,3 +100,23 @@ def test_population_budget_and_determinism():
     assert skipped[2] == 0
     with pytest.raises(ValueError):
         ConstantOptConfig(max_iterations=0)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_lm_repeats_on_a_chromosome_with_nearly_collinear_constants(backend):
+    """This chromosome's Jacobian has two columns equal to 7 digits (two constants that act
+    alike). scipy's MINPACK, which LM used before, read heap memory past the Jacobian there and
+    took 28 or 33 evaluations from one call to the next; every call must now agree to the bit."""
+    rng = np.random.default_rng(0)
+    spec = GenomeSpec.build(head=8, n_genes=3, feature_names=["a", "b"], functions="+,-,*,/",
+                            n_constants=10, constant_range=(-10, 10))
+    genes, consts = spec.random_population(rng, 200)
+    X = rng.uniform(-3, 3, (2, 40))
+    y = X[0] ** 2 + 3 * X[1] - X[0] * X[1] / 2
+    runs = [optimise_constants(spec, genes[45], consts[45], X, y, backend=backend)
+            for _ in range(6)]
+    assert len(used_constants(spec, genes[45])) == 3
+    assert runs[0].rmse_after < runs[0].rmse_before
+    for r in runs[1:]:
+        assert r.n_evaluations == runs[0].n_evaluations
+        assert r.consts.tobytes() == runs[0].consts.tobytes()
