@@ -237,22 +237,52 @@ def test_compiled_population_bounds_are_the_numpy_pass(functions, linker):
         assert np.all(np.isfinite(vals)) and np.all((vals >= clo[i]) & (vals <= chi[i]))
 
 
-def test_the_gate_takes_the_compiled_bounds_and_keeps_its_verdicts():
+def _gate_problem(seed: int, functions: str, head: int = 6):
+    """A population of 80 on 40 rows of a/(2+b): the raw evaluate, the box and the target."""
     from gepwb.engine import algorithm as alg
-    from gepwb.engine.envelope import gated_evaluator
 
-    rng = np.random.default_rng(4)
-    spec = GenomeSpec.build(head=6, n_genes=3, feature_names=["a", "b"],
-                            functions="+,-,*,/,sqrt,sq", n_constants=3)
+    rng = np.random.default_rng(seed)
+    spec = GenomeSpec.build(head=head, n_genes=3, feature_names=["a", "b"],
+                            functions=functions, n_constants=3)
     X = rng.uniform([0.0, -1.0], [2.0, 1.0], size=(40, 2))
     y = X[:, 0] / (2.0 + X[:, 1])
     raw = alg.build_toolbox(spec, alg.GEPConfig(population=80),
                             alg.Data(np.ascontiguousarray(X.T), y)).evaluate
-    lo, hi = X.min(axis=0), X.max(axis=0)
     genes, consts = spec.random_population(rng, 80)
+    return spec, raw, X.min(axis=0), X.max(axis=0), y, genes, consts
+
+
+def test_the_gate_takes_the_compiled_bounds_and_keeps_its_verdicts():
+    from gepwb.engine.envelope import gated_evaluator
+
+    spec, raw, lo, hi, y, genes, consts = _gate_problem(4, "+,-,*,/,sqrt,sq")
     band = target_band(y)
     fast = gated_evaluator(raw, spec, "add", lo, hi, band)(genes, consts)
     slow = gated_evaluator(raw, spec, "add", lo, hi, band, backend="numpy")(genes, consts)
     for f, s in zip(fast, slow, strict=True):
         assert np.array_equal(f, s)
     assert 0 < np.count_nonzero(fast[0]) < 80
+
+
+def test_a_primitive_without_an_interval_function_passes_the_gate_to_sampling():
+    import sympy as sp
+
+    import gepwb
+    from gepwb.engine.envelope import expresses, gated_evaluator
+
+    gepwb.register_primitive("sinh_noiv", 1, numpy=np.sinh, sympy=sp.sinh, scalar=np.sinh)
+    try:
+        spec, raw, lo, hi, _, genes, consts = _gate_problem(6, "+,/,sinh_noiv", head=5)
+        fit = raw(genes, consts)[0]
+        uses = expresses(spec, genes, np.array([2]))
+        assert 0 < uses.sum() < 80
+        for backend in ("auto", "numpy"):
+            gfit = gated_evaluator(raw, spec, "add", lo, hi, backend=backend)(genes, consts)[0]
+            assert np.array_equal(gfit[uses], fit[uses])  # unknown: left to sampling
+            ilo, ihi = population_intervals(spec, genes[~uses], consts[~uses], lo, hi, "add",
+                                            backend=backend)
+            assert np.array_equal(gfit[~uses] > 0, (fit[~uses] > 0) & np.isfinite(ilo)
+                                  & np.isfinite(ihi))
+            assert (gfit[~uses] == 0).any()  # poles of the divisions are still gated
+    finally:
+        gepwb.unregister_primitive("sinh_noiv")

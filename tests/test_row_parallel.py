@@ -116,7 +116,7 @@ def test_the_thread_count_is_not_part_of_a_checkpoints_identity():
 
 @needs_numba
 def test_a_changed_template_gets_another_cached_module(monkeypatch):
-    from gepwb.engine import kernel_numba as nb
+    from gepwb.engine import kernel_codegen as nb
 
     text, _, _, sources = nb.generated_source()
     assert nb.template_text() in text

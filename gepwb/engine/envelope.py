@@ -296,11 +296,15 @@ def gated_evaluator(
     """Wrap a toolbox's ``evaluate(genes, consts) -> (fitness, loss, intercept, slope)`` so an
     individual whose output interval over the box is unbounded (or, with ``band``, not inside
     it) gets no fitness: fitness 0 and loss inf, as the fitness module scores NaN outputs.
+    An individual that expresses a primitive without an interval function is unknown to the
+    intervals and passes (the sampling checks of the archive and of the final choice decide).
     The bounds are compiled where they can be (:func:`population_bounds`)."""
 
     cache: dict[bytes, tuple[float, float]] = {}
     compiled = population_bounds(spec, linker, lo, hi, backend)
     limits = band if band is not None else (-np.inf, np.inf)
+    unknown = np.array([s for s, p in enumerate(spec.functions)
+                        if interval_function(p.name) is None], dtype=np.int64)
 
     def gated(genes: np.ndarray, consts: np.ndarray) -> tuple:
         fit, loss, a, b = evaluate(genes, consts)
@@ -310,9 +314,18 @@ def gated_evaluator(
             ilo, ihi = population_intervals(spec, genes, consts, lo, hi, linker, a, b, cache,
                                             "numpy")
         ok = inside_band(ilo, ihi, limits)
+        if unknown.size:
+            ok |= expresses(spec, genes, unknown)
         return np.where(ok, fit, 0.0), np.where(ok, loss, np.inf), a, b
 
     return gated
+
+
+def expresses(spec: GenomeSpec, genes: np.ndarray, symbols: np.ndarray) -> np.ndarray:
+    """True for each chromosome (P, G, L) that expresses one of ``symbols`` in some gene."""
+    coding = genes[..., : spec.coding_length]
+    expressed = np.arange(spec.coding_length) < expressed_lengths(spec, coding)[..., None]
+    return np.any(np.isin(coding, symbols) & expressed, axis=(-2, -1))
 
 
 def target_band(y: np.ndarray) -> tuple[float, float]:

@@ -1,20 +1,21 @@
 """The numba-compiled evaluator (optional extra ``gepwb[fast]``), generated from the records.
 
 The fixed kernels below (gene keys, exact de-duplication, linking) know nothing of primitives
-or fitness. The kernels that do (Karva evaluation, scoring and the fused per-generation
-pipeline, in :mod:`gepwb.engine.kernel_template`) are compiled inside a module that
-:func:`build` generates from the registries: ``_apply`` with one branch per compilable record
-of :data:`gepwb.engine.primitives.PRIMITIVES` (its op code is its position there), and
-``_term`` / ``_loss`` / ``_select`` with one branch per record of
-:data:`gepwb.engine.fitness.MEASURES`; each branch calls the record's own scalar function, and
-an unknown code raises. The module is written to a cache folder (``GEPWB_CACHE_DIR``, default
-``~/.cache/gepwb``) under a name hashed from its text and the sources of the functions it
-calls, so numba's ``cache=True`` lets a second process start at once. (A user's function that
+or fitness. The kernels that do (Karva evaluation, scoring, the fused per-generation pipeline
+and the interval bounds, in :mod:`gepwb.engine.kernel_template`) are compiled inside a module
+that :func:`gepwb.engine.kernel_codegen.build` generates from the registries and caches on disk
+(re-exported here with :func:`supports`, :func:`op_codes` and the rest). (A user's function that
 changes behaviour without changing its source text, through a global or closure variable, is
-not seen by the hash; a function without retrievable source turns caching off for the module.)
+not seen by the cache's hash; a function without retrievable source turns caching off for the
+module.)
 
 A registered primitive or fitness that numba cannot compile is left out of the dispatch (one
 warning); runs that use it go to the numpy evaluator (:func:`supports`).
+
+:func:`evaluator` runs one population's rows on several threads when asked (row chunks for
+evaluation and linking, then individual chunks for scoring; the kernels release the GIL);
+:func:`interval_evaluator` bounds a population over a box with the records' compiled interval
+forms (``interval.scalar``, dispatched by the generated ``_interval``).
 
 The elementary functions come from the C library here and from numpy's own (vectorised) loops
 in the numpy kernel and the exports; they agree to an ulp or so, except sin and cos of huge
@@ -23,24 +24,27 @@ arguments (|x| beyond about 1e15), whose argument reduction differs between impl
 
 from __future__ import annotations
 
-import hashlib
-import importlib.util
-import inspect
 import os
-import sys
-import tempfile
 import threading
-import warnings
 from concurrent.futures import ThreadPoolExecutor
-from pathlib import Path
-from types import ModuleType
 
 import numpy as np
-from numba import njit, types
+from numba import njit
 
 from gepwb.engine import fitness as _fit
 from gepwb.engine import primitives as _prims
 from gepwb.engine.genome import GenomeSpec
+from gepwb.engine.kernel_codegen import (  # noqa: F401 - the module's public face
+    build,
+    cache_dir,
+    dispatch_source,
+    generated_source,
+    interval_scalar,
+    module_name,
+    op_codes,
+    supports,
+    template_text,
+)
 
 
 @njit(cache=True)
@@ -150,208 +154,6 @@ def link(gene_out: np.ndarray, index: np.ndarray, linker: str) -> np.ndarray:
     out = np.empty((index.shape[0], gene_out.shape[1]))
     _link(gene_out, np.ascontiguousarray(index, dtype=np.int64), linker == "mul", out)
     return out
-
-
-# ----------------------------------------------------------------------------- generation
-
-
-def _source_of(fn) -> str | None:
-    if isinstance(fn, np.ufunc):
-        return f"numpy ufunc {fn.__name__}"
-    try:
-        return inspect.getsource(getattr(fn, "py_func", fn))
-    except (OSError, TypeError):
-        return None
-
-
-def _python_function(fn):
-    """A plain Python function for numba to compile (a numpy ufunc is called from one)."""
-    if isinstance(fn, np.ufunc):
-        uf = fn
-        if uf.nin == 1:
-            return lambda x: uf(x)
-        return lambda a, b: uf(a, b)
-    return getattr(fn, "py_func", fn)
-
-
-def _jitted(fn):
-    """An inlinable numba dispatcher of a scalar function (a dispatcher is kept as it is)."""
-    if hasattr(fn, "py_func"):
-        return fn
-    return njit(inline="always", error_model="numpy")(_python_function(fn))
-
-
-_WARNED: set[str] = set()
-
-
-def _compiles(kind: str, name: str, fn, n_args: int) -> bool:
-    """True when numba compiles ``fn`` on ``n_args`` floats (warned once otherwise)."""
-    try:
-        njit(error_model="numpy")(_python_function(fn)).compile((types.float64,) * n_args)
-        return True
-    except Exception as exc:  # noqa: BLE001 - numba raises many kinds of typing errors
-        if (kind, name) not in _WARNED:
-            _WARNED.add((kind, name))
-            warnings.warn(f"{kind} {name!r} cannot be compiled by numba "
-                          f"({type(exc).__name__}); runs that use it take the numpy evaluator",
-                          RuntimeWarning, stacklevel=3)
-        return False
-
-
-def _compilable_primitives() -> list[_prims.Primitive]:
-    out = []
-    for p in _prims.PRIMITIVES.values():
-        if p.scalar is None:
-            continue
-        if p.name in _prims.BUILTIN_NAMES or _compiles("primitive", p.name, p.scalar, p.arity):
-            out.append(p)
-    return out
-
-
-def _compilable_measures() -> list[_fit.Measure]:
-    out = []
-    for m in _fit.MEASURES.values():
-        n = (1, 2, 1) if m.short else (3, 4, 3)
-        if not m.short or all(_compiles("fitness", m.name, f, k)
-                              for f, k in zip((m.term, m.loss, m.select), n, strict=True)):
-            out.append(m)
-    return out
-
-
-def _branches(var: str, calls: list[str], indent: str = "    ") -> list[str]:
-    lines = []
-    for k, call in enumerate(calls):
-        lines.append(f"{indent}{'if' if k == 0 else 'elif'} {var} == {k}:")
-        lines.append(f"{indent}    {call}")
-    return lines
-
-
-def interval_scalar(p: _prims.Primitive):
-    """The compiled form of a record's interval function (``interval.scalar``), or None."""
-    return getattr(p.interval, "scalar", None) if p.interval is not None else None
-
-
-def dispatch_source(prims: list[_prims.Primitive], measures: list[_fit.Measure],
-                    cache: bool) -> str:
-    """The generated head of the kernel module: the dispatch functions."""
-    deco = f'@njit(cache={cache}, inline="always", error_model="numpy")'
-    lines = ['"""Generated by gepwb.engine.kernel_numba from the records; do not edit."""', "",
-             "from numba import njit", "", "from gepwb.engine.kernel_numba import _STAGED", "",
-             "_INF = float('inf')",
-             f"CACHE = {cache}"]
-    lines += [f"_p{k} = _STAGED['p'][{k}]  # {p.name}" for k, p in enumerate(prims)]
-    lines += [f"_i{k} = _STAGED['i'][{k}]  # {p.name}'s interval" for k, p in enumerate(prims)
-              if interval_scalar(p) is not None]
-    for k, m in enumerate(measures):
-        lines += [f"_t{k}, _l{k}, _s{k} = _STAGED['f'][{k}]  # {m.name}"]
-    lines += ["", "", deco, "def _apply(op, a, b, out):", "    n = out.shape[0]"]
-    calls = [f"for r in range(n):\n            out[r] = _p{k}(a[r]{', b[r]' * (p.arity == 2)})"
-             for k, p in enumerate(prims)]
-    lines += _branches("op", calls)
-    lines += ["    else:", '        raise ValueError("unknown op code")']
-    for fn, args, short_args, prefix in (
-            ("_term", "kind, e, m, p", "e", "_t"),
-            ("_loss", "kind, total, n, ss_tot, m", "total, n", "_l"),
-            ("_select", "kind, loss, n, m", "loss", "_s")):
-        full = args.split(", ", 1)[1]
-        calls = [f"return {prefix}{k}({short_args if m.short else full})"
-                 for k, m in enumerate(measures)]
-        lines += ["", "", deco, f"def {fn}({args}):"] + _branches("kind", calls)
-        lines += ['    raise ValueError("unknown fitness code")']
-    lines += ["", "", deco, "def _interval(op, alo, ahi, blo, bhi):"]
-    for k, p in enumerate(prims):  # op codes as _apply's; a record without one: unbounded
-        if interval_scalar(p) is not None:
-            lines += [f"    if op == {k}:",
-                      f"        return _i{k}((alo, ahi){', (blo, bhi)' * (p.arity == 2)})"]
-    lines += ["    return -_INF, _INF  # no interval function: unbounded"]
-    return "\n".join(lines) + "\n"
-
-
-def cache_dir() -> Path:
-    """Where generated kernel modules (and numba's caches of them) live."""
-    root = os.environ.get("GEPWB_CACHE_DIR") or os.path.join(
-        os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "gepwb")
-    path = Path(root) / "kernels"
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-        if os.access(path, os.W_OK):
-            return path
-    except OSError:
-        pass
-    path = Path(tempfile.gettempdir()) / f"gepwb-kernels-{os.getuid()}"
-    path.mkdir(parents=True, exist_ok=True)
-    return path
-
-
-_STAGED: dict[str, list] = {}
-_BUILT: dict[tuple[int, int], tuple[ModuleType, dict[str, int], dict[str, int]]] = {}
-
-
-def generated_source() -> tuple[str, list, list, list]:
-    """The text of the kernel module for the current registries (nothing compiled), the
-    records it dispatches to and the sources of their functions."""
-    prims, measures = _compilable_primitives(), _compilable_measures()
-    fns = [p.scalar for p in prims] + [f for m in measures for f in (m.term, m.loss, m.select)]
-    ivs = [f for f in map(interval_scalar, prims) if f is not None]
-    sources = [_source_of(f) for f in fns + ivs]
-    # the interval forms call helpers of their own module, which numba does not track
-    sources += sorted({inspect.getsource(inspect.getmodule(getattr(f, "py_func", f)))
-                       for f in ivs})
-    cache = all(s is not None for s in sources)
-    return (dispatch_source(prims, measures, cache) + "\n\n" + template_text(), prims,
-            measures, sources)
-
-
-def template_text() -> str:
-    """The text of :mod:`gepwb.engine.kernel_template` (the generated module's body)."""
-    return Path(__file__).with_name("kernel_template.py").read_text()
-
-
-def module_name(text: str, sources: list[str | None]) -> str:
-    """The generated module's name: a hash of its text (template included), of the sources of
-    the functions it calls and of the fixed kernels here. numba's on-disk cache is keyed by
-    the module file, and does not look into the functions that file calls, so any change to
-    any of them must give another file."""
-    fixed = [_source_of(f) or "" for f in (_keys, _dedupe, _link)]
-    digest = hashlib.sha256("\0".join([text, *[s or "" for s in sources], *fixed]).encode())
-    return f"gepwb_kernel_{digest.hexdigest()[:20]}"
-
-
-def build() -> tuple[ModuleType, dict[str, int], dict[str, int]]:
-    """The kernel module for the current registries, with the op and fitness codes."""
-    key = (_prims.registry_version(), _fit.fitness_version())
-    if key in _BUILT:
-        return _BUILT[key]
-    text, prims, measures, sources = generated_source()
-    name = module_name(text, sources)
-    path = cache_dir() / f"{name}.py"
-    if not path.exists():
-        tmp = path.with_name(f".{name}.{os.getpid()}.tmp")
-        tmp.write_text(text)
-        os.replace(tmp, path)
-    _STAGED["p"] = [_jitted(p.scalar) for p in prims]
-    _STAGED["f"] = [tuple(_jitted(f) for f in (m.term, m.loss, m.select)) for m in measures]
-    _STAGED["i"] = [None if interval_scalar(p) is None else _jitted(interval_scalar(p))
-                    for p in prims]
-    spec = importlib.util.spec_from_file_location(name, path)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[name] = module
-    spec.loader.exec_module(module)
-    codes = {p.name: k for k, p in enumerate(prims)}
-    kinds = {m.name: k for k, m in enumerate(measures)}
-    _BUILT[key] = (module, codes, kinds)
-    return _BUILT[key]
-
-
-def supports(functions, fitness: str | None = None) -> bool:
-    """True when the compiled kernel holds every primitive given (and the fitness)."""
-    _, codes, kinds = build()
-    return all(p.name in codes for p in functions) and (fitness is None or fitness in kinds)
-
-
-def op_codes(spec: GenomeSpec) -> np.ndarray:
-    _, codes, _ = build()
-    return np.array([codes[p.name] for p in spec.functions], dtype=np.int64)
 
 
 # ----------------------------------------------------------------------------- threads
@@ -488,12 +290,15 @@ def interval_evaluator(spec: GenomeSpec, linker: str, lo, hi):
     """bounds(genes, consts, intercept, slope) -> (lo, hi) of chromosomes (P, G, L) over the box
     ``[lo, hi]`` in one compiled call (the semantics of
     :func:`gepwb.engine.envelope.population_intervals`), or None when a primitive of ``spec``
-    (or the add and mul records the linking and scaling use) has no compiled interval form."""
+    (or the add and mul records the linking and scaling use) has an interval function without
+    a compiled form. A primitive without any interval function is unbounded, as there."""
     module, codes, _ = build()
-    needed = [p.name for p in spec.functions] + ["add", "mul"]
     if not all(n in codes and interval_scalar(_prims.PRIMITIVES[n]) is not None
-               for n in needed):
+               for n in (linker, "add", "mul")):
         return None
+    for p in spec.functions:
+        if p.name not in codes or (p.interval is not None and interval_scalar(p) is None):
+            return None
     guarded = _prims.guarded_args()
     fixed = (spec.arity_table(), op_codes(spec),
              np.array([guarded.get(p.name, -1) for p in spec.functions], dtype=np.int64),

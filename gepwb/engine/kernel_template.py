@@ -1,6 +1,6 @@
 """The body of the generated numba evaluator (never imported by itself).
 
-:func:`gepwb.engine.kernel_numba.build` writes a module that starts with the dispatch functions
+:func:`gepwb.engine.kernel_codegen.build` writes a module that starts with the dispatch functions
 generated from the registries (``_apply`` from the primitive records, ``_term``, ``_loss`` and
 ``_select`` from the fitness records, ``_interval`` from the records' compiled interval
 functions, and the flag ``CACHE``), followed by the text of this file. Here is what uses them:
