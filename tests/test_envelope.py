@@ -80,8 +80,12 @@ def test_exp_overflow_is_not_certified():
 
 
 def test_unknown_primitive_leaves_it_to_sampling(monkeypatch):
+    from gepwb.engine import interval_pass
+
     known = env.interval_function
-    monkeypatch.setattr(env, "interval_function", lambda n: None if n == "tanh" else known(n))
+    for module in (env, interval_pass):  # the tree walk's and the pole rule's look-up
+        monkeypatch.setattr(module, "interval_function",
+                            lambda n: None if n == "tanh" else known(n))
     formula = one(f("tanh", X))
     iv = formula_interval(formula, [-1.0], [1.0])
     assert iv["unknown"] == ["tanh"] and iv["bounds"] == (-np.inf, np.inf)
