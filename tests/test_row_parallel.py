@@ -84,6 +84,9 @@ def test_automatic_threads_follow_the_row_threshold(monkeypatch):
     assert ev.worker_threads(2, 1, 10_000) == 2
     assert ev.worker_threads(1, 4, 10) == 1
     monkeypatch.setattr(ev, "available_cores", lambda: 16)
+    assert ev.row_threads(10_000) == 5  # at least ROWS_PER_THREAD rows each
+    assert ev.row_threads(100_000) == 16
+    assert ev.worker_threads(2, 4, 100_000) == 8
     assert ev.worker_threads(4, 4, 10_000) == 4
     assert ev.worker_threads(4, 4, 100) == 1
 

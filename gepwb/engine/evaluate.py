@@ -58,10 +58,12 @@ def resolve_backend(backend: str, spec: GenomeSpec | None = None,
 
 # ----------------------------------------------------------------------------- threads
 
-#: from this many rows on, one run evaluates on every available core (measured with
-#: ``gepwb bench throughput --threads 1|2``: below it, handing chunks to threads costs about
-#: what it saves)
-ROW_THRESHOLD = 4000
+#: automatic threads give each thread at least this many rows (measured with
+#: ``gepwb bench throughput --threads 1|2`` and the per-thread CPU times: with fewer, handing
+#: chunks to threads costs about what it saves)
+ROWS_PER_THREAD = 2000
+#: so from this many rows on, one run evaluates on several cores
+ROW_THRESHOLD = 2 * ROWS_PER_THREAD
 
 
 def available_cores() -> int:
@@ -74,11 +76,12 @@ def available_cores() -> int:
 
 def row_threads(rows: int, threads: int = 0) -> int:
     """Threads one run evaluates ``rows`` rows on: ``threads`` when positive (at most one per
-    row); 0 (automatic): 1 below :data:`ROW_THRESHOLD` rows, else the available cores."""
+    row); 0 (automatic): one per :data:`ROWS_PER_THREAD` rows, at most the available cores
+    (so 1 below :data:`ROW_THRESHOLD` rows)."""
     if threads < 0:
         raise ValueError(f"threads must be 0 (automatic) or positive, got {threads}")
     if threads == 0:
-        threads = 1 if rows < ROW_THRESHOLD else available_cores()
+        threads = min(available_cores(), rows // ROWS_PER_THREAD)
     return max(1, min(threads, rows))
 
 
