@@ -12,9 +12,10 @@ No expression is turned into source text or a Python callable per individual. In
    to right on both paths.
 
 On large data one run evaluates its rows on several threads (:func:`row_threads`: from
-:data:`ROW_THRESHOLD` rows on, every available core, shared out between joblib workers by
-:func:`worker_threads`); the compiled kernel splits rows for evaluation and individuals for
-scoring, never a sum, so the result is the same bits for any thread count.
+:data:`ROW_THRESHOLD` rows on, one per :data:`ROWS_PER_THREAD` rows up to every available core,
+shared out between joblib workers by :func:`worker_threads`); the compiled kernel splits rows
+for evaluation and individuals for scoring, never a sum, so the result is the same bits for any
+thread count.
 
 The two kernels implement the protected semantics of :mod:`gepwb.engine.primitives` and are
 tested against each other and against SymPy. On IEEE-exact primitives (+, -, *, /, sq, cube,
