@@ -21,8 +21,9 @@ evolve on the training rows less a validation carve-out (never the test set); th
 simplest archived model whose loss on *every* training row (the evolution rows and the carve-out,
 which evolution never saw) is within ``tolerance`` of the best such loss. Pooling the rows keeps
 the carve-out's check against over-fitting without letting a dozen validation rows alone decide
-(measured: on 63-70 rows, the validation loss alone picked models of test R 0.59 and R^2 0.947
-where the pooled loss picks 0.67 and 0.98; see README, "How the defaults were chosen"). The
+(measured: the carve-out alone took models of test R 0.59 on the rig's BSFC, 63 rows, and of
+test R^2 0.947 on a Saturn-map split, where the archive's lowest-training-loss models had 0.67
+and 0.983; see README, "How the defaults were chosen"). The
 choice is then checked on a dense sample of the box (:func:`gepwb.engine.envelope.
 check_envelope`): one that blows up never wins; the next candidate is taken instead.
 """
