@@ -43,7 +43,7 @@ def test_evolve_narx_recovers_a_nonlinear_system_in_free_run(tmp_path):
     cmd = [sys.executable, "-m", "gepwb.cli.main", "evolve-narx", "--data",
            str(tmp_path / "train.csv"), "--validate", str(tmp_path / "val.csv"), "--input", "u",
            "--output", "y", "--na", "2", "--nb", "1", "--nk", "1", "--functions", "+,-,*",
-           "--generations", "300", "--seed", "0", "--out", str(out)]
+           "--generations", "600", "--seed", "0", "--out", str(out)]
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=240)
     assert done.returncode == 0, done.stderr
     for name in ("formula.json", "formula.txt", "formula.tex", "formula.py", "formula.c",

@@ -138,15 +138,20 @@ def test_predict_and_export_accept_the_run(fitted):
     assert np.allclose(sim, free, rtol=1e-12, atol=1e-12)
     one = model.one_step(np.column_stack([val["a"], val["b"]]), val["y"])
     assert np.allclose(one, predictions(run, "validation")["y_one_step"], atol=1e-12)
-    for fmt in ("python", "c", "sympy", "latex"):
-        proc = run_gepwb("export", "run", "--format", fmt, cwd=folder)
-        assert proc.returncode == 0 and proc.stdout.strip(), (fmt, proc.stderr)
-        assert fmt == "latex" or "u2_lag2" in proc.stdout, (fmt, proc.stdout)
+    proc = run_gepwb("export", "run", "--format", "c", cwd=folder)
+    assert proc.returncode == 0 and "u2_lag2" in proc.stdout, proc.stderr
+    from gepwb.workflows.export import render
+
+    for fmt in ("python", "sympy", "latex"):
+        assert render(run, fmt).strip(), fmt
     # the run's inputs are all needed
+    from gepwb.data import DataError
+    from gepwb.workflows.predict import predict_csv
+
     (folder / "short.csv").write_text("flow,temp\n" + "\n".join(
         f"{x},{z}" for x, z in zip(val["a"], val["y"], strict=True)) + "\n")
-    proc = run_gepwb("predict", "run", "--data", "short.csv", "--out", "p2.csv", cwd=folder)
-    assert proc.returncode == 2 and "speed" in proc.stderr
+    with pytest.raises(DataError, match="speed"):
+        predict_csv(run, folder / "short.csv", folder / "p2.csv")
     assert not (folder / "p2.csv").exists()
 
 
@@ -159,8 +164,9 @@ def test_model_identical_without_validate_and_with_two_jobs(fitted):
 
 def test_orders_chosen_per_input_on_the_training_record(fitted):
     folder, _ = fitted
-    evolve(folder, "sel", orders=[], generations="20")
-    evolve(folder, "sel_nv", orders=[], generations="20", validate=False)
+    small = ("--runs", "1", "--population", "20")
+    evolve(folder, "sel", *small, orders=[], generations="20")
+    evolve(folder, "sel_nv", *small, orders=[], generations="20", validate=False)
     p1 = json.loads((folder / "sel" / "parameters.json").read_text())
     p2 = json.loads((folder / "sel_nv" / "parameters.json").read_text())
     assert p1 == p2

@@ -70,6 +70,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                    "the thesis's fit) or k-step (multiple shooting)")
     g.add_argument("--k-steps", type=positive_int, default=10, metavar="K",
                    help="horizon of --focus k-step (multiple shooting over windows of K)")
+    g.add_argument("--warm-start", type=fraction_list, default=None, metavar="W[,W...]",
+                   help="share of the generations evolved on the one-step error before the "
+                   "--focus error drives the evolution: one value, or one per run (cycled); "
+                   "1 = one-step throughout (default: GEP-NARX's, see its docs)")
     add_engine_args(p, generations=1000, runs=3, functions="+,-,*,/,sq,tanh", genes=3)
     add_output_args(p)
     p.add_argument("--out", required=True, help="run folder to write")
@@ -79,6 +83,17 @@ def register(sub: argparse._SubParsersAction) -> None:
 def order_list(text: str) -> int | tuple[int, ...]:
     """``"2"`` -> 2, ``"2,1"`` -> (2, 1): an order for every input or one per input."""
     vals = tuple(nonneg_int(t.strip()) for t in text.split(","))
+    return vals[0] if len(vals) == 1 else vals
+
+
+def fraction_list(text: str) -> float | tuple[float, ...]:
+    """``"0.5"`` -> 0.5, ``"0,0.5,1"`` -> (0.0, 0.5, 1.0): fractions in [0, 1]."""
+    try:
+        vals = tuple(float(t) for t in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected fractions, got {text!r}") from None
+    if not all(0.0 <= v <= 1.0 for v in vals):
+        raise argparse.ArgumentTypeError(f"expected fractions in [0, 1], got {text!r}")
     return vals[0] if len(vals) == 1 else vals
 
 
@@ -93,8 +108,10 @@ def command_line(args: argparse.Namespace) -> str:
     parts += ["--input", args.input, "--output", args.output]
     parts += [x for k in ("na", "nb", "nk") if getattr(args, k) is not None
               for x in (f"--{k}", order_text(getattr(args, k)))]
-    parts += ["--focus", args.focus,
-              "--k-steps", str(args.k_steps), *engine_flags(args), "--out", args.out]
+    parts += ["--focus", args.focus, "--k-steps", str(args.k_steps)]
+    if args.warm_start is not None:
+        parts += ["--warm-start", order_text(args.warm_start)]
+    parts += [*engine_flags(args), "--out", args.out]
     return shlex.join(parts)
 
 
@@ -110,7 +127,8 @@ def run(args: argparse.Namespace) -> int:
                 data=args.data, validate=args.validate, input_col=args.input,
                 output_col=args.output, out=args.out,
                 orders={"na": args.na, "nb": args.nb, "nk": args.nk, "focus": args.focus,
-                        "k": args.k_steps},
+                        "k": args.k_steps,
+                        **({} if args.warm_start is None else {"warm_start": args.warm_start})},
                 engine=engine_kwargs(args, args.functions), scheduler=args.scheduler,
                 command=command_line(args), on_generation=bar.on_generation,
                 on_start=lambda: compile_note(console, args.evaluator),

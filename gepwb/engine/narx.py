@@ -12,9 +12,10 @@ fits it on the regressor table of :func:`gepwb.dynamic.regressors`. The predicti
 
 - ``"prediction"``: the thesis's one-step (series-parallel) fit, the engine's fitness only;
 - ``"simulation"`` (default): the free-run error. After a one-step warm start (the first
-  ``warm_start`` share of the generations, default half, on the engine's vectorised one-step
-  fitness), the evolution's fitness is each chromosome's free run over the training record
-  (:mod:`gepwb.engine.narx_kernel`, compiled; a diverging chromosome gets no fitness). Every
+  ``warm_start`` share of the generations, on the engine's vectorised one-step fitness; one
+  share per run, cycled: :data:`WARM_START` = 0, 0.5, 1 by default), the evolution's fitness
+  is each chromosome's free run over the training record (:mod:`gepwb.engine.narx_kernel`,
+  compiled; a diverging chromosome gets no fitness). Every
   ``rescore_every`` generations the ``archive_size`` best distinct chromosomes of each run are
   archived (:mod:`gepwb.engine.narx_fitness`); at the end the archived formulas are screened
   by their 20-step-ahead (multiple-shooting) error, the best 24 are simulated on the training
@@ -26,7 +27,7 @@ fits it on the regressor table of :func:`gepwb.dynamic.regressors`. The predicti
   error y(t | t-k).
 
 ``warm_start=1`` evolves on the one-step fitness throughout (the simulation error then only
-chooses among the archived formulas and refines their constants).
+chooses among the archived formulas and refines their constants: the previous behaviour).
 
 Learned: ``formula_`` (the champion :class:`~gepwb.engine.karva.Formula`), ``best_loss_``,
 ``runs_`` and ``n_evaluations_`` of the evolution; the fitted engine itself is not kept, so a
@@ -57,6 +58,11 @@ LAG_PARAMS = ("na", "nb", "nk")
 #: GEP-NARX's own parameters besides the orders (the simulation-focused selection)
 FOCUS_PARAMS = ("focus", "k", "rescore_every", "archive_size", "refine", "warm_start")
 OWN_PARAMS = LAG_PARAMS + FOCUS_PARAMS
+#: one-step warm start of each run (cycled over the runs), as a share of the generations: run 1
+#: driven by the focus error from the start, run 2 after half the generations, run 3 one-step
+#: throughout. Chosen by measurement (README, GEP-NARX figures): the first alone is best on the heat
+#: exchanger and worst on the rig, the last the reverse; the lowest training free-run error wins
+WARM_START = (0.0, 0.5, 1.0)
 #: archived formulas simulated in full (the best by the SCREEN_K-step error, vectorised)
 SCREEN, SCREEN_K = 24, 20
 
@@ -73,7 +79,8 @@ class GEPNARX(DynamicModel):
 
     def __init__(self, *, na: int = 2, nb: int = 2, nk: int = 1, focus: str = "simulation",
                  k: int = 10, rescore_every: int = 50, archive_size: int = 5, refine: int = 3,
-                 warm_start: float = 1.0, **engine: Any) -> None:
+                 warm_start: float | tuple[float, ...] = WARM_START,
+                 **engine: Any) -> None:
         self.na = na
         self.nb = nb
         self.nk = nk
@@ -153,10 +160,7 @@ class GEPNARX(DynamicModel):
         if isinstance(self.refine, bool) or not isinstance(self.refine, (int, np.integer)) \
                 or self.refine < 0:
             raise GepwbError(f"refine must be an integer >= 0, got {self.refine!r}")
-        if isinstance(self.warm_start, bool) or not isinstance(
-                self.warm_start, (int, float, np.integer, np.floating)) \
-                or not 0.0 <= float(self.warm_start) <= 1.0:
-            raise GepwbError(f"warm_start must be a fraction in [0, 1], got {self.warm_start!r}")
+        warms = self._warm_starts()
         lags, U, y = self._fit_lags(u, y)
         names = self.regressor_names(lags.n_inputs)
         phi, target = regressors(U, y, lags)
@@ -174,9 +178,10 @@ class GEPNARX(DynamicModel):
             self.training_error_ = nf.formula_error(self.formula_, "prediction", U, y, lags,
                                                     self.bound_)
             return self
-        evaluator_for, warm = None, float(self.warm_start)
-        switch = int(round(warm * int(engine.generations)))
-        if warm < 1.0:
+        evaluator_for = None
+        switches = [None if w >= 1.0 else int(round(w * int(engine.generations)))
+                    for w in warms]
+        if any(s is not None for s in switches):
             window = 0 if self.focus == "simulation" else int(self.k)
             bound = self.bound_
 
@@ -188,7 +193,7 @@ class GEPNARX(DynamicModel):
                 return simulation_evaluator(spec, config.fitness, config.linker, backend, U, y,
                                             lags, bound, window)
         archive, runs = nf.evolve_archive(engine, phi, target, names, int(self.rescore_every),
-                                       int(self.archive_size), evaluator_for, switch)
+                                       int(self.archive_size), evaluator_for, switches)
         if self.focus == "simulation" and len(archive) > SCREEN:
             # multiple-shooting prescreen (all rows at once), then the full free run
             pre = sorted((nf.formula_error(f, "k-step", U, y, lags, self.bound_, SCREEN_K), i)
@@ -214,6 +219,17 @@ class GEPNARX(DynamicModel):
         self.n_evaluations_ = int(sum(r["n_evaluations"] for r in runs))
         self.n_archived_ = len(archive)
         return self
+
+    def _warm_starts(self) -> tuple[float, ...]:
+        """``warm_start`` as one fraction per run (cycled), each checked to lie in [0, 1]."""
+        w = self.warm_start
+        vals = list(w) if isinstance(w, (list, tuple)) else [w]
+        if not vals or any(isinstance(v, bool) or not isinstance(
+                v, (int, float, np.integer, np.floating)) or not 0.0 <= float(v) <= 1.0
+                for v in vals):
+            raise GepwbError(f"warm_start must be a fraction in [0, 1] or one per run, got "
+                             f"{w!r}")
+        return tuple(float(v) for v in vals)
 
     def _f(self, phi: np.ndarray) -> np.ndarray:
         return self.formula_.evaluate(np.atleast_2d(phi))

@@ -22,7 +22,7 @@ diverged candidate's error is ``inf``, so it never wins a comparison.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Any
 
@@ -222,13 +222,17 @@ def optimise_constants(formula: Formula, focus: str, U: np.ndarray, y: np.ndarra
 
 def evolve_archive(engine: GEPRegressor, phi: np.ndarray, target: np.ndarray,
                    names: list[str], every: int, size: int, evaluator_for: Any = None,
-                   evaluator_from: int = 0) -> tuple[list[Formula], list[dict[str, Any]]]:
-    """The one-step warm start: ``engine``'s runs on the regressor table (seeds as
+                   evaluator_from: Sequence[int | None] = (None,)
+                   ) -> tuple[list[Formula], list[dict[str, Any]]]:
+    """``engine``'s runs on the regressor table (seeds as
     :func:`gepwb.engine.parallel.run_seeds`, so the same seed gives the same archive), with
     the ``size`` best distinct formulas of each run's population archived every ``every``
-    generations and at the end. Returns the archive (first-seen order) and one row per run.
-    The runs are done one after the other here (``n_jobs`` is not used): the archive is
-    collected by a per-generation callback in this process."""
+    generations and at the end. Run i evolves on the one-step fitness, and from generation
+    ``evaluator_from[i % len(evaluator_from)]`` on (None: never) on the fitness of
+    ``evaluator_for(spec, config)`` (:func:`gepwb.engine.narx_kernel.simulation_evaluator`).
+    Returns the archive (first-seen order) and one row per run. The runs are done one after
+    the other here (``n_jobs`` is not used): the archive is collected by a per-generation
+    callback in this process."""
     from gepwb.engine.algorithm import Data, run_gep
     from gepwb.engine.karva import decode
     from gepwb.engine.parallel import run_seeds
@@ -259,9 +263,11 @@ def evolve_archive(engine: GEPRegressor, phi: np.ndarray, target: np.ndarray,
         cfg = config  # one checkpoint file per run, named as run_many names them
         if config.checkpoint and n_runs > 1:
             cfg = replace(config, checkpoint=f"{config.checkpoint}.run{i}")
+        switch = evaluator_from[i % len(evaluator_from)]
         res = run_gep(spec, cfg, data, seed, on_generation=engine.on_generation,
-                      run_index=i, callbacks=[keep], evaluator=evaluator,
-                      evaluator_from=evaluator_from)
+                      run_index=i, callbacks=[keep],
+                      evaluator=None if switch is None else evaluator,
+                      evaluator_from=0 if switch is None else int(switch))
         archive.setdefault(decode(spec, res.genes, res.consts, config.linker, res.intercept,
                                   res.slope), None)
         runs.append({"run": i, "loss": res.loss, "fitness": res.fitness,

@@ -121,11 +121,12 @@ def simulate_source(model: Any, inputs: Sequence[str]) -> str:
     kwargs = [f"y_lag{i}=y[t - {i}]" for i in range(1, lags.na + 1)]
     for code, arg, ks in zip(ours, kw, delays, strict=True):
         kwargs += [f"{code}_lag{k}={arg}[t - {k}]" if k else f"{code}={arg}[t]" for k in ks]
+    named = ", ".join(f"{c} is {a}" for c, a in zip(_signal_names(model)[0], kw, strict=True))
     ours = kw
     args = ", ".join(ours)
     lines = [
         "", "", f"MAX_LAG = {lags.max_lag}", f"BOUND = {float(model.bound_)!r}",
-        f"INPUTS = {tuple(ours)!r}", "", "",
+        f"INPUTS = {tuple(ours)!r}", f"# in the regressors' names, {named}", "", "",
         f"def simulate(*, y_init, {args}):",
         '    """Free run (parallel model): y(t) from its own past outputs, started from the first',
         "    MAX_LAG values of y_init; as long as the inputs; NaN from the sample where it",
