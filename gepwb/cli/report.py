@@ -90,8 +90,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="small budgets and 600-sample records (for tests; the numbers are "
                    "not the report's)")
     p.add_argument("--jobs", type=positive_int, default=1,
-                   help="worker processes for the fits (each fit is seeded; the numbers agree "
-                   "with --jobs 1 to round-off)")
+                   help="worker processes for the fits (each fit is seeded, so the numbers do "
+                   "not depend on the number of workers)")
     level = p.add_mutually_exclusive_group()
     level.add_argument("--quiet", "-q", action="store_true", help="no stage lines or notes")
     level.add_argument("--verbose", "-v", action="store_true",
