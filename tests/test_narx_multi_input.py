@@ -192,6 +192,7 @@ def test_select_orders_finds_each_inputs_delay():
     (["--input", "flow,speed", "--nk", "1,x"], "--nk"),
     (["--input", "flow,flow"], "twice"),
     (["--input", "flow,temp"], "also given as an input"),
+    (["--input", "flow,speed", "--warm-start", "0,2"], "--warm-start"),
 ])
 def test_bad_multi_input_is_refused(tmp_path, args, words):
     a, b, y = system(60, 0)

@@ -164,8 +164,16 @@ def run(args: argparse.Namespace) -> int:
     if protected:
         lines.append(("protected", "; ".join(protected) + " (the formula shows the plain form)"))
     lines += dynamic_lines(result.metrics)
-    lines += [("runs", f"best of {len(losses)}: run {best} (loss {num(losses[best])})"
-               if len(losses) > 1 else f"1 run (loss {num(losses[0] if losses else None)})"),
+    chosen = getattr(model, "training_error_", None)
+    if args.focus == "prediction" or chosen is None:
+        runs_text = (f"best of {len(losses)}: run {best} (loss {num(losses[best])})"
+                     if len(losses) > 1 else f"1 run (loss {num(losses[0] if losses else None)})")
+    else:  # the runs' own losses mix one-step and free-run errors: say what chose
+        warm = model._warm_starts()
+        runs_text = (f"{len(losses)}, one-step warm start "
+                     f"{', '.join(f'{warm[i % len(warm)]:g}' for i in range(len(losses)))}; "
+                     f"chosen by the training {args.focus} MSE {num(chosen)}")
+    lines += [("runs", runs_text),
               ("time", f"{secs(result.seconds)} fitting and scoring, {evaluations:,} "
                        f"evaluations; {secs(time.perf_counter() - started)} in all"),
               ("folder", str(result.folder))]
