@@ -14,7 +14,9 @@ Usage (from the repository root; about 12 CLI fits)::
 
 It prints one line per equation (test R^2, formula size, wall and CPU time of the fit) and a
 last line ``ground truth: solved N/12``. The exit code is 0 whatever the count (a measurement,
-not a test).
+not a test). ``--pyoperon`` fits ``pyoperon.sklearn.SymbolicRegressor(random_state=SEED,
+n_threads=1, max_evaluations=100000)`` on the same samples instead (run it from a scratch venv
+with pyoperon, ``PYTHONPATH=.``), so the peer is measured the same way.
 """
 
 from __future__ import annotations
@@ -117,6 +119,21 @@ def run_one(eq: Equation, k: int, seed: int, work: Path, extra: list[str]) -> di
             "wall_s": wall, "cpu_s": cpu, "command": shlex.join(cmd)}
 
 
+def run_pyoperon(eq: Equation, k: int, seed: int) -> dict:
+    """pyoperon on the same samples (a peer, measured the same way)."""
+    from pyoperon.sklearn import SymbolicRegressor
+
+    X, y = sample(eq, N_TRAIN, 1000 * k + seed)
+    Xt, yt = sample(eq, N_TEST, 1000 * k + seed + 500)
+    t0, c0 = time.perf_counter(), time.process_time()
+    est = SymbolicRegressor(random_state=seed, n_threads=1, max_evaluations=100_000).fit(X, y)
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    score = r2(yt, np.asarray(est.predict(Xt), dtype=float).ravel())
+    return {"equation": eq.name, "truth": eq.text, "test_r2": score,
+            "solved": bool(np.isfinite(score) and score > 0.999), "size": None,
+            "wall_s": wall, "cpu_s": cpu}
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--seed", type=int, default=0, help="evolution seed (and sample offset)")
@@ -124,6 +141,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--extra", default="", help="further gepwb evolve flags, quoted")
     p.add_argument("--json", default=None, help="write the per-equation results here")
     p.add_argument("--keep", default=None, help="keep the CSVs and run folders in this folder")
+    p.add_argument("--pyoperon", action="store_true",
+                   help="fit pyoperon on the same samples instead of gepwb evolve")
     args = p.parse_args(argv)
     picked = range(1, len(EQUATIONS) + 1) if not args.only else \
         [int(v) for v in args.only.split(",")]
@@ -132,7 +151,9 @@ def main(argv: list[str] | None = None) -> int:
         work = Path(args.keep or tmp)
         work.mkdir(parents=True, exist_ok=True)
         for k in picked:
-            res = run_one(EQUATIONS[k - 1], k, args.seed, work, shlex.split(args.extra))
+            eq = EQUATIONS[k - 1]
+            res = run_pyoperon(eq, k, args.seed) if args.pyoperon else \
+                run_one(eq, k, args.seed, work, shlex.split(args.extra))
             rows.append(res)
             print(f"{k:2d} {res['equation']:38s} test R2 {res['test_r2']:.6f} "
                   f"{'solved' if res['solved'] else 'NOT solved'} size {res.get('size')} "
@@ -140,7 +161,8 @@ def main(argv: list[str] | None = None) -> int:
     solved = sum(r["solved"] for r in rows)
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=1, default=float))
-    print(f"ground truth: solved {solved}/{len(rows)}")
+    who = "pyoperon " if args.pyoperon else ""
+    print(f"{who}ground truth: solved {solved}/{len(rows)}")
     return 0
 
 
