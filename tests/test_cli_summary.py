@@ -136,9 +136,16 @@ def test_split_seed_fixes_the_split_while_seed_varies_the_evolution(tmp_path: Pa
 def test_help_shows_defaults_and_what_jobs_parallelises() -> None:
     res = run_gepwb(Path.cwd(), "evolve", "--help")
     text = " ".join(res.stdout.split())
-    assert "--generations GENERATIONS generations per run (default: 200)" in text
-    assert "--population POPULATION chromosomes in the population (default: 50)" in text
-    assert "parallelises across --runs only" in text
+    # the CLI's defaults are the estimator's (one record of them): read from its signature
+    import inspect
+
+    from gepwb.engine.regressor import GEPRegressor
+    sig = inspect.signature(GEPRegressor).parameters
+    gens, pop, runs = (sig[k].default for k in ("generations", "population", "n_runs"))
+    assert f"--generations GENERATIONS generations per run (default: {gens})" in text
+    assert f"--population POPULATION chromosomes in the population (default: {pop})" in text
+    assert f"is kept (default: {runs})" in text
+    assert "parallelises across --runs (one run uses several cores only on large data" in text
     narx = " ".join(run_gepwb(Path.cwd(), "evolve-narx", "--help").stdout.split())
     for flag in ("--fitness", "--linker", "--constants", "--checkpoint", "--no-progress",
                  "--backend", "--evaluator"):

@@ -91,7 +91,7 @@ def test_same_seed_same_result_for_one_and_two_workers():
 
 def test_checkpoint_resume_reproduces_the_uninterrupted_run(tmp_path):
     X, y = _problem()
-    kw = dict(population=20, random_state=3, checkpoint_every=10)
+    kw = dict(population=20, random_state=3, checkpoint_every=10, n_runs=1)  # one run: one file
     full = GEPRegressor(generations=40, **kw).fit(X, y)
     ck = tmp_path / "run.ckpt"
     GEPRegressor(generations=20, checkpoint=str(ck), **kw).fit(X, y)
@@ -107,7 +107,7 @@ def test_checkpoint_resume_reproduces_the_uninterrupted_run(tmp_path):
 def test_checkpoint_resume_after_interruption(tmp_path):
     X, y = _problem()
     ck = tmp_path / "run.ckpt"
-    kw = dict(population=20, generations=30, random_state=4, checkpoint_every=10)
+    kw = dict(population=20, generations=30, random_state=4, checkpoint_every=10, n_runs=1)
     full = GEPRegressor(**kw).fit(X, y)
 
     class Stop(Exception):

@@ -40,7 +40,7 @@ def slow_after(run, gen, loss):  # past ``stop`` generations, tell the parent an
         Path(out + ".reached").touch()
         time.sleep(0.01)
 
-m = GEPRegressor(population=20, generations=generations, random_state=7,
+m = GEPRegressor(population=20, generations=generations, random_state=7, n_runs=1,
                  checkpoint=ckpt if ckpt != "-" else None, on_generation=slow_after)
 m.fit(X, y)
 Path(out).write_text(json.dumps({"formula": formula_to_json(m.best_),
@@ -135,7 +135,7 @@ def _bad_checkpoint(path, kind: str, good: bytes) -> None:
 def test_corrupt_foreign_or_crafted_checkpoints_give_one_line(tmp_path, kind):
     X, y = _problem()
     ck = tmp_path / "run.ckpt"
-    kw = dict(population=12, generations=6, random_state=1, checkpoint=str(ck))
+    kw = dict(population=12, generations=6, random_state=1, checkpoint=str(ck), n_runs=1)
     GEPRegressor(**kw).fit(X, y)
     good = ck.read_bytes()
     _bad_checkpoint(ck, kind, good)

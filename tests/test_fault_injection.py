@@ -194,7 +194,10 @@ def test_an_export_that_fails_after_the_fit_keeps_the_fit(work: Path) -> None:
     args[args.index("--head") + 1] = "3000"  # > 2000 expressed nodes: no SymPy / LaTeX form
     # the huge best-loss champion itself: not a simpler archived model, and not replaced by one
     # because a 3000-node formula is seldom certified over the box
-    args += ["--select-final", "best", "--envelope", "off"]
+    # binary functions only: a head of 3000 then expresses thousands of nodes (unary ones, in the
+    # default set, make the expressed tree far shorter)
+    args += ["--select-final", "best", "--envelope", "off", "--functions", "+,-,*,/",
+             "--runs", "1", "--no-constant-opt"]
     line = one_line_error(gepwb(*args, cwd=work), "without formula.txt, formula.tex")
     assert "formula.json" in line
     folder = work / "run"

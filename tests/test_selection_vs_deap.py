@@ -111,7 +111,7 @@ def small_problem():
 def fit(selection, **kw):
     X, y = small_problem()
     params = dict(population=12, generations=6, head=4, genes=2, n_constants=2,
-                  functions="+,-,*,/", random_state=5, selection=selection)
+                  functions="+,-,*,/", random_state=5, selection=selection, n_runs=1)
     params.update(kw)
     return GEPRegressor(**params).fit(X, y, feature_names=["a", "b"])
 

@@ -109,7 +109,8 @@ def add_engine_args(p: argparse.ArgumentParser, *, generations: int | None = Non
                    "4000 rows on, shared out between --jobs workers; the result is the same "
                    "for any number")
     g.add_argument("--checkpoint", default=None,
-                   help="checkpoint file, written during the run and resumed from when present "
+                   help="checkpoint file, written during the run and resumed from when present; "
+                   "with several --runs one file per run, FILE.run0, FILE.run1, ... "
                    "(default: none)")
     a = p.add_argument_group("GEP engine, finer settings (default: the engine's, thesis "
                              "Table 8.4)")
