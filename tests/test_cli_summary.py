@@ -80,8 +80,9 @@ def test_summary_lines_match_the_run_folder(text_run) -> None:
         assert f"RMSE {metrics[split]['RMSE']:.5g}" in fields[split]
         assert f"({n} rows)" in fields[split]
     assert fields["folder"] == "r"
-    assert fields["runs"].startswith("best of 2: run ")
     evolution = json.loads((cwd / "r" / "evolution.json").read_text())
+    assert fields["runs"].startswith("2 runs, final losses ")
+    assert fields["runs"].endswith(f"is from run {evolution['best_run']}")
     assert f"{evolution['n_evaluations']:,} evaluations" in fields["time"]
     assert_clean_stderr(res.stderr)
 

@@ -143,8 +143,10 @@ def print_summary(args: argparse.Namespace, result, console: Console,
         "split_seed": split_seed(args),
         "folder": str(result.folder),
     }
-    run_text = (f"best of {len(runs)}: run {best} (loss {num(losses[best])}; others "
-                + ", ".join(num(v, 4) for i, v in enumerate(losses) if i != best) + ")"
+    # the model is chosen among every run's archive (the simplest within the tolerance of the
+    # best, pareto.csv), so the run it comes from need not be the run of lowest final loss
+    run_text = (f"{len(runs)} runs, final losses " + ", ".join(num(v, 4) for v in losses)
+                + f"; the chosen model (pareto.csv) is from run {best}"
                 if len(runs) > 1 else f"1 run (loss {num(losses[0] if losses else None)})")
     lines = [
         ("formula", f"{args.target} = {formula_line(text, str(result.folder))}"),
