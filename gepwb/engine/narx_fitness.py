@@ -190,6 +190,8 @@ def optimise_constants(formula: Formula, focus: str, U: np.ndarray, y: np.ndarra
     one batch). Returns the better of the result and the formula as given, with its error."""
     from scipy.optimize import least_squares
 
+    from gepwb.levmar import one_blas_thread
+
     c = compile_formula(formula)
     m = lags.max_lag
     penalty = float(bound)
@@ -207,7 +209,10 @@ def optimise_constants(formula: Formula, focus: str, U: np.ndarray, y: np.ndarra
     start = float(errors(predictions(focus, c.fn, c.theta[None, :], U, y, lags, bound, k),
                          y, lags, bound)[0])
     try:
-        with np.errstate(all="ignore"):  # trial steps may overflow; they are rejected
+        # scipy's trust-region reflective solver (its own Python and LAPACK's SVD, not the MINPACK
+        # LM that gepwb.levmar replaces), with BLAS on one thread so that a joblib worker, which
+        # runs with fewer BLAS threads, gives the same bits as the main process
+        with np.errstate(all="ignore"), one_blas_thread():  # overflowing trials are rejected
             sol = least_squares(lambda th: resid_batch(th[None, :])[0], c.theta, jac=jac,
                                 method="trf", max_nfev=max_iterations, x_scale="jac")
         theta = sol.x
