@@ -16,6 +16,7 @@ import subprocess
 import numpy as np
 import pytest
 import sympy as sp
+from trees import C_, F_, X_
 
 from gepwb.engine.karva import Formula
 from gepwb.engine.primitives import PRIMITIVES
@@ -34,18 +35,6 @@ from gepwb.export import (
 from gepwb.export.latex_export import latex_expression_line
 
 NAMES = ("speed_rpm", "torque_nm", "u")
-
-
-def X_(i):
-    return ("x", i)
-
-
-def C_(v):
-    return ("c", float(v))
-
-
-def F_(name, *args):
-    return ("f", name, tuple(args))
 
 
 def inputs(n_random: int = 40, seed: int = 1) -> np.ndarray:

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import sympy as sp
+from trees import C_, F_, X_
 
 from gepwb.engine.karva import Formula
 from gepwb.engine.primitives import PRIMITIVES
@@ -28,18 +29,6 @@ from gepwb.export.sympy_export import to_sympy_string
 
 NAMES = ("speed_rpm", "throttle_pct")
 GCC = shutil.which("gcc")
-
-
-def X_(i):
-    return ("x", i)
-
-
-def C_(v):
-    return ("c", float(v))
-
-
-def F_(name, *args):
-    return ("f", name, tuple(args))
 
 
 def formula(*genes, intercept=0.5, slope=2.0) -> Formula:

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from trees import C_, F_, X_
 
 from gepwb.cli.main import main
 from gepwb.engine.karva import Formula
@@ -23,19 +24,6 @@ from gepwb.export import formula_from_json, formula_to_json, to_c, to_latex, to_
 from gepwb.export.latex_export import latex_expression_line
 from gepwb.export.names import code_names, latex_name
 from gepwb.export.sympy_export import parse_sympy_string, to_sympy_string
-
-
-def X_(i):
-    return ("x", i)
-
-
-def C_(v):
-    return ("c", float(v))
-
-
-def F_(name, *args):
-    return ("f", name, tuple(args))
-
 
 # ----------------------------------------------------------------------------- a LaTeX reader
 
