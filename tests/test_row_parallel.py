@@ -160,3 +160,46 @@ def test_a_forked_child_makes_its_own_row_pool():
             os._exit(2)
     _, status = os.waitpid(pid, 0)
     assert os.WIFEXITED(status) and os.WEXITSTATUS(status) == 0, status
+
+
+@needs_numba
+def test_the_python_pool_gives_the_bits_of_numbas_threads(monkeypatch):
+    from gepwb.engine import kernel_numba
+
+    spec, data = _problem(1537, seed=5)
+    genes, consts = spec.random_population(np.random.default_rng(7), 64)
+    cfg = GEPConfig(population=64, threads=3)
+    want = make_evaluator(spec, replace(cfg, threads=1), data)(genes, consts)
+    on_numba = make_evaluator(spec, cfg, data)(genes, consts)  # from the main thread
+    assert kernel_numba._PARALLEL["pid"] == os.getpid()
+    monkeypatch.setitem(kernel_numba._PARALLEL, "disabled", True)
+    on_pool = make_evaluator(spec, cfg, data)(genes, consts)
+    for w, a, b in zip(want, on_numba, on_pool, strict=True):
+        np.testing.assert_array_equal(a, w)
+        np.testing.assert_array_equal(b, w)
+
+
+@needs_numba
+def test_two_threads_evaluating_at_once_each_get_their_own_bits():
+    import threading
+
+    spec, data = _problem(4100, seed=6)
+    pops = [spec.random_population(np.random.default_rng(k), 40) for k in (1, 2)]
+    serial = make_evaluator(spec, GEPConfig(population=40, threads=1), data)
+    want = [serial(g, c) for g, c in pops]
+    evaluate = make_evaluator(spec, GEPConfig(population=40, threads=2), data)
+    evaluate(*pops[0])  # the parallel layer starts from the main thread
+    failures = []
+
+    def work(k: int) -> None:
+        for _ in range(15):
+            got = evaluate(*pops[k])
+            if not all(np.array_equal(g, w) for g, w in zip(got, want[k], strict=True)):
+                failures.append(k)
+
+    threads = [threading.Thread(target=work, args=(k,)) for k in (0, 1)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert failures == []

@@ -13,7 +13,8 @@ A registered primitive or fitness that numba cannot compile is left out of the d
 warning); runs that use it go to the numpy evaluator (:func:`supports`).
 
 :func:`evaluator` runs one population's rows on several threads when asked (row chunks for
-evaluation and linking, then individual chunks for scoring; the kernels release the GIL);
+evaluation and linking, then individual chunks for scoring): on numba's own threads
+(``parallel=True``) where that is safe, else on a Python pool (the kernels release the GIL);
 :func:`interval_evaluator` bounds a population over a box with the records' compiled interval
 forms (``interval.scalar``, dispatched by the generated ``_interval``).
 
@@ -193,6 +194,55 @@ def _on_threads(n: int, tasks: list[tuple]) -> None:
             f.result()
 
 
+def _edges(n: int, k: int) -> np.ndarray:
+    """The ``k + 1`` edges of :func:`_chunks` (empty chunks kept) as the parallel kernel takes
+    them."""
+    return np.array([n * j // k for j in range(k + 1)], dtype=np.int64)
+
+
+#: numba's threads (``parallel=True``) hand out chunks with far less latency than a Python
+#: pool (``gepwb bench throughput --rows 10000 --threads 2``: 1.6-1.9x instead of 1.2-1.3x),
+#: but the GNU OpenMP layer does not survive a fork (a forked child that enters a parallel
+#: region is killed) and the workqueue layer does not take two callers at once. So the
+#: parallel kernel is first entered from the main thread, is used only in the process that
+#: entered it, and from other threads only on a thread-safe layer (tbb, omp); everywhere else
+#: the Python pool runs the same chunks (the same bits). ``disabled`` (tests) forces the pool.
+_PARALLEL: dict[str, object] = {"pid": None, "threadsafe": False, "disabled": False}
+
+
+def _parallel_ok() -> bool:
+    """Whether this call may use numba's threads (see :data:`_PARALLEL`)."""
+    state = _PARALLEL
+    if state["disabled"]:
+        return False
+    main = threading.current_thread() is threading.main_thread()
+    if state["pid"] is None:
+        return main
+    return state["pid"] == os.getpid() and (bool(state["threadsafe"]) or main)
+
+
+class _numba_threads:
+    """Run numba's parallel kernels on ``n`` threads (at most numba's pool), then give the
+    calling thread back its earlier count; records the layer on first use."""
+
+    def __init__(self, n: int) -> None:
+        self.n = n
+
+    def __enter__(self) -> None:
+        import numba
+
+        self.before = numba.get_num_threads()
+        numba.set_num_threads(max(1, min(self.n, numba.config.NUMBA_NUM_THREADS)))
+
+    def __exit__(self, *exc: object) -> None:
+        import numba
+
+        numba.set_num_threads(self.before)
+        if _PARALLEL["pid"] is None and exc[0] is None:
+            _PARALLEL["pid"] = os.getpid()
+            _PARALLEL["threadsafe"] = numba.threading_layer() in ("tbb", "omp")
+
+
 # ----------------------------------------------------------------------------- entry points
 
 
@@ -262,8 +312,33 @@ def evaluator(spec: GenomeSpec, fz: _fit.FitnessSpec, XT: np.ndarray, y: np.ndar
         return evaluate
 
     row_chunks = _chunks(rows, n)
+    row_edges = _edges(rows, n)
+
+    scratch = threading.local()  # outputs and chunk scratch, kept per calling thread
+    width = min(module.BLOCK, rows)
+
+    def _scratch(P: int, G: int) -> tuple[np.ndarray, ...]:
+        kept = getattr(scratch, "arrays", None)
+        if kept is None or kept[0].shape[0] != P or kept[3].shape[1] < P * G:
+            L = spec.coding_length
+            kept = scratch.arrays = (np.empty((P, rows)), np.empty((n, L, width)),
+                                     np.empty((n, L), dtype=np.int64),
+                                     np.empty((n, P * G, width)))
+        return kept
+
+    def evaluate_parallel(genes: np.ndarray, consts: np.ndarray) -> tuple[np.ndarray, ...]:
+        g, c = _inputs(genes, consts)
+        P = g.shape[0]
+        fit, loss, a, b = np.empty(P), np.empty(P), np.empty(P), np.empty(P)
+        with _numba_threads(n):
+            module._evaluate_and_score_chunks(g, c, XT, y, *head, spec.dc, mul, *scoring,
+                                              row_edges, _edges(P, n), *_scratch(P, g.shape[1]),
+                                              fit, loss, a, b)
+        return fit, loss, a, b
 
     def evaluate_threads(genes: np.ndarray, consts: np.ndarray) -> tuple[np.ndarray, ...]:
+        if _parallel_ok():
+            return evaluate_parallel(genes, consts)
         g, c = _inputs(genes, consts)
         P = g.shape[0]
         ug, uc, index = module._distinct(g, c, arity, spec.const_symbol, spec.coding_length,

@@ -24,7 +24,7 @@ import math
 from typing import TYPE_CHECKING
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from gepwb.engine.kernel_numba import _dedupe, _keys
 from gepwb.engine.primitives import EPS
@@ -112,11 +112,17 @@ def _eval_link(ug, uc, XT, r0, r1, arity, opcode, n_func, n_feat, const_sym, cod
                index, mul, out):
     """Distinct genes evaluated and linked into chromosome outputs out[:, r0:r1], a block of
     rows at a time (a block's gene outputs are all that is kept)."""
-    count = ug.shape[0]
     width = min(BLOCK, max(r1 - r0, 1))
-    values = np.empty((coding_len, width))
-    first_child = np.empty(coding_len, dtype=np.int64)
-    gene_out = np.empty((count, width))
+    _eval_link_into(ug, uc, XT, r0, r1, arity, opcode, n_func, n_feat, const_sym, coding_len,
+                    index, mul, out, np.empty((coding_len, width)),
+                    np.empty(coding_len, dtype=np.int64), np.empty((ug.shape[0], width)))
+
+
+@njit(cache=CACHE, error_model="numpy", nogil=True)
+def _eval_link_into(ug, uc, XT, r0, r1, arity, opcode, n_func, n_feat, const_sym, coding_len,
+                    index, mul, out, values, first_child, gene_out):
+    """:func:`_eval_link` with the caller's scratch: ``values`` (coding length, >= BLOCK),
+    ``first_child`` (coding length) and ``gene_out`` (>= distinct genes, >= BLOCK)."""
     for b0 in range(r0, r1, BLOCK):
         b1 = min(b0 + BLOCK, r1)
         _eval_block(ug, uc, XT, b0, b1, arity, opcode, n_func, n_feat, const_sym, coding_len,
@@ -213,6 +219,29 @@ def _evaluate_and_score(genes, consts, XT, y, arity, opcode, n_func, n_feat, con
     _eval_link(ug, uc, XT, 0, rows, arity, opcode, n_func, n_feat, const_sym, coding_len,
                index, mul, out)
     _score(out, y, 0, P, kind, linear, M, precision, fit, loss, a_out, b_out)
+
+
+@njit(cache=CACHE, error_model="numpy", nogil=True, parallel=True)
+def _evaluate_and_score_chunks(genes, consts, XT, y, arity, opcode, n_func, n_feat, const_sym,
+                               coding_len, dc_len, mul, kind, linear, M, precision,
+                               row_edges, ind_edges, out, values, first_child, gene_out,
+                               fit, loss, a_out, b_out):
+    """:func:`_evaluate_and_score` on numba's threads: the row chunks ``row_edges`` evaluated
+    and linked in parallel, then the individual chunks ``ind_edges`` scored in parallel. Each
+    chunk's work is fixed by the edges alone (no sum spans two chunks, none is reordered), so
+    the bits do not depend on which thread runs which chunk, nor on how many threads there
+    are. The outputs ``out`` (P, rows) and each chunk's scratch (``values[j]``,
+    ``first_child[j]``, ``gene_out[j]``: see :func:`_eval_link_into`) are the caller's, kept
+    between generations: memory allocated and freed here, on both threads at once, costs page
+    faults and cross-core TLB flushes each generation (about 1 ms at 10,000 rows)."""
+    ug, uc, index = _distinct(genes, consts, arity, const_sym, coding_len, dc_len)
+    for j in prange(row_edges.shape[0] - 1):
+        _eval_link_into(ug, uc, XT, row_edges[j], row_edges[j + 1], arity, opcode, n_func,
+                        n_feat, const_sym, coding_len, index, mul, out, values[j],
+                        first_child[j], gene_out[j])
+    for j in prange(ind_edges.shape[0] - 1):
+        _score(out, y, ind_edges[j], ind_edges[j + 1], kind, linear, M, precision, fit, loss,
+               a_out, b_out)
 
 
 # ----------------------------------------------------------------------------- intervals
