@@ -176,9 +176,10 @@ def _iterate(fun, jac, x, max_nfev, ftol, xtol, gtol, scale, mu0) -> LMResult:
             x_new = x + h
             r_new = np.asarray(fun(x_new), dtype=float).ravel()
             nfev += 1
-            cost_new = 0.5 * _sumsq(r_new)
-            # reduction predicted by the linear model: 0.5 h^T (mu D h - g)
-            pred = 0.5 * float(np.einsum("i,i->", h, mu * dd * h - g))
+            with np.errstate(over="ignore", invalid="ignore"):  # a non-finite trial is refused
+                cost_new = 0.5 * _sumsq(r_new)
+                # reduction predicted by the linear model: 0.5 h^T (mu D h - g)
+                pred = 0.5 * float(np.einsum("i,i->", h, mu * dd * h - g))
             rho = (cost - cost_new) / pred if math.isfinite(cost_new) and pred > 0 else -1.0
             if rho > 0:
                 break
