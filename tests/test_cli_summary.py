@@ -112,6 +112,9 @@ def test_json_is_one_object_with_formula_test_r_and_folder(tmp_path: Path) -> No
     assert obj["train"]["RMSE"] == pytest.approx(metrics["train"]["RMSE"], rel=1e-12)
     assert obj["folder"] == "j" and (tmp_path / obj["folder"] / "formula.json").is_file()
     assert isinstance(obj["formula"], str) and obj["size"] >= 1
+    with (tmp_path / "j" / "pareto.csv").open() as fh:  # one count of nodes everywhere
+        chosen = [r for r in csv.DictReader(fh) if r["chosen"] == "1"]
+    assert [int(r["complexity"]) for r in chosen] == [obj["size"]]
     assert obj["evaluations"] > 0 and obj["seconds"] > 0 and obj["best_run"] == 0
     assert_clean_stderr(res.stderr)
 

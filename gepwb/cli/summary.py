@@ -20,6 +20,8 @@ from typing import Any
 
 import numpy as np
 
+from gepwb.engine.pareto import formula_complexity
+
 #: above this many characters the summary names the file instead of printing the formula
 MAX_FORMULA_CHARS = 600
 
@@ -99,16 +101,6 @@ def seconds_text(seconds: float) -> str:
 # ----------------------------------------------------------------------------- the formula
 
 
-def tree_size(formula: Any) -> int:
-    """Nodes of the expressed gene trees (functions, variables, constants), linker excluded."""
-
-    def count(t: Any) -> int:
-        kids = t[2] if len(t) > 2 and isinstance(t[2], (list, tuple)) else ()
-        return 1 + sum(count(c) for c in kids)
-
-    return sum(count(g) for g in formula.genes)
-
-
 def readable_formula(formula: Any, X: np.ndarray | None = None, y: np.ndarray | None = None,
                      *, digits: int = 6, tol: float = 1e-6, exact_file: Any = None,
                      box: Any = None) -> tuple[str, int, int | None]:
@@ -125,7 +117,7 @@ def readable_formula(formula: Any, X: np.ndarray | None = None, y: np.ndarray | 
     from gepwb.export import to_sympy_string
     from gepwb.export.faithful import faithful_expression
 
-    size = tree_size(formula)
+    size = formula_complexity(formula)
     form = None if X is None else faithful_expression(formula, X, y=y, digits=digits, tol=tol,
                                                       box=box)
     if form is None:

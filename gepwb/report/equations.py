@@ -3,7 +3,9 @@
 :func:`equation` shows ``lhs = expr`` with floats rounded for reading; :func:`ann_equation`
 writes a fitted :class:`baselines.ann.SteadyANN` in the layout of thesis §8.2.1.3
 (``y = s logsig(W) + y0``, ``W = sum_j w_j logsig(U_j) + b``, ``U_j = ...``) from
-:func:`baselines.ann_export.raw_coefficients`; :func:`tree_size` counts a GEP formula's nodes.
+:func:`baselines.ann_export.raw_coefficients`; :func:`tree_size` counts a GEP formula's nodes
+(pareto.csv's complexity, :func:`gepwb.engine.pareto.formula_complexity`: linking nodes
+included).
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ from collections.abc import Sequence
 import sympy as sp
 from sympy.printing.mathml import mathml
 
+from gepwb.engine.pareto import formula_complexity as tree_size  # noqa: F401 - one count
 from gepwb.report.doc import Equation
 
 
@@ -135,12 +138,3 @@ def ann_equation(model, feature_names: Sequence[str], target: str, label: str, *
     w_tex, w_mm = _w_lines(w2, b2, digits)
     return Equation(label, first.latex + w_tex + rest.latex, first.mathml + w_mm + rest.mathml,
                     note=note)
-
-
-def tree_size(formula) -> int:
-    """Nodes in the expressed gene trees of a GEP :class:`~gepwb.engine.karva.Formula`
-    (functions, variables and constants; the linking functions not counted)."""
-    def count(t) -> int:
-        return 1 + (sum(count(ch) for ch in t[2]) if t[0] == "f" else 0)
-
-    return sum(count(g) for g in formula.genes)

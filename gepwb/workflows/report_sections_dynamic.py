@@ -214,7 +214,8 @@ def gep_difference_equation(res: dict[str, Any]):
 
     size = tree_size(m.formula_)
     return equation("The dynamic GEP difference equation (GEP NARX)", "y(t)", expr.xreplace(subs),
-                    note=f"{size} nodes in {len(m.formula_.genes)} genes, fitted with focus "
+                    note=f"{size} nodes in {len(m.formula_.genes)} genes and their linking, "
+                         f"fitted with focus "
                          f"{m.focus!r}; u = throttle [%], y = torque [Nm]; validation one-step R "
                          f"{v['one_step']['R']:.5g}, free-run R "
                          f"{'diverged' if fr is None else format(fr, '.5g')}.")

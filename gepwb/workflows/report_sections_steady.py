@@ -109,7 +109,8 @@ def _gep_equation(kind: str, target: str, res: dict[str, Any], env: dict | None 
     model = res["model"]
     expr = model.sympy(exact=False)
     size = tree_size(model.best_)
-    note = (f"{size} nodes in {len(model.best_.genes)} genes (linker {model.best_.linker}); "
+    note = (f"{size} nodes in {len(model.best_.genes)} genes and their linking "
+            f"({model.best_.linker}); "
             f"test R {res['test']['R']:.5g}, test MAPE {res['test']['MAPE']:.4g} %. "
             "Protected operators (division by ~0 gives 1, ln|x|, sqrt|x|) are shown "
             "in plain form." + _envelope_text(env))
