@@ -73,7 +73,17 @@ def test_summary_lines_match_the_run_folder(text_run) -> None:
     assert lines[0].startswith("gepwb evolve: torque_nm from spark_advance_deg")
     fields = dict(ln.strip().split(": ", 1) for ln in lines[1:])
     keys = [k for k in fields if k != "protected"]  # named when protected functions occur
-    assert keys == ["formula", "size", "train", "test", "runs", "time", "folder"]
+    assert keys == ["formula", "size", "train", "test", "pareto", "runs", "time", "folder"]
+    with (cwd / "r" / "pareto.csv").open() as fh:  # the trade-off line reads pareto.csv's rows
+        front = list(csv.DictReader(fh))
+    chosen = next(r for r in front if r["chosen"] == "1")
+    assert fields["pareto"].startswith(f"{len(front)} models in pareto.csv")
+    assert f"chosen {chosen['complexity']}: {float(chosen['train_loss']):.4g}" in fields["pareto"]
+    sizes = {int(r["complexity"]): float(r["train_loss"]) for r in front}
+    if "; simpler " in fields["pareto"]:
+        shown = [p.split(": ") for p in fields["pareto"].split("; simpler ")[1].split(", ")]
+        assert all(int(c) < int(chosen["complexity"]) for c, _ in shown)
+        assert all(f"{sizes[int(c)]:.4g}" == v for c, v in shown)
     metrics = json.loads((cwd / "r" / "metrics.json").read_text())
     for split, n in (("train", 63), ("test", 18)):
         assert f"R {metrics[split]['R']:.5g}" in fields[split]

@@ -64,6 +64,25 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
+def pareto_text(front: list[dict], measure: str, shown: int = 3) -> str:
+    """The size/accuracy trade-off in one line: the chosen model and up to ``shown`` simpler
+    ones from ``pareto_``, each at least a fifth smaller than the one before."""
+    chosen = next((m for m in front if m["chosen"]), None)
+    head = f"{len(front)} models in pareto.csv (nodes: training {measure})"
+    if chosen is None:
+        return head
+    simpler, size = [], chosen["complexity"]
+    for m in sorted(front, key=lambda m: -m["complexity"]):
+        if len(simpler) < shown and m["complexity"] <= 0.8 * size:
+            simpler.append(m)
+            size = m["complexity"]
+    text = f"{head}; chosen {chosen['complexity']}: {num(chosen['train_loss'], 4)}"
+    if simpler:
+        text += "; simpler " + ", ".join(f"{m['complexity']}: {num(m['train_loss'], 4)}"
+                                         for m in simpler)
+    return text
+
+
 def split_seed(args: argparse.Namespace) -> int:
     return args.seed if args.split_seed is None else args.split_seed
 
@@ -148,6 +167,9 @@ def print_summary(args: argparse.Namespace, result, console: Console,
     run_text = (f"{len(runs)} runs, final losses " + ", ".join(num(v, 4) for v in losses)
                 + f"; the chosen model (pareto.csv) is from run {best}"
                 if len(runs) > 1 else f"1 run (loss {num(losses[0] if losses else None)})")
+    front = list(getattr(model, "pareto_", []) or [])
+    payload["pareto"] = [{"complexity": int(m["complexity"]), "train_loss": m["train_loss"],
+                          "chosen": bool(m["chosen"])} for m in front]
     lines = [
         ("formula", f"{args.target} = {formula_line(text, str(result.folder))}"),
         ("size", f"{size} nodes" + (f" (constants to {digits} significant digits)" if digits
@@ -156,6 +178,7 @@ def print_summary(args: argparse.Namespace, result, console: Console,
           if protected else []),
         ("train", score_text(train, int(result.train_idx.size))),
         ("test", score_text(test, int(result.test_idx.size)) if test else "no test rows"),
+        *([("pareto", pareto_text(front, str(model.fitness)))] if front else []),
         ("runs", run_text),
         ("time", f"{secs(result.seconds)} evolving, {evaluations:,} evaluations; "
                  f"{secs(wall)} in all"),
