@@ -34,7 +34,7 @@ from collections.abc import Iterable, Sequence
 import numpy as np
 from scipy.special import expit
 
-from gepwb.errors import GepwbError, ModelError, check_is_fitted
+from gepwb.errors import GepwbError, ModelError, check_choice, check_is_fitted
 from gepwb.levmar import levenberg_marquardt
 from gepwb.metrics import r, r2
 from gepwb.params import ParamsMixin
@@ -100,11 +100,7 @@ class SteadyANN(ParamsMixin):
     # ------------------------------------------------------------------ validation / scaling
 
     def _check_params(self) -> None:
-        if self.normalisation not in NORMALISATIONS:
-            raise GepwbError(
-                f"normalisation must be one of {', '.join(NORMALISATIONS)}, "
-                f"got {self.normalisation!r}"
-            )
+        check_choice("normalisation", self.normalisation, NORMALISATIONS)
         if int(self.hidden) < 1:
             raise GepwbError(f"hidden must be a positive integer, got {self.hidden}")
         if int(self.n_restarts) < 1:

@@ -46,7 +46,7 @@ from baselines.ffnn import (
 from gepwb.data import DataError
 from gepwb.dynamic import input_regressors, regressors
 from gepwb.dynamic_model import DynamicModel
-from gepwb.errors import GepwbError, ModelError
+from gepwb.errors import GepwbError, ModelError, check_choice
 
 OPTIMIZERS = ("lbfgs", "adam")
 CONTEXT_INITS = ("steady", "zero")
@@ -164,12 +164,8 @@ class ElmanNARX(DynamicModel):
         hidden = check_int("hidden", self.hidden)
         max_iter = check_int("max_iter", self.max_iter)
         n_restarts = check_int("n_restarts", self.n_restarts)
-        if self.optimizer not in OPTIMIZERS:
-            raise GepwbError(f"optimizer must be one of {', '.join(OPTIMIZERS)}, "
-                             f"got {self.optimizer!r}")
-        if self.context_init not in CONTEXT_INITS:
-            raise GepwbError(f"context_init must be one of {', '.join(CONTEXT_INITS)}, "
-                             f"got {self.context_init!r}")
+        check_choice("optimizer", self.optimizer, OPTIMIZERS)
+        check_choice("context_init", self.context_init, CONTEXT_INITS)
         lr = self.lr if self.lr is not None else (1.0 if self.optimizer == "lbfgs" else 0.01)
         if not (isinstance(lr, (int, float)) and math.isfinite(lr) and lr > 0):
             raise GepwbError(f"lr must be a positive number, got {self.lr!r}")

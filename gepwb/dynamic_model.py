@@ -33,7 +33,7 @@ import numpy as np
 from gepwb import dynamic
 from gepwb.data import DataError
 from gepwb.dynamic import Lags
-from gepwb.errors import GepwbError, ModelError, check_is_fitted
+from gepwb.errors import GepwbError, ModelError, check_choice, check_is_fitted
 from gepwb.metrics import mae, mape, mse, r, rmse
 from gepwb.params import ParamsMixin
 
@@ -46,8 +46,7 @@ FOCUSES = ("simulation", "prediction")
 
 
 def check_focus(focus: str) -> str:
-    if focus not in FOCUSES:
-        raise GepwbError(f"focus must be one of {', '.join(FOCUSES)}, got {focus!r}")
+    check_choice("focus", focus, FOCUSES)
     return focus
 
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Collection
+
 
 class GepwbError(Exception):
     """Base class: a problem the user can fix (bad input, bad parameter, unstable model)."""
@@ -29,3 +31,12 @@ def check_is_fitted(estimator: object, attributes: tuple[str, ...] | str) -> Non
     if not all(getattr(estimator, name, None) is not None for name in names):
         raise NotFittedError(
             f"this {type(estimator).__name__} is not fitted yet; call fit first")
+
+
+def check_choice(name: str, value: object, choices: Collection[str], *,
+                 error: type[Exception] = GepwbError, also: str = "") -> None:
+    """Raise ``error("NAME must be one of A, B[ ALSO], got VALUE")`` unless ``value`` is one of
+    ``choices`` (the one wording of every such check)."""
+    if value not in choices:
+        extra = f" {also}" if also else ""
+        raise error(f"{name} must be one of {', '.join(choices)}{extra}, got {value!r}")

@@ -41,6 +41,7 @@ from gepwb.engine import pareto
 from gepwb.engine.constant_opt import ConstantOptConfig, LamarckianStep
 from gepwb.engine.genome import GenomeSpec
 from gepwb.engine.karva import Formula, decode
+from gepwb.errors import check_choice
 
 SELECT_FINAL = ("validation", "best")
 #: "gate": interval gate in evolution and the final check; "final": the final check only;
@@ -83,12 +84,9 @@ class GuardConfig:
     def __post_init__(self) -> None:
         if isinstance(self.envelope, (bool, np.bool_)):
             object.__setattr__(self, "envelope", "gate" if self.envelope else "off")
-        if self.envelope not in ENVELOPE_MODES:
-            raise ValueError(f"envelope must be one of {', '.join(ENVELOPE_MODES)} (or a bool), "
-                             f"got {self.envelope!r}")
-        if self.select_final not in SELECT_FINAL:
-            raise ValueError(f"select_final must be one of {', '.join(SELECT_FINAL)}, got "
-                             f"{self.select_final!r}")
+        check_choice("envelope", self.envelope, ENVELOPE_MODES, error=ValueError,
+                     also="(or a bool)")
+        check_choice("select_final", self.select_final, SELECT_FINAL, error=ValueError)
         if not 0.0 < self.validation_fraction < 1.0:
             raise ValueError("validation_fraction must be in (0, 1)")
         if self.tolerance < 0:

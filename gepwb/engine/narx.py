@@ -47,7 +47,7 @@ from gepwb.dynamic import Lags, regressors
 from gepwb.dynamic_model import DynamicModel
 from gepwb.engine import narx_fitness as nf
 from gepwb.engine.regressor import GEPRegressor
-from gepwb.errors import GepwbError, ModelError
+from gepwb.errors import GepwbError, ModelError, check_choice
 
 #: Engine defaults of GEP-NARX where they differ from GEPRegressor's.
 NARX_ENGINE_DEFAULTS: dict[str, Any] = {
@@ -150,9 +150,7 @@ class GEPNARX(DynamicModel):
     # -- fitting and use ------------------------------------------------------------------------
     def fit(self, u: Any, y: Any) -> GEPNARX:
         """Evolve the map on the regressor table of (u, y); select it by ``focus``."""
-        if self.focus not in nf.FOCUS_CHOICES:
-            raise GepwbError(f"focus must be one of {', '.join(nf.FOCUS_CHOICES)}, "
-                             f"got {self.focus!r}")
+        check_choice("focus", self.focus, nf.FOCUS_CHOICES)
         for name in ("k", "rescore_every", "archive_size"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
