@@ -7,6 +7,7 @@ same data give the same bytes. Every function takes plain arrays and returns a s
 from __future__ import annotations
 
 import io
+import math
 import re
 from collections.abc import Mapping, Sequence
 
@@ -191,6 +192,15 @@ def bars(groups: Sequence[str], series: Mapping[str, Sequence[float]], ylabel: s
     return to_svg(fig)
 
 
+def _log_tick_label(v: float, _pos: int | None = None) -> str:
+    """A log axis's tick label in plain digits, only where the value's leading digit is 1, 2
+    or 5 (the other ticks stay, unlabelled)."""
+    if not (v > 0 and math.isfinite(v)):
+        return ""
+    lead = v / 10.0 ** math.floor(math.log10(v) + 1e-9)
+    return f"{v:g}" if any(abs(lead - d) < 1e-6 for d in (1.0, 2.0, 5.0)) else ""
+
+
 def pareto(panels: Sequence[dict]) -> str:
     """Loss against complexity of a GEP run's archive (its non-dominated models), one panel per
     target: training loss (the front, a step line) and the validation loss of the same models
@@ -225,7 +235,7 @@ def pareto(panels: Sequence[dict]) -> str:
             from matplotlib.ticker import FuncFormatter
 
             ax.set_yscale("log")  # only over more than a decade, with plain tick labels
-            plain = FuncFormatter(lambda v, _pos: f"{v:g}")
+            plain = FuncFormatter(_log_tick_label)  # 1, 2 and 5 of each decade: no crowding
             ax.yaxis.set_major_formatter(plain)
             ax.yaxis.set_minor_formatter(plain)
         ax.set_xlabel("complexity [nodes]")
