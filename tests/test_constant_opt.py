@@ -120,3 +120,26 @@ def test_lm_repeats_on_a_chromosome_with_nearly_collinear_constants(backend):
     for r in runs[1:]:
         assert r.n_evaluations == runs[0].n_evaluations
         assert r.consts.tobytes() == runs[0].consts.tobytes()
+
+
+@pytest.mark.skipif(not HAVE_NUMBA, reason="numba not installed")
+@pytest.mark.parametrize("scaling", [True, False])
+def test_compiled_residuals_are_the_numpy_ones_to_the_bit(scaling):
+    from gepwb.engine.constant_opt import _Problem
+
+    spec, gene, consts, XT, _ = _line_problem()
+    rng = np.random.default_rng(4)
+    y = rng.normal(3.0, 2.0, XT.shape[1])
+    out = rng.normal(0.0, 1e3, (7, XT.shape[1]))
+    out[1] = 5.0  # constant: b = 0, a = mean(y)
+    out[2, 3] = np.nan  # a non-finite output: b = 0, a = 0, residuals 1e150 where not finite
+    out[3, 0] = np.inf
+    out[4] *= 1e-160  # variance below 1e-300
+    out[5] = 1e200  # the residuals overflow
+    probs = {b: _Problem(spec, gene, consts, XT, y, "add", scaling, b, [(0, 4), (0, 1)])
+             for b in ("numpy", "numba")}
+    assert probs["numba"].compiled and not probs["numpy"].compiled
+    want, got = probs["numpy"]._residuals(out), probs["numba"]._residuals(out)
+    for w, g in zip(want, got, strict=True):
+        assert w.tobytes() == g.tobytes()
+    assert np.all(np.isfinite(got[0])) and got[0][2, 3] == 1e150

@@ -25,6 +25,7 @@ arguments (|x| beyond about 1e15), whose argument reduction differs between impl
 
 from __future__ import annotations
 
+import math
 import os
 import threading
 from concurrent.futures import ThreadPoolExecutor
@@ -124,6 +125,45 @@ def _link(gene_out, index, mul, out):
                 for r in range(rows):
                     out[i, r] += gene_out[k, r]
 
+
+
+@njit(cache=True, error_model="numpy")
+def _scaled_residuals(out, y, y_mean, y_c, scaling, r, a_out, b_out):
+    m, n = out.shape
+    for i in range(m):
+        a, b = 0.0, 1.0
+        if scaling:
+            s = 0.0
+            for k in range(n):
+                s += out[i, k]
+            fm = s / n
+            var = 0.0
+            for k in range(n):
+                d = out[i, k] - fm
+                var += d * d
+            b = 0.0
+            if math.isfinite(var) and var > 1e-300:
+                cov = 0.0
+                for k in range(n):
+                    cov += (out[i, k] - fm) * y_c[k]
+                b = cov / var
+            a = y_mean - b * fm if math.isfinite(fm) else 0.0
+        for k in range(n):
+            v = a + b * out[i, k] - y[k]
+            r[i, k] = v if math.isfinite(v) else 1e150
+        a_out[i], b_out[i] = a, b
+
+
+def scaled_residuals(out: np.ndarray, y: np.ndarray, y_mean: float, y_c: np.ndarray,
+                     scaling: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(residuals, a, b) of :meth:`gepwb.engine.constant_opt._Problem._residuals`, compiled: the
+    same operations in the same order (sums left to right), so the same bits."""
+    out = np.ascontiguousarray(out, dtype=np.float64)
+    m = out.shape[0]
+    r, a, b = np.empty_like(out), np.empty(m), np.empty(m)
+    _scaled_residuals(out, np.ascontiguousarray(y, dtype=np.float64), float(y_mean),
+                      np.ascontiguousarray(y_c, dtype=np.float64), bool(scaling), r, a, b)
+    return r, a, b
 
 
 def gene_keys(spec: GenomeSpec, genes: np.ndarray, consts: np.ndarray) -> np.ndarray:
