@@ -199,7 +199,7 @@ def _step(A: np.ndarray, g: np.ndarray, damping: np.ndarray) -> np.ndarray | Non
     trial step); None when that matrix is not positive definite in floating point (the caller
     then raises mu)."""
     M = A.copy()
-    M[np.diag_indices_from(M)] += damping
+    M.flat[:: M.shape[0] + 1] += damping  # the diagonal (np.diag_indices_from costs more)
     if not np.all(np.isfinite(M)):
         return None
     c, info = dpotrf(M, lower=1, clean=0)
