@@ -37,8 +37,10 @@ def r(y_true: np.ndarray, y_pred: np.ndarray) -> float:
     if not (np.all(np.isfinite(d)) and np.all(np.isfinite(y))):
         return math.nan
     dd, yy = d - d.mean(), y - y.mean()
-    den = math.sqrt(float(np.dot(dd, dd)) * float(np.dot(yy, yy)))
-    return float(np.dot(dd, yy) / den) if den > 0 else math.nan
+    # numpy's own sum of products, not BLAS: OpenBLAS splits a dot product of more than 10,000
+    # values over its threads, so a joblib worker (fewer threads) got other last bits
+    den = math.sqrt(float(np.einsum("i,i->", dd, dd)) * float(np.einsum("i,i->", yy, yy)))
+    return float(np.einsum("i,i->", dd, yy) / den) if den > 0 else math.nan
 
 
 def mse(y_true: np.ndarray, y_pred: np.ndarray) -> float:

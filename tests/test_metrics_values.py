@@ -108,3 +108,20 @@ def test_shape_errors():
         metrics.r([], [])
     # column and row vectors of the same values are the same data
     assert metrics.mse(D[:, None], Y) == pytest.approx(2.75)
+
+
+def test_r_has_the_same_bits_on_one_blas_thread_and_several():
+    """A joblib worker runs BLAS on fewer threads than the main process; R (history.csv,
+    metrics.json) must not depend on that. OpenBLAS splits a dot product of more than 10,000
+    values over its threads, so R is summed by numpy itself."""
+    from threadpoolctl import threadpool_limits
+
+    rng = np.random.default_rng(1)
+    a = rng.normal(size=50_000)
+    b = a + rng.normal(size=50_000)
+    with threadpool_limits(limits=1, user_api="blas"):
+        one = metrics.r(a, b)
+    with threadpool_limits(limits=4, user_api="blas"):
+        several = metrics.r(a, b)
+    assert one == several
+    assert one == pytest.approx(np.corrcoef(a, b)[0, 1], rel=1e-12)
