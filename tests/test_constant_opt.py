@@ -138,7 +138,7 @@ def test_compiled_residuals_are_the_numpy_ones_to_the_bit(scaling):
     out[5] = 1e200  # the residuals overflow
     probs = {b: _Problem(spec, gene, consts, XT, y, "add", scaling, b, [(0, 4), (0, 1)])
              for b in ("numpy", "numba")}
-    assert probs["numba"].compiled and not probs["numpy"].compiled
+    assert probs["numba"].kernel is not None and probs["numpy"].kernel is None
     want, got = probs["numpy"]._residuals(out), probs["numba"]._residuals(out)
     for w, g in zip(want, got, strict=True):
         assert w.tobytes() == g.tobytes()

@@ -107,7 +107,11 @@ class _Problem:
         self.g = np.array([p[0] for p in pairs], dtype=np.int64)
         self.k = np.array([p[1] for p in pairs], dtype=np.int64)
         self.n_evaluations = 0
-        self.compiled = resolve_backend(backend, spec) == "numba"
+        self.kernel = None  # the compiled residuals, when the backend is numba
+        if resolve_backend(backend, spec) == "numba":
+            from gepwb.engine import kernel_numba as kernel
+
+            self.kernel = kernel
         self.y_mean = float(seq_sum(y)) / y.size  # sequential sums
         self.y_c = y - self.y_mean
 
@@ -120,11 +124,9 @@ class _Problem:
     def _residuals(self, out: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         m = out.shape[0]
         self.n_evaluations += m
-        if self.compiled:  # the same sums in the same order, without numpy's per-call cost
-            from gepwb.engine import kernel_numba
-
-            return kernel_numba.scaled_residuals(out, self.y, self.y_mean, self.y_c,
-                                                 self.scaling)
+        if self.kernel is not None:  # the same sums in the same order, without numpy's cost
+            return self.kernel.scaled_residuals(out, self.y, self.y_mean, self.y_c,
+                                                self.scaling)
         if self.scaling:
             a, b = _scale(out, self.y, self.y_mean, self.y_c)
         else:

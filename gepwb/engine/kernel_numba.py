@@ -199,10 +199,16 @@ def link(gene_out: np.ndarray, index: np.ndarray, linker: str) -> np.ndarray:
 
 # ----------------------------------------------------------------------------- threads
 
+def _edges(n: int, k: int) -> np.ndarray:
+    """The ``k + 1`` edges of ``k`` contiguous ranges covering [0, n), as equal as integers
+    allow (empty ranges kept): what the parallel kernel takes."""
+    return np.array([n * j // k for j in range(k + 1)], dtype=np.int64)
+
+
 def _chunks(n: int, k: int) -> list[tuple[int, int]]:
     """``k`` contiguous ranges covering [0, n), as equal as integers allow (empty ones
     dropped)."""
-    edges = [n * j // k for j in range(k + 1)]
+    edges = _edges(n, k).tolist()
     return [(a, b) for a, b in zip(edges[:-1], edges[1:], strict=True) if b > a]
 
 
@@ -232,12 +238,6 @@ def _on_threads(n: int, tasks: list[tuple]) -> None:
     finally:
         for f in futures:
             f.result()
-
-
-def _edges(n: int, k: int) -> np.ndarray:
-    """The ``k + 1`` edges of :func:`_chunks` (empty chunks kept) as the parallel kernel takes
-    them."""
-    return np.array([n * j // k for j in range(k + 1)], dtype=np.int64)
 
 
 #: numba's threads (``parallel=True``) hand out chunks with far less latency than a Python

@@ -3,9 +3,8 @@
 :func:`equation` shows ``lhs = expr`` with floats rounded for reading; :func:`ann_equation`
 writes a fitted :class:`baselines.ann.SteadyANN` in the layout of thesis §8.2.1.3
 (``y = s logsig(W) + y0``, ``W = sum_j w_j logsig(U_j) + b``, ``U_j = ...``) from
-:func:`baselines.ann_export.raw_coefficients`; :func:`tree_size` counts a GEP formula's nodes
-(pareto.csv's complexity, :func:`gepwb.engine.pareto.formula_complexity`: linking nodes
-included).
+:func:`baselines.ann_export.raw_coefficients`. A GEP formula's size is
+:func:`gepwb.engine.pareto.formula_complexity` (pareto.csv's complexity).
 """
 
 from __future__ import annotations
@@ -15,7 +14,6 @@ from collections.abc import Sequence
 import sympy as sp
 from sympy.printing.mathml import mathml
 
-from gepwb.engine.pareto import formula_complexity as tree_size  # noqa: F401 - one count
 from gepwb.report.doc import Equation
 
 

@@ -59,14 +59,14 @@ def _clean(obj: Any) -> Any:
 
 
 def _formula(res: dict[str, Any]) -> dict[str, Any]:
-    from gepwb.report.equations import tree_size
+    from gepwb.engine.pareto import formula_complexity
 
     m = res["model"]
     if hasattr(m, "best_"):
         return {"sympy": str(m.sympy(exact=False)), "latex": m.latex(),
-                "size": tree_size(m.best_)}
+                "size": formula_complexity(m.best_)}
     if hasattr(m, "formula_"):
-        return {"sympy": str(m.sympy(exact=False)), "size": tree_size(m.formula_)}
+        return {"sympy": str(m.sympy(exact=False)), "size": formula_complexity(m.formula_)}
     return {}
 
 

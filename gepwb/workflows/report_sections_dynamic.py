@@ -210,9 +210,9 @@ def gep_difference_equation(res: dict[str, Any]):
                 subs[s] = sp.Symbol(f"{stem}(t-{name.split('lag')[1]})")
     v = res["scores"]["validation"]
     fr = v["free_run"]["R"]
-    from gepwb.report.equations import tree_size
+    from gepwb.engine.pareto import formula_complexity
 
-    size = tree_size(m.formula_)
+    size = formula_complexity(m.formula_)
     return equation("The dynamic GEP difference equation (GEP NARX)", "y(t)", expr.xreplace(subs),
                     note=f"{size} nodes in {len(m.formula_.genes)} genes and their linking, "
                          f"fitted with focus "

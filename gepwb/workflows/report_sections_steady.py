@@ -7,9 +7,10 @@ from typing import Any
 import numpy as np
 import sympy as sp
 
+from gepwb.engine.pareto import formula_complexity
 from gepwb.report import figures
 from gepwb.report.doc import Bullets, Figure, Heading, Para, Table
-from gepwb.report.equations import ann_equation, equation, lines_equation, rounded, tree_size
+from gepwb.report.equations import ann_equation, equation, lines_equation, rounded
 from gepwb.report.trees import tree_figure
 from gepwb.workflows.report_steady import SCORES, TARGETS, published
 
@@ -108,7 +109,7 @@ def _envelope_text(env: dict[str, Any] | None) -> str:
 def _gep_equation(kind: str, target: str, res: dict[str, Any], env: dict | None = None):
     model = res["model"]
     expr = model.sympy(exact=False)
-    size = tree_size(model.best_)
+    size = formula_complexity(model.best_)
     note = (f"{size} nodes in {len(model.best_.genes)} genes and their linking "
             f"({model.best_.linker}); "
             f"test R {res['test']['R']:.5g}, test MAPE {res['test']['MAPE']:.4g} %. "
