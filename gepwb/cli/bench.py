@@ -35,11 +35,11 @@ def _throughput(args: argparse.Namespace) -> int:
         data, names = (X, y), args.features
     res = throughput(rows=args.rows, population=args.population, generations=args.generations,
                      jobs=args.jobs, runs=args.runs, seed=args.seed, data=data,
-                     feature_names=names, threads=args.threads)
+                     feature_names=names, threads=args.threads, linker=args.linker)
     if args.json:
         write_json(args.json, res)
     print(f"throughput: {res['runs']} run(s) x {res['population']} x {res['generations']} "
-          f"generations on {res['rows']} rows with {res['jobs']} job(s), "
+          f"generations ({res['linker']} linker) on {res['rows']} rows with {res['jobs']} job(s), "
           f"{res['threads']} row thread(s) per run: {res['seconds']:.2f} s "
           f"(CPU {res['cpu_seconds_main_process']:.2f} s), {res['evaluations']} evaluations "
           f"({res['evaluations'] / res['seconds']:.0f} per s)")
@@ -117,6 +117,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--threads", type=nonneg_int, default=0,
                    help="threads each run evaluates its rows on (0: automatic, several only "
                    "from 4000 rows on; the result is the same for any number)")
+    t.add_argument("--linker", choices=("add", "mul", "weighted"), default="add",
+                   help="linking function (add: the thesis's 3 genes of head 8; weighted: "
+                   "GEPRegressor's 12 genes of head 3 with least-squares weights)")
     t.add_argument("--data", default=None,
                    help="CSV or bundled dataset to take the rows from (default: random rows)")
     t.add_argument("--target", default="torque_nm", help="column to model (with --data)")

@@ -74,7 +74,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="share of the generations evolved on the one-step error before the "
                    "--focus error drives the evolution: one value, or one per run (cycled); "
                    "1 = one-step throughout (default: GEP-NARX's, see its docs)")
-    add_engine_args(p, generations=1000, runs=3, functions="+,-,*,/,sq,tanh", genes=3)
+    add_engine_args(p, generations=1000, runs=3, functions="+,-,*,/,sq,tanh", genes=3, head=8,
+                    linker="add", linkers=("add", "mul"))
     add_output_args(p)
     p.add_argument("--out", required=True, help="run folder to write")
     p.set_defaults(func=run)

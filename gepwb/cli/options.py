@@ -55,7 +55,8 @@ def jobs_count(text: str) -> int:
 
 def add_engine_args(p: argparse.ArgumentParser, *, generations: int | None = None,
                     runs: int | None = None, functions: str | None = None,
-                    genes: int | None = None) -> None:
+                    genes: int | None = None, head: int | None = None,
+                    linker: str | None = None, linkers: tuple[str, ...] | None = None) -> None:
     """The GEP engine's flags (thesis Table 8.4 settings), one group for every GEP command;
     the budget, genes and function set default to ``GEPRegressor``'s
     (:data:`gepwb.engine.regressor.DEFAULTS`) unless the command gives its own."""
@@ -65,6 +66,9 @@ def add_engine_args(p: argparse.ArgumentParser, *, generations: int | None = Non
     runs = DEFAULTS["n_runs"] if runs is None else runs
     functions = ",".join(DEFAULTS["functions"]) if functions is None else functions
     genes = DEFAULTS["genes"] if genes is None else genes
+    head = DEFAULTS["head"] if head is None else head
+    linker = DEFAULTS["linker"] if linker is None else linker
+    linkers = ("add", "mul", "weighted") if linkers is None else linkers
     g = p.add_argument_group("GEP engine (thesis Table 8.4)")
     g.add_argument("--seed", type=int, default=0,
                    help="seed of the evolution (and of the split unless --split-seed is given)")
@@ -72,11 +76,13 @@ def add_engine_args(p: argparse.ArgumentParser, *, generations: int | None = Non
                    help="generations per run")
     g.add_argument("--population", type=positive_int, default=50,
                    help="chromosomes in the population")
-    g.add_argument("--head", type=positive_int, default=DEFAULTS["head"],
+    g.add_argument("--head", type=positive_int, default=head,
                    help="head length h of each gene (tail t = h (n_max - 1) + 1)")
     g.add_argument("--genes", type=positive_int, default=genes, help="genes per chromosome")
-    g.add_argument("--linker", choices=("add", "mul"), default="add",
-                   help="linking function joining the genes")
+    g.add_argument("--linker", choices=linkers, default=linker,
+                   help="linking function joining the genes (weighted: a + w1 g1 + ... + wG gG, "
+                        "the weights by least squares)" if "weighted" in linkers else
+                   "linking function joining the genes")
     g.add_argument("--functions", default=functions, help=FUNCTION_HELP)
     g.add_argument("--constants", action=argparse.BooleanOptionalAction, default=True,
                    help="random numerical constants in a Dc domain")

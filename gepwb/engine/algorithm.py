@@ -38,9 +38,10 @@ from deap import base, tools
 from gepwb import metrics
 from gepwb.engine import checkpoint as ckpt
 from gepwb.engine import operators as ops
-from gepwb.engine.evaluate import individual_outputs, population_outputs, resolve_backend
+from gepwb.engine.evaluate import population_outputs, resolve_backend
 from gepwb.engine.fitness import FitnessSpec, score_population
 from gepwb.engine.genome import GenomeSpec
+from gepwb.engine.multigene import WEIGHTED, scaled_outputs
 from gepwb.engine.population import Population, RunState
 from gepwb.engine.selection import make_selector
 from gepwb.errors import GepwbError
@@ -73,6 +74,11 @@ class OperatorRates:
                 raise ValueError(f"rate {name} must be in [0, 1], got {value}")
 
 
+#: linking functions: Ferreira's sum and product, and the least-squares weighted sum
+#: (:mod:`gepwb.engine.multigene`)
+LINKERS = ("add", "mul", WEIGHTED)
+
+
 @dataclass(frozen=True)
 class GEPConfig:
     population: int = 50
@@ -98,8 +104,8 @@ class GEPConfig:
             raise ValueError(f"population must be at least 2, got {self.population}")
         if self.generations < 0:
             raise ValueError("generations must be non-negative")
-        if self.linker not in ("add", "mul"):
-            raise ValueError(f"linker must be 'add' or 'mul', got {self.linker!r}")
+        if self.linker not in LINKERS:
+            raise ValueError(f"linker must be one of {', '.join(LINKERS)}, got {self.linker!r}")
         if self.threads < 0:
             raise ValueError(f"threads must be 0 (automatic) or positive, got {self.threads}")
 
@@ -121,7 +127,7 @@ class RunResult:
     fitness: float
     loss: float
     intercept: float
-    slope: float
+    slope: float | np.ndarray  # (G,) weights for the weighted linker
     history: list[dict[str, float]]  # the Logbook's rows
     n_evaluations: int
     generations: int
@@ -145,6 +151,11 @@ def make_evaluator(spec: GenomeSpec, config: GEPConfig, data: Data) -> Callable[
     fz = config.fitness
     XT = np.ascontiguousarray(data.XT, dtype=float)
     y = np.ascontiguousarray(data.y, dtype=float)
+    if config.linker == WEIGHTED:
+        from gepwb.engine import multigene
+
+        return multigene.evaluator(spec, fz, XT, y, resolve_backend(config.backend, spec),
+                                   config.threads)
     if resolve_backend(config.backend, spec, fz.name) == "numba":
         from gepwb.engine import kernel_numba
 
@@ -254,8 +265,9 @@ def tracker(spec: GenomeSpec, config: GEPConfig, data: Data) -> Callable[..., di
                 out[f"{name}_rmse"] = out[f"{name}_r"] = float("nan")
                 continue
             with np.errstate(all="ignore"):
-                pred = pop.a[best] + pop.b[best] * individual_outputs(
-                    spec, pop.genes[best], pop.consts[best], XT, config.linker, config.backend)
+                pred = scaled_outputs(spec, pop.genes[best:best + 1], pop.consts[best:best + 1],
+                                      XT, config.linker, pop.a[best:best + 1],
+                                      pop.b[best:best + 1], config.backend)[0]
             if np.all(np.isfinite(pred)):
                 out[f"{name}_rmse"] = float(np.sqrt(np.mean((pred - y) ** 2)))
                 out[f"{name}_r"] = metrics.r(y, pred)
@@ -312,11 +324,14 @@ def package(spec: GenomeSpec, state: RunState, halloffame: tools.HallOfFame,
             logbook: tools.Logbook, archive: Any = None) -> RunResult:
     """The champion (the hall of fame's first) and the run's figures."""
     champ = halloffame[0]
-    a, b, loss = (float(v) for v in champ.scores[:3])
+    a, loss = float(champ.scores[0]), float(champ.scores[1])
+    n_c = spec.n_genes * spec.n_constants
+    b = champ.scores[2:champ.scores.size - n_c]
     return RunResult(
         genes=np.asarray(champ).reshape(spec.n_genes, spec.gene_length).astype(np.int64),
-        consts=champ.scores[3:].reshape(spec.n_genes, spec.n_constants),
-        fitness=float(champ.fitness.values[0]), loss=loss, intercept=a, slope=b,
+        consts=champ.scores[champ.scores.size - n_c:].reshape(spec.n_genes, spec.n_constants),
+        fitness=float(champ.fitness.values[0]), loss=loss, intercept=a,
+        slope=float(b[0]) if b.size == 1 else b.copy(),
         history=[dict(r) for r in logbook], n_evaluations=int(state.n_evals),
         generations=int(state.gen), logbook=logbook, archive=archive)
 

@@ -133,6 +133,8 @@ def load(path: str | os.PathLike, fp: str, spec: Any, population: int,
     shapes = {"genes": ((P, G, L), np.int64), "consts": ((P, G, C), np.float64),
               "fit": ((P,), np.float64), "loss": ((P,), np.float64), "a": ((P,), np.float64),
               "b": ((P,), np.float64), "stream_pos": ((1,), np.int64)}
+    if arrays.get("b") is not None and arrays["b"].shape == (P, G):  # the weighted linker
+        shapes["b"] = ((P, G), np.float64)
     for name, (shape, dtype) in shapes.items():
         arr = arrays.get(name)
         _expect(arr is not None and arr.shape == shape and arr.dtype == dtype, path,

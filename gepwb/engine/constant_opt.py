@@ -7,7 +7,9 @@ leaves of the ORFs, through the Dc domain; two leaves pointing at one entry shar
 fitted by Levenberg-Marquardt (:func:`gepwb.levmar.levenberg_marquardt`, which repeats to the bit
 in any process; scipy's MINPACK does not, see :mod:`gepwb.levmar`) to the residuals
 ``a + b f(x; c) - y``, where with linear scaling on (Keijzer 2003) ``a, b`` are refitted by
-least squares for every trial ``c`` (variable projection), and ``a = 0, b = 1`` otherwise.
+least squares for every trial ``c`` (variable projection), and ``a = 0, b = 1`` otherwise;
+for the weighted linker (:mod:`gepwb.engine.multigene`) the intercept and every gene's weight
+are refitted so for every trial.
 The optimised values are written back into the chromosome's constant arrays (Lamarckian
 learning: offspring inherit them).
 
@@ -38,6 +40,7 @@ from gepwb.engine.evaluate import (
 )
 from gepwb.engine.fitness import seq_sum
 from gepwb.engine.genome import GenomeSpec
+from gepwb.engine.multigene import WEIGHTED, combine, fit_weights, gene_parts
 from gepwb.levmar import levenberg_marquardt
 
 
@@ -69,7 +72,7 @@ class OptResult:
     rmse_before: float
     rmse_after: float
     intercept: float
-    slope: float
+    slope: float | np.ndarray  # (G,) weights for the weighted linker
     n_parameters: int
     n_evaluations: int
     skipped: str = ""
@@ -107,8 +110,9 @@ class _Problem:
         self.g = np.array([p[0] for p in pairs], dtype=np.int64)
         self.k = np.array([p[1] for p in pairs], dtype=np.int64)
         self.n_evaluations = 0
+        self.weighted = linker == WEIGHTED
         self.kernel = None  # the compiled residuals, when the backend is numba
-        if resolve_backend(backend, spec) == "numba":
+        if resolve_backend(backend, spec) == "numba" and not self.weighted:
             from gepwb.engine import kernel_numba as kernel
 
             self.kernel = kernel
@@ -135,14 +139,29 @@ class _Problem:
             r = a[:, None] + b[:, None] * out - self.y
         return np.where(np.isfinite(r), r, 1e150), a, b  # LM must see finite numbers
 
+    def _weighted(self, genes: np.ndarray, consts: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Residuals and (intercept, weights) of the weighted linker: the weights refitted
+        by least squares for every trial (variable projection, as the scaling above)."""
+        parts = gene_parts(self.spec, genes, consts, self.XT, self.backend)
+        self.n_evaluations += parts.shape[0]
+        a, w = fit_weights(parts, self.y)
+        with np.errstate(all="ignore"):
+            r = combine(parts, a, w) - self.y
+        return np.where(np.isfinite(r), r, 1e150), a, w
+
     def residuals_many(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Residuals (m, rows) and scaling (a, b) for parameter vectors (m, n)."""
         genes = np.broadcast_to(self.genes, (theta.shape[0], *self.genes.shape))
+        if self.weighted:
+            return self._weighted(np.ascontiguousarray(genes), self.with_params(theta))
         out = population_outputs(self.spec, np.ascontiguousarray(genes), self.with_params(theta),
                                  self.XT, self.linker, self.backend)
         return self._residuals(out)
 
     def fun(self, theta: np.ndarray) -> np.ndarray:
+        if self.weighted:
+            return self.residuals_many(theta[None])[0][0]
         c = self.consts.copy()
         c[self.g, self.k] = theta
         out = individual_outputs(self.spec, self.genes, c, self.XT, self.linker, self.backend)
@@ -172,6 +191,11 @@ def _scale(out: np.ndarray, y: np.ndarray, y_mean: float,
     return a, b
 
 
+def _slope(b: np.ndarray) -> float | np.ndarray:
+    """The first trial's slope, or its weights for the weighted linker."""
+    return b[0].copy() if b.ndim > 1 else float(b[0])
+
+
 def _rmse(r: np.ndarray) -> float:
     return float(np.sqrt(seq_sum(r * r) / r.size))
 
@@ -195,10 +219,10 @@ def optimise_constants(
     r0, a0, b0 = prob.residuals_many(theta0[None])
     before = _rmse(r0[0])
     base = dict(rmse_before=before, n_parameters=n)
-    need = n + (2 if linear_scaling else 0)
+    need = n + (spec.n_genes + 1 if linker == WEIGHTED else 2 if linear_scaling else 0)
     if n == 0 or y.size < need:
         why = "no constants expressed" if n == 0 else f"{y.size} rows for {need} parameters"
-        return OptResult(consts, rmse_after=before, intercept=float(a0[0]), slope=float(b0[0]),
+        return OptResult(consts, rmse_after=before, intercept=float(a0[0]), slope=_slope(b0),
                          n_evaluations=prob.n_evaluations, skipped=why, **base)
     # max_nfev counts residual calls (the start and one per trial step)
     sol = levenberg_marquardt(prob.fun, prob.jac, theta0, max_nfev=max_iterations + 1,
@@ -206,10 +230,10 @@ def optimise_constants(
     r1, a1, b1 = prob.residuals_many(sol.x[None])
     after = _rmse(r1[0])
     if not (np.all(np.isfinite(sol.x)) and after < before):
-        return OptResult(consts, rmse_after=before, intercept=float(a0[0]), slope=float(b0[0]),
+        return OptResult(consts, rmse_after=before, intercept=float(a0[0]), slope=_slope(b0),
                          n_evaluations=prob.n_evaluations, **base)
     return OptResult(prob.with_params(sol.x[None])[0], rmse_after=after,
-                     intercept=float(a1[0]), slope=float(b1[0]),
+                     intercept=float(a1[0]), slope=_slope(b1),
                      n_evaluations=prob.n_evaluations, **base)
 
 

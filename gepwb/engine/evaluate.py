@@ -150,12 +150,14 @@ def unique_gene_outputs(
     consts: np.ndarray,
     XT: np.ndarray,
     backend: str = "auto",
+    threads: int = 1,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Evaluate each distinct gene once.
 
     ``genes`` (..., L), ``consts`` (..., C), ``XT`` the data as (features, rows). Returns the
     outputs of the distinct genes, shape (n_unique, rows), and for every input gene the row of
-    its output, shaped like ``genes.shape[:-1]``.
+    its output, shaped like ``genes.shape[:-1]``. The compiled evaluator takes the rows in
+    ``threads`` chunks at once when above 1 (the same bits).
     """
     lead = genes.shape[:-1]
     flat = genes.reshape(-1, spec.gene_length)
@@ -167,7 +169,7 @@ def unique_gene_outputs(
         first, inverse = unique_rows(gene_keys(spec, genes, consts))
     ug, uc = flat[first], cflat[first]
     if compiled:
-        out = _nb.eval_genes(spec, ug, uc, XT)
+        out = _nb.eval_genes(spec, ug, uc, XT, threads)
     else:
         out = eval_genes_numpy(spec, ug, uc, XT)
     return out, inverse.reshape(lead)

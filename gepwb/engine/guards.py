@@ -41,6 +41,7 @@ from gepwb.engine import pareto
 from gepwb.engine.constant_opt import ConstantOptConfig, LamarckianStep
 from gepwb.engine.genome import GenomeSpec
 from gepwb.engine.karva import Formula, decode
+from gepwb.engine.multigene import WEIGHTED, scaled_outputs
 from gepwb.errors import check_choice
 
 SELECT_FINAL = ("validation", "best")
@@ -112,8 +113,12 @@ def install(toolbox: Any, spec: GenomeSpec, config: Any, data: Any) -> list[Call
     guards: GuardConfig = config.guards
     lo, hi = box(guards, data.XT)
     if guards.envelope == "gate":
+        # a weighted sum's interval adds up each gene's bound on its own, blind to cancellation
+        # between genes, so there the gate asks only for a bounded output and the band is
+        # left to the archive's check (interval, else the dense sample)
+        band = None if config.linker == WEIGHTED else env.target_band(data.y)
         toolbox.register("evaluate", env.gated_evaluator(
-            toolbox.evaluate, spec, config.linker, lo, hi, env.target_band(data.y)))
+            toolbox.evaluate, spec, config.linker, lo, hi, band))
     callbacks: list[Callable] = []
     if guards.constant_optimisation and guards.optimise_best > 0 and spec.uses_constants:
         co = ConstantOptConfig(n_best=guards.optimise_best, every=guards.optimise_every,
@@ -145,8 +150,6 @@ def archive_validity(spec: GenomeSpec, linker: str, lo: np.ndarray, hi: np.ndarr
     ``band`` everywhere: the final check's own points, so an archived model passes it (up to
     the last bits where numba's and numpy's ``exp``/``log`` differ).
     """
-    from gepwb.engine.evaluate import population_outputs
-
     pts = np.ascontiguousarray(env.box_samples(lo, hi, seed=0, log2_n=log2_n).T)
     cache: dict[bytes, tuple[float, float]] = {}
 
@@ -157,9 +160,9 @@ def archive_validity(spec: GenomeSpec, linker: str, lo: np.ndarray, hi: np.ndarr
         ok = env.inside_band(ilo, ihi, band)
         rest = np.flatnonzero(~ok)
         if rest.size:
-            out = population_outputs(spec, genes[rest], consts[rest], pts, linker, backend)
+            v = scaled_outputs(spec, genes[rest], consts[rest], pts, linker, a[rest], b[rest],
+                               backend)
             with np.errstate(all="ignore"):
-                v = a[rest, None] + b[rest, None] * out
                 good = np.all(np.isfinite(v) & (v >= band[0]) & (v <= band[1]), axis=1)
             ok[rest] = good
         return ok
@@ -219,11 +222,13 @@ def validation_losses(cands: list[Candidate], fitness: Any, X_val: np.ndarray,
 
 def final_model(cands: list[Candidate], lo: np.ndarray, hi: np.ndarray,
                 band: tuple[float, float], tolerance: float, use_validation: bool,
-                check: bool) -> tuple[int, env.EnvelopeResult | None, list[str]]:
+                check: bool, absolute: float = 0.0
+                ) -> tuple[int, env.EnvelopeResult | None, list[str]]:
     """Index of the final model in ``cands``, its envelope verdict and notes.
 
     The choice (:func:`gepwb.engine.pareto.final_choice`, on the pooled loss of every training
-    row when ``use_validation``, else on the training loss) is repeated without a candidate that
+    row when ``use_validation``, else on the training loss; losses within ``absolute`` of the
+    best count as equal) is repeated without a candidate that
     fails the dense-sample check (``check``), until one passes; if none does, the first choice
     is kept and a note says so.
     """
@@ -237,7 +242,7 @@ def final_model(cands: list[Candidate], lo: np.ndarray, hi: np.ndarray,
         sub = np.flatnonzero(alive)
         try:
             j = sub[pareto.final_choice(comp[sub], tl[sub], None if vl is None else vl[sub],
-                                        tolerance)]
+                                        tolerance, absolute)]
         except ValueError:  # no finite loss left
             break
         first = j if first is None else first

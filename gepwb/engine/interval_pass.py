@@ -199,6 +199,10 @@ def population_intervals(
     compiled = population_bounds(spec, linker, lo, hi, backend)
     if compiled is not None:
         return compiled(genes, consts, intercept, slope)
+    if linker == "weighted":  # slope: the (P, G) gene weights
+        from gepwb.engine.multigene import weighted_bounds
+
+        return weighted_bounds(spec, genes, consts, lo, hi, intercept, slope, cache)
     P = genes.shape[0]
     glo, ghi = gene_intervals(spec, genes, consts, lo, hi, cache)
     a = np.broadcast_to(np.asarray(intercept, dtype=float), (P,))

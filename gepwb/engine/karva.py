@@ -98,8 +98,17 @@ def decode(
     consts: np.ndarray,
     linker: str,
     intercept: float = 0.0,
-    slope: float = 1.0,
+    slope: Any = 1.0,
 ) -> Formula:
-    """The :class:`Formula` of one chromosome (genes of shape (G, L), consts (G, C))."""
+    """The :class:`Formula` of one chromosome (genes of shape (G, L), consts (G, C)).
+
+    For the weighted linker (:mod:`gepwb.engine.multigene`) ``slope`` is the G gene weights;
+    they are folded into the trees (``w_g * gene_g``, genes of weight 0 left out) and the
+    formula links them by ``add``, so every export reads it as any other sum."""
     trees = tuple(decode_gene(spec, genes[g], consts[g]) for g in range(spec.n_genes))
+    if linker == "weighted":
+        from gepwb.engine.multigene import fold
+
+        folded, a = fold(trees, float(intercept), slope)
+        return Formula(folded, "add", spec.feature_names, a, 1.0)
     return Formula(trees, linker, spec.feature_names, float(intercept), float(slope))

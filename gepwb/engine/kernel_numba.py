@@ -287,17 +287,22 @@ class _numba_threads:
 
 
 def eval_genes(
-    spec: GenomeSpec, genes: np.ndarray, consts: np.ndarray, XT: np.ndarray
+    spec: GenomeSpec, genes: np.ndarray, consts: np.ndarray, XT: np.ndarray, threads: int = 1
 ) -> np.ndarray:
-    """Outputs (n, rows) of n genes (n, L) with constants (n, C) on data (features, rows)."""
+    """Outputs (n, rows) of n genes (n, L) with constants (n, C) on data (features, rows);
+    ``threads`` above 1: row chunks on numba's threads where they may run (the same bits)."""
     module = build()[0]
     out = np.empty((genes.shape[0], XT.shape[1]))
     c = consts if consts.shape[1] else np.zeros((genes.shape[0], 1))
-    module._eval(np.ascontiguousarray(genes, dtype=np.int64),
-                 np.ascontiguousarray(c, dtype=np.float64),
-                 np.ascontiguousarray(XT, dtype=np.float64), 0, XT.shape[1],
-                 spec.arity_table(), op_codes(spec), spec.n_functions, spec.n_features,
-                 spec.const_symbol, spec.coding_length, out)
+    args = (np.ascontiguousarray(genes, dtype=np.int64), np.ascontiguousarray(c, dtype=np.float64),
+            np.ascontiguousarray(XT, dtype=np.float64))
+    fixed = (spec.arity_table(), op_codes(spec), spec.n_functions, spec.n_features,
+             spec.const_symbol, spec.coding_length, out)
+    if threads > 1 and _parallel_ok():
+        with _numba_threads(threads):
+            module._eval_chunks(*args, _edges(XT.shape[1], threads), *fixed)
+    else:
+        module._eval(*args, 0, XT.shape[1], *fixed)
     return out
 
 
@@ -406,10 +411,12 @@ def interval_evaluator(spec: GenomeSpec, linker: str, lo, hi):
     ``[lo, hi]`` in one compiled call (the semantics of
     :func:`gepwb.engine.envelope.population_intervals`), or None when a primitive of ``spec``
     (or the add and mul records the linking and scaling use) has an interval function without
-    a compiled form. A primitive without any interval function is unbounded, as there."""
+    a compiled form. A primitive without any interval function is unbounded, as there. For the
+    weighted linker ``slope`` is the (P, G) gene weights (``multigene.weighted_bounds``)."""
     module, codes, _ = build()
+    weighted = linker == "weighted"
     if not all(n in codes and interval_scalar(_prims.PRIMITIVES[n]) is not None
-               for n in (linker, "add", "mul")):
+               for n in ("add" if weighted else linker, "add", "mul")):
         return None
     for p in spec.functions:
         if p.name not in codes or (p.interval is not None and interval_scalar(p) is None):
@@ -418,16 +425,18 @@ def interval_evaluator(spec: GenomeSpec, linker: str, lo, hi):
     fixed = (spec.arity_table(), op_codes(spec),
              np.array([guarded.get(p.name, -1) for p in spec.functions], dtype=np.int64),
              spec.n_functions, spec.n_features, spec.const_symbol, spec.coding_length, spec.dc,
-             codes[linker], codes["add"], codes["mul"])
+             *(() if weighted else (codes[linker],)), codes["add"], codes["mul"])
     box = (np.ascontiguousarray(lo, dtype=np.float64), np.ascontiguousarray(hi, dtype=np.float64))
 
     def bounds(genes: np.ndarray, consts: np.ndarray, intercept, slope) -> tuple:
         P = genes.shape[0]
         c = consts if consts.shape[2] else np.zeros(genes.shape[:2] + (1,))
         a = np.ascontiguousarray(np.broadcast_to(np.asarray(intercept, dtype=float), (P,)))
-        b = np.ascontiguousarray(np.broadcast_to(np.asarray(slope, dtype=float), (P,)))
+        b = np.ascontiguousarray(np.broadcast_to(np.asarray(slope, dtype=float),
+                                                 (P, genes.shape[1]) if weighted else (P,)))
         plo, phi = np.empty(P), np.empty(P)
-        module._population_bounds(np.ascontiguousarray(genes, dtype=np.int64),
+        kernel = module._population_weighted_bounds if weighted else module._population_bounds
+        kernel(np.ascontiguousarray(genes, dtype=np.int64),
                                   np.ascontiguousarray(c, dtype=np.float64), *box, a, b,
                                   *fixed, plo, phi)
         return plo, phi

@@ -244,6 +244,128 @@ def _evaluate_and_score_chunks(genes, consts, XT, y, arity, opcode, n_func, n_fe
                a_out, b_out)
 
 
+@njit(cache=CACHE, error_model="numpy", nogil=True, parallel=True)
+def _eval_chunks(genes, consts, XT, row_edges, arity, opcode, n_func, n_feat, const_sym,
+                 coding_len, out):
+    """:func:`_eval` on numba's threads, one row chunk of ``row_edges`` each (no sums: the
+    same bits as one call over all rows)."""
+    for j in prange(row_edges.shape[0] - 1):
+        _eval(genes, consts, XT, row_edges[j], row_edges[j + 1], arity, opcode, n_func, n_feat,
+              const_sym, coding_len, out)
+
+
+@njit(cache=CACHE, error_model="numpy", nogil=True)
+def _weighted_moments_of(uout, index, i, fm, norm2):
+    """Means and centred sums of squares of individual i's gene outputs ``uout[index[i, g]]``,
+    sums left to right (``multigene.fit_weights``'s numpy lines); all 0 for an individual with
+    a non-finite output, as there. Returns whether every output is finite."""
+    G, n = index.shape[1], uout.shape[1]
+    ok = True
+    for g in range(G):
+        r = index[i, g]
+        for k in range(n):
+            if not np.isfinite(uout[r, k]):
+                ok = False
+    for g in range(G):
+        r = index[i, g]
+        if not ok:
+            fm[i, g], norm2[i, g] = 0.0, 0.0
+            continue
+        s = 0.0
+        for k in range(n):
+            s += uout[r, k]
+        m = (s + 0.0) / n
+        q = 0.0
+        for k in range(n):
+            d = uout[r, k] - m
+            q += d * d
+        fm[i, g], norm2[i, g] = m, q + 0.0
+    return ok
+
+
+@njit(cache=CACHE, error_model="numpy", nogil=True)
+def _weighted_normal_of(uout, index, i, fm, scale, live, yc, gram, rhs, u, acc, r):
+    """Individual i's unit-column Gram matrix and right-hand side. Every entry is its own sum
+    over the rows in order (``u`` (n, G), ``acc`` (G, G), ``r`` (G,): scratch), so running
+    the entries side by side changes no bit."""
+    G, n = index.shape[1], uout.shape[1]
+    for k in range(n):
+        for g in range(G):
+            u[k, g] = (uout[index[i, g], k] - fm[i, g]) / scale[i, g] if live[i, g] else 0.0
+    acc[:, :] = 0.0
+    r[:] = 0.0
+    for k in range(n):
+        for g in range(G):
+            ug = u[k, g]
+            for h in range(g, G):
+                acc[g, h] += ug * u[k, h]
+            r[g] += ug * yc[k]
+    for g in range(G):
+        for h in range(g, G):
+            gram[i, g, h] = acc[g, h] + 0.0
+            gram[i, h, g] = acc[g, h] + 0.0
+        rhs[i, g] = r[g] + 0.0
+
+
+@njit(cache=CACHE, error_model="numpy", nogil=True)
+def _weighted_predict_of(uout, index, i, a, w, out):
+    """``a + (((w_1 g_1) + w_2 g_2) + ...)`` for individual i, a gene of weight 0 adding 0
+    (``multigene.combine``)."""
+    G, n = index.shape[1], uout.shape[1]
+    for k in range(n):
+        o = w[i, 0] * uout[index[i, 0], k] if w[i, 0] != 0.0 else 0.0
+        for g in range(1, G):
+            o = o + (w[i, g] * uout[index[i, g], k] if w[i, g] != 0.0 else 0.0)
+        out[i, k] = a[i] + o
+
+
+@njit(cache=CACHE, error_model="numpy", nogil=True, parallel=True)
+def _weighted_moments(uout, index, ind_edges, finite, fm, norm2):
+    for j in prange(ind_edges.shape[0] - 1):
+        for i in range(ind_edges[j], ind_edges[j + 1]):
+            finite[i] = _weighted_moments_of(uout, index, i, fm, norm2)
+
+
+@njit(cache=CACHE, error_model="numpy", nogil=True, parallel=True)
+def _weighted_normal(uout, index, ind_edges, fm, scale, live, yc, gram, rhs):
+    G, n = index.shape[1], uout.shape[1]
+    for j in prange(ind_edges.shape[0] - 1):
+        u = np.empty((n, G))
+        acc = np.empty((G, G))
+        r = np.empty(G)
+        for i in range(ind_edges[j], ind_edges[j + 1]):
+            _weighted_normal_of(uout, index, i, fm, scale, live, yc, gram, rhs, u, acc, r)
+
+
+@njit(cache=CACHE, error_model="numpy", nogil=True, parallel=True)
+def _weighted_predict(uout, index, ind_edges, a, w, out):
+    for j in prange(ind_edges.shape[0] - 1):
+        for i in range(ind_edges[j], ind_edges[j + 1]):
+            _weighted_predict_of(uout, index, i, a, w, out)
+
+
+@njit(cache=CACHE, error_model="numpy", nogil=True)
+def _weighted_moments_serial(uout, index, finite, fm, norm2):
+    for i in range(index.shape[0]):
+        finite[i] = _weighted_moments_of(uout, index, i, fm, norm2)
+
+
+@njit(cache=CACHE, error_model="numpy", nogil=True)
+def _weighted_normal_serial(uout, index, fm, scale, live, yc, gram, rhs):
+    G, n = index.shape[1], uout.shape[1]
+    u = np.empty((n, G))
+    acc = np.empty((G, G))
+    r = np.empty(G)
+    for i in range(index.shape[0]):
+        _weighted_normal_of(uout, index, i, fm, scale, live, yc, gram, rhs, u, acc, r)
+
+
+@njit(cache=CACHE, error_model="numpy", nogil=True)
+def _weighted_predict_serial(uout, index, a, w, out):
+    for i in range(index.shape[0]):
+        _weighted_predict_of(uout, index, i, a, w, out)
+
+
 # ----------------------------------------------------------------------------- intervals
 
 
@@ -312,4 +434,28 @@ def _population_bounds(genes, consts, lo, hi, intercept, slope, arity, opcode, g
             k = index[i, g]
             olo, ohi = _pole_free(link_op, -1, olo, ohi, glo[k], ghi[k], True)
         olo, ohi = _pole_free(mul_op, -1, slope[i], slope[i], olo, ohi, True)
+        plo[i], phi[i] = _pole_free(add_op, -1, intercept[i], intercept[i], olo, ohi, True)
+
+
+@njit(cache=CACHE, error_model="numpy", nogil=True)
+def _population_weighted_bounds(genes, consts, lo, hi, intercept, weights, arity, opcode,
+                                guarded, n_func, n_feat, const_sym, coding_len, dc_len,
+                                add_op, mul_op, plo, phi):
+    """Output intervals of weighted chromosomes (P, G, L): ``intercept + sum_g w_g gene_g``
+    from the distinct genes' bounds, genes of weight 0 left out (as
+    ``multigene.weighted_bounds``)."""
+    ug, uc, index = _distinct(genes, consts, arity, const_sym, coding_len, dc_len)
+    glo = np.empty(ug.shape[0])
+    ghi = np.empty(ug.shape[0])
+    _gene_bounds(ug, uc, lo, hi, arity, opcode, guarded, n_func, n_feat, const_sym,
+                 coding_len, glo, ghi)
+    P, G = index.shape
+    for i in range(P):
+        olo, ohi = 0.0, 0.0
+        for g in range(G):
+            w = weights[i, g]
+            if w != 0.0:
+                k = index[i, g]
+                tlo, thi = _pole_free(mul_op, -1, w, w, glo[k], ghi[k], True)
+                olo, ohi = _pole_free(add_op, -1, olo, ohi, tlo, thi, True)
         plo[i], phi[i] = _pole_free(add_op, -1, intercept[i], intercept[i], olo, ohi, True)

@@ -52,7 +52,7 @@ from gepwb.errors import GepwbError, ModelError, check_choice
 #: Engine defaults of GEP-NARX where they differ from GEPRegressor's.
 NARX_ENGINE_DEFAULTS: dict[str, Any] = {
     "generations": 1000, "functions": "+,-,*,/,sq,tanh", "n_runs": 3, "random_state": 0,
-    "genes": 3,
+    "genes": 3, "head": 8, "linker": "add",
 }
 LAG_PARAMS = ("na", "nb", "nk")
 #: GEP-NARX's own parameters besides the orders (the simulation-focused selection)
@@ -165,6 +165,9 @@ class GEPNARX(DynamicModel):
         if np.ptp(target) == 0:
             raise DataError("the output is constant: there is nothing to model")
         engine = GEPRegressor(**self.regressor.get_params())
+        if engine.linker == "weighted" and self.focus != "prediction":
+            raise GepwbError("linker 'weighted' fits one-step predictions only: GEP-NARX's "
+                             f"{self.focus} fitness links the genes by add or mul")
         self._set_record_state(lags, y)
         self.feature_names_in_ = names
         if self.focus == "prediction":

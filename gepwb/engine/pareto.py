@@ -3,7 +3,8 @@
 - **Complexity** of a chromosome is the number of nodes of its expressed expression: the nodes
   of every gene's expression tree (its ORF, Ferreira 2001 §3) plus the ``G - 1`` linking
   nodes. The output map of linear scaling (``a + b * f``, Keijzer 2003) is applied to every
-  candidate alike and is not counted.
+  candidate alike and is not counted. With the weighted linker (:mod:`gepwb.engine.multigene`)
+  each gene's weight and its product are nodes of the formula and are counted.
 - **Archive**: the models that are non-dominated in (complexity, loss), both minimised, updated
   once per generation with the population (:func:`update_archive`). A loss that is NaN or inf is
   never non-dominated. One model is kept per distinct (complexity, loss) point: the first seen.
@@ -66,6 +67,18 @@ def population_complexity(orf_lengths: np.ndarray) -> np.ndarray:
     if lengths.ndim != 2:
         raise ValueError(f"ORF lengths must be (population, genes), got shape {lengths.shape}")
     return lengths.sum(axis=1) + lengths.shape[1] - 1
+
+
+def chromosome_complexity(spec: GenomeSpec, genes: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Complexity of chromosomes (P, G, L) as their decoded formulas count it: by
+    :func:`population_complexity`, or for the weighted linker (``b`` their (P, G) weights) by
+    :func:`gepwb.engine.multigene.complexity`."""
+    orf = expressed_lengths(spec, genes[..., : spec.coding_length])
+    if np.ndim(b) == 2:
+        from gepwb.engine.multigene import complexity
+
+        return complexity(orf, b)
+    return population_complexity(orf)
 
 
 # ----------------------------------------------------------------------------- dominance
@@ -168,20 +181,19 @@ class ParetoRecorder:
 
     def __call__(self, state: Any) -> None:
         pop = state.pop
-        orf = expressed_lengths(self.spec, pop.genes[..., : self.spec.coding_length])
-        comp = population_complexity(orf)
+        comp = chromosome_complexity(self.spec, pop.genes, pop.b)
         mask = non_dominated_mask(comp, pop.loss)  # only these can enter the archive
         idx = np.flatnonzero(mask & entering_mask(self.archive, comp, pop.loss))
         if self.valid is not None and idx.size:
             idx = idx[self._admitted(pop, idx)]
-        items = [(pop.genes[i].copy(), pop.consts[i].copy(), float(pop.a[i]), float(pop.b[i]))
-                 for i in idx]
+        items = [(pop.genes[i].copy(), pop.consts[i].copy(), float(pop.a[i]),
+                  pop.b[i].copy() if pop.b.ndim > 1 else float(pop.b[i])) for i in idx]
         self.archive = update_archive(self.archive, comp[idx], pop.loss[idx], items)
 
     def _admitted(self, pop: Any, idx: np.ndarray) -> np.ndarray:
         """``valid``'s verdict on the individuals ``idx`` (remembered per chromosome)."""
         keys = [pop.genes[i].tobytes() + pop.consts[i].tobytes()
-                + np.array([pop.a[i], pop.b[i]]).tobytes() for i in idx]
+                + np.append(pop.a[i], pop.b[i]).tobytes() for i in idx]
         todo = [j for j, k in enumerate(keys) if k not in self._verdicts]
         if todo:
             sub = idx[todo]
@@ -302,13 +314,30 @@ def carve_validation(
 
 def final_choice(
     complexity: np.ndarray, train_loss: np.ndarray, validation_loss: np.ndarray | None,
-    tolerance: float = DEFAULT_TOLERANCE,
+    tolerance: float = DEFAULT_TOLERANCE, absolute: float = 0.0,
 ) -> int:
     """The archived model to keep: :func:`choose_model` on validation loss when there is one,
-    else the lowest training loss (ties to the simpler model)."""
+    else the lowest training loss (ties to the simpler model). Losses within ``absolute`` of
+    the best count as equal in both cases (see :func:`rounding_loss`)."""
     if validation_loss is not None and np.isfinite(np.asarray(validation_loss, float)).any():
-        return choose_model(complexity, validation_loss, tolerance)
-    return choose_model(complexity, train_loss, tolerance=0.0)
+        return choose_model(complexity, validation_loss, tolerance, absolute)
+    return choose_model(complexity, train_loss, tolerance=0.0, absolute=absolute)
+
+
+#: errors below this share of the target's standard deviation are rounding, not accuracy
+ROUNDING = 1e-6
+
+
+def rounding_loss(fitness: Any, y: np.ndarray, share: float = ROUNDING) -> float:
+    """The loss (in the run's measure) of a model off by ``share`` standard deviations of
+    ``y`` on every row: the final choice's absolute tolerance, so that on noise-free data a
+    model exact to 1e-9 does not lose to a larger one exact to 1e-12 (measured: 88 nodes for
+    ``m v^2 / 2`` without it)."""
+    from gepwb.engine.fitness import losses
+
+    y = np.asarray(y, dtype=float)
+    off = y + share * float(np.std(y))
+    return float(losses(fitness, off[None, :], y)[0])
 
 
 def write_pareto_csv(
@@ -375,8 +404,7 @@ class NSGA2Selector:
         if self.state is None:
             raise RuntimeError("NSGA2Selector.state must be set before selection")
         pop = self.state.pop
-        comp = population_complexity(
-            expressed_lengths(self.spec, pop.genes[..., : self.spec.coding_length]))
+        comp = chromosome_complexity(self.spec, pop.genes, pop.b)
         order = select_nsga2(pop.loss, comp, fit.size)
         rank = np.empty(fit.size, dtype=np.int64)
         rank[order] = np.arange(fit.size)

@@ -3,10 +3,11 @@
 DEAP keeps a population as a list of individuals, each a list with a ``fitness`` attribute.
 Here the chromosomes of a whole population are one integer array ``genes`` (P, G, L) and one
 float array ``consts`` (P, G, C), with the scores alongside (selection fitness, loss, and the
-linear-scaling intercept and slope). Copying the population after selection is then one fancy
-index (:meth:`Population.take`) and evaluating it one call, instead of P Python objects; this is
-where gepwb's speed comes from (a generation of Ferreira's benchmark costs tens of
-microseconds). DEAP individuals are built only for the hall of fame (:meth:`individual`).
+linear-scaling intercept and slope; for the weighted linker, :mod:`gepwb.engine.multigene`,
+``b`` holds each individual's G gene weights). Copying the population after selection is then
+one fancy index (:meth:`Population.take`) and evaluating it one call, instead of P Python
+objects; this is where gepwb's speed comes from (a generation of Ferreira's benchmark costs
+tens of microseconds). DEAP individuals are built only for the hall of fame (:meth:`individual`).
 """
 
 from __future__ import annotations
@@ -72,8 +73,10 @@ class Population:
             creator.create("GepwbChromosome", np.ndarray, fitness=creator.GepwbFitnessMax,
                            __deepcopy__=_copy_individual)
         ind = creator.GepwbChromosome(self.genes[i].ravel())  # DEAP copies the iterable
-        # one array for the rest (intercept, slope, loss, constants): cheap for DEAP to copy
-        ind.scores = np.concatenate(([self.a[i], self.b[i], self.loss[i]], self.consts[i].ravel()))
+        # one array for the rest (intercept, loss, slope or the weighted linker's G weights,
+        # constants): cheap for DEAP to copy
+        ind.scores = np.concatenate(([self.a[i], self.loss[i]], np.atleast_1d(self.b[i]),
+                                     self.consts[i].ravel()))
         ind.fitness.values = (float(self.fit[i]),)
         return ind
 

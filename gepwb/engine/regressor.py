@@ -28,7 +28,7 @@ from gepwb.engine.genome import GenomeSpec
 from gepwb.engine.guards import GuardConfig
 from gepwb.engine.karva import Formula, decode
 from gepwb.engine.parallel import best_run, run_many
-from gepwb.engine.pareto import carve_validation
+from gepwb.engine.pareto import carve_validation, rounding_loss
 from gepwb.errors import check_is_fitted
 from gepwb.params import ParamsMixin
 
@@ -40,10 +40,12 @@ _GUARDS = GuardConfig()
 #: The defaults that ``GEPRegressor`` (and so ``gepwb evolve``, ``gepwb bench map`` and
 #: ``gepwb bench srbench``) uses where the thesis's Table 8.4 leaves a choice, chosen by
 #: measurement on real engine maps (README, "How the defaults were chosen"): 2 runs of 2000
-#: generations of 50 chromosomes (about 270,000 evaluations with constant optimisation), 4
-#: genes of head 8, and a function set with square, square root, exponential and logarithm.
+#: generations of 50 chromosomes (about 270,000 evaluations with constant optimisation), 12
+#: short genes (head 3) linked by least-squares weights (multigene regression,
+#: :mod:`gepwb.engine.multigene`), and a function set with square, square root, exponential
+#: and logarithm.
 DEFAULTS: dict[str, Any] = {
-    "generations": 2000, "n_runs": 2, "head": 8, "genes": 4,
+    "generations": 2000, "n_runs": 2, "head": 3, "genes": 12, "linker": "weighted",
     "functions": ("add", "sub", "mul", "div", "sqrt", "sq", "exp", "ln"),
 }
 
@@ -76,9 +78,10 @@ class GEPRegressor(ParamsMixin):
     """Symbolic regression by multigenic GEP with random numerical constants.
 
     Parameters mirror the thesis's Table 8.4: ``population`` (chromosomes), ``generations``,
-    ``head``, ``genes``, ``linker`` ("add" or "mul"), ``functions`` (names or aliases from
-    :mod:`gepwb.engine.primitives`), ``n_constants`` per gene (0 switches RNCs off) drawn uniformly
-    from ``constant_range``, and the operator rates. ``fitness`` is one of rmse, mse, mae, r2 (1 -
+    ``head``, ``genes``, ``linker`` ("add", "mul", or "weighted": ``a + w_1 g_1 + ... +
+    w_G g_G`` with the weights fitted by least squares, :mod:`gepwb.engine.multigene`),
+    ``functions`` (names or aliases from :mod:`gepwb.engine.primitives`), ``n_constants`` per
+    gene (0 switches RNCs off) drawn uniformly from ``constant_range``, and the operator rates. ``fitness`` is one of rmse, mse, mae, r2 (1 -
     R^2) or selection-range (Ferreira's, with ``selection_range`` and ``precision``);
     ``linear_scaling`` fits intercept and slope of each candidate by least squares.
     ``target_fitness`` stops a run once the best loss reaches it. ``backend`` is the joblib backend
@@ -111,7 +114,7 @@ class GEPRegressor(ParamsMixin):
         generations: int = DEFAULTS["generations"],
         head: int = DEFAULTS["head"],
         genes: int = DEFAULTS["genes"],
-        linker: str = _CONFIG.linker,
+        linker: str = DEFAULTS["linker"],
         functions: Sequence[str] | str = DEFAULTS["functions"],
         n_constants: int = 10,
         constant_range: tuple[float, float] = _GENOME["constant_range"],
@@ -288,9 +291,9 @@ class GEPRegressor(ParamsMixin):
         if use_val:
             validation_losses(cands, config.fitness, Xa[val], ya[val], Xa, ya)
         if cands:
-            j, self.envelope_, notes = final_model(cands, box[0], box[1], target_band(ya),
-                                                   guards.tolerance, use_val,
-                                                   guards.envelope != "off")
+            j, self.envelope_, notes = final_model(
+                cands, box[0], box[1], target_band(ya), guards.tolerance, use_val,
+                guards.envelope != "off", rounding_loss(config.fitness, ya))
             chosen = cands[j]
             self.notes_ = self.notes_ + notes
             k, self.best_, self.best_loss_ = chosen.run, chosen.formula, chosen.train_loss

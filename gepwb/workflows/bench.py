@@ -86,15 +86,17 @@ def ferreira(runs: int = 100, jobs: int = 1, seed: int = 2001,
 
 def throughput(rows: int = 63, population: int = 50, generations: int = 20000, jobs: int = 1,
                runs: int = 1, seed: int = 0, data: tuple[np.ndarray, np.ndarray] | None = None,
-               feature_names: list[str] | None = None, threads: int = 0) -> dict[str, Any]:
+               feature_names: list[str] | None = None, threads: int = 0,
+               linker: str = "add") -> dict[str, Any]:
     """Wall and CPU time of ``runs`` runs of ``population * generations``
     individual-generations.
 
     ``data`` is (X, y); by default a fixed smooth 3-input function on ``rows`` random rows.
     The GEP settings are the thesis's Table 8.4 defaults (head 8, 3 genes, +, 10 RNCs) on the
-    bare loop (no GEP+ guards). ``threads`` is the threads each run evaluates its rows on (0:
-    automatic, :func:`gepwb.engine.evaluate.row_threads`); the best losses do not depend on it.
-    CPU time counts every thread of this process (not the workers of ``jobs`` > 1).
+    bare loop (no GEP+ guards); ``linker="weighted"`` takes GEPRegressor's genes instead (12 of
+    head 3, linked by least-squares weights). ``threads`` is the threads each run evaluates its
+    rows on (0: automatic, :func:`gepwb.engine.evaluate.row_threads`); the best losses do not
+    depend on it. CPU time counts every thread of this process (not the workers of ``jobs`` > 1).
     """
     from gepwb.engine.evaluate import row_threads, worker_threads
 
@@ -105,12 +107,14 @@ def throughput(rows: int = 63, population: int = 50, generations: int = 20000, j
     else:
         X, y = data
     names = feature_names or [f"x{i}" for i in range(X.shape[1])]
-    spec = GenomeSpec.build(head=8, n_genes=3, feature_names=names,
+    head, genes = (3, 12) if linker == "weighted" else (8, 3)
+    spec = GenomeSpec.build(head=head, n_genes=genes, feature_names=names,
                             functions="+,-,*,/,sqrt,exp,ln,sq", n_constants=10)
-    config = GEPConfig(population=population, generations=generations, threads=threads)
+    config = GEPConfig(population=population, generations=generations, threads=threads,
+                       linker=linker)
     d = Data(np.ascontiguousarray(X.T), np.asarray(y, dtype=float))
-    run_many(spec, GEPConfig(population=population, generations=5, threads=threads), d, seed,
-             n_runs=1)  # warm-up: compilation, the thread pool
+    run_many(spec, GEPConfig(population=population, generations=5, threads=threads,
+                             linker=linker), d, seed, n_runs=1)  # warm-up: compilation, threads
     t0, c0 = time.perf_counter(), time.process_time()
     results = run_many(spec, config, d, seed, n_runs=runs, n_jobs=jobs)
     seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
@@ -124,6 +128,7 @@ def throughput(rows: int = 63, population: int = 50, generations: int = 20000, j
         "runs": runs,
         "jobs": jobs,
         "threads": int(used),
+        "linker": linker,
         "individual_generations": population * generations * runs,
         "evaluations": int(sum(r.n_evaluations for r in results)),
         "seconds": seconds,
