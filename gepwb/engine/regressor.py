@@ -83,7 +83,8 @@ class GEPRegressor(ParamsMixin):
     ``functions`` (names or aliases from :mod:`gepwb.engine.primitives`), ``n_constants`` per
     gene (0 switches RNCs off) drawn uniformly from ``constant_range``, and the operator rates.
     ``fitness`` is one of rmse, mse, mae, r2 (1 - R^2) or selection-range (Ferreira's, with
-    ``selection_range`` and ``precision``); ``linear_scaling`` fits intercept and slope of each candidate by least squares.
+    ``selection_range`` and ``precision``); ``linear_scaling`` fits intercept and slope of each
+    candidate by least squares.
     ``target_fitness`` stops a run once the best loss reaches it. ``backend`` is the joblib backend
     for ``n_jobs`` > 1; ``eval_backend`` picks the evaluator ("auto", "numba", "numpy"); ``threads``
     the threads one run evaluates its rows on (0: automatic, more than one only on large data; the
