@@ -132,8 +132,11 @@ def test_history_tracks_train_and_test_metrics():
     assert len(m.history_) == 16
     last = m.history_[-1]
     pred = m.predict(X[30:])
-    assert last["test_rmse"] == pytest.approx(np.sqrt(np.mean((pred - y[30:]) ** 2)))
-    assert last["train_loss"] == pytest.approx(m.best_loss_)
+    # the final choice counts losses within 1e-6 standard deviations of y as equal (an exact
+    # fit here), so the history's best and the chosen model agree to that
+    tol = 1e-6 * np.std(y[:30])
+    assert last["test_rmse"] == pytest.approx(np.sqrt(np.mean((pred - y[30:]) ** 2)), abs=tol)
+    assert last["train_loss"] == pytest.approx(m.best_loss_, abs=tol)
 
 
 def test_deap_selection_functions_can_be_plugged_in():

@@ -181,14 +181,18 @@ def test_the_fingerprint_is_made_of_names_and_numbers():
 def test_compiled_kernels_are_cached_for_the_next_process(tmp_path):
     probe = ("import numpy as np; from gepwb import GEPRegressor;"
              "from gepwb.engine import kernel_numba as k;"
-             "GEPRegressor(generations=2, population=8, random_state=0)"
-             ".fit(np.arange(20.0)[:, None], np.arange(20.0) ** 2);"
-             "print(sum(k.build()[0]._evaluate_and_score.stats.cache_hits.values()))")
+             "X, y = np.arange(20.0)[:, None], np.arange(20.0) ** 2;"
+             "GEPRegressor(generations=2, population=8, random_state=0).fit(X, y);"
+             "GEPRegressor(generations=2, population=8, random_state=0, linker='add').fit(X, y);"
+             "m = k.build()[0];"
+             "print(sum(m._evaluate_and_score.stats.cache_hits.values()),"
+             "      sum(m._weighted_moments_serial.stats.cache_hits.values()))")
     env = {**os.environ, "GEPWB_CACHE_DIR": str(tmp_path)}
     hits = [subprocess.run([sys.executable, "-c", probe], env=env, capture_output=True,
-                           text=True, check=True, timeout=600).stdout.split()[-1]
+                           text=True, check=True, timeout=600).stdout.split()[-2:]
             for _ in range(2)]
-    assert hits == ["0", "1"]  # compiled once, then loaded from numba's cache
+    # compiled once, then loaded from numba's cache (the add and the weighted linker's kernels)
+    assert hits == [["0", "0"], ["1", "1"]]
 
 
 def test_a_fitted_model_survives_pickle_and_joblib(tmp_path):

@@ -85,22 +85,26 @@ def test_a_blow_up_never_wins_even_without_the_gate():
         kept = GEPRegressor(generations=300, functions=FUNCTIONS, random_state=seed,
                             select_final="best").fit(X, y, RIG_FEATURES)
         assert _blows_up(kept, X, y, seed) == 0.0
-        if _blows_up(raw, X, y, seed) > 0:  # the check replaced a champion that blows up
-            assert kept.best_ != raw.best_ and any("blows up" in n for n in kept.notes_)
+        if _blows_up(raw, X, y, seed) > 0:  # the checks replaced a champion that blows up
+            # (the archive admits only models that pass; the final check then confirms)
+            assert kept.best_ != raw.best_ and kept.envelope_.ok
 
 
-def test_the_gate_certifies_the_final_formula():
+@pytest.mark.parametrize("linker", ["add", "weighted"])
+def test_the_gate_certifies_the_final_formula(linker):
     X, y = _table(STEADY, "torque_nm", RIG_FEATURES)
-    model = GEPRegressor(generations=150, functions=FUNCTIONS, random_state=4,
+    model = GEPRegressor(generations=150, functions=FUNCTIONS, random_state=4, linker=linker,
                          envelope="gate").fit(X, y, RIG_FEATURES)
     assert _blows_up(model, X, y, 4) == 0.0
-    # under the gate every archived model has a finite interval bound inside the band
+    # under the gate every archived model has a finite interval bound, for add inside the
+    # band too (a weighted sum's loose bound leaves the band to the sampled check)
     from gepwb.engine.envelope import formula_interval, inside_band, target_band
 
     lo, hi = X.min(axis=0), X.max(axis=0)
+    band = target_band(y) if linker == "add" else (-np.inf, np.inf)
     for row in model.pareto_:
         b = formula_interval(row["formula"], lo, hi)["bounds"]
-        assert inside_band(b[0], b[1], target_band(y))  # the carve-out's band is inside
+        assert inside_band(b[0], b[1], band)  # the carve-out's band is inside
 
 
 def test_same_seed_same_model_and_runs_and_threads_agree():

@@ -292,12 +292,14 @@ def recorder(track: Callable[..., dict]) -> Callable[..., dict]:
     return record
 
 
-def checkpointer(path: str, every: int, fp: str, logbook: tools.Logbook
-                 ) -> Callable[[RunState], None]:
-    """Save every ``every`` generations and when the run is done."""
+def checkpointer(path: str, every: int, fp: str, logbook: tools.Logbook,
+                 recorder: Any = None) -> Callable[[RunState], None]:
+    """Save every ``every`` generations and when the run is done (with the archive of the
+    GEP+ ``recorder``, when there is one)."""
     def save(state: RunState) -> None:
         if state.done or (state.gen > 0 and state.gen % max(every, 1) == 0):
-            ckpt.save(path, state, fp, [dict(r) for r in logbook])
+            ckpt.save(path, state, fp, [dict(r) for r in logbook],
+                      None if recorder is None else recorder.archive)
 
     return save
 
@@ -367,6 +369,10 @@ def run_gep(
         guarded = install(toolbox, spec, config, data)
     fp = ckpt.fingerprint(spec, config, data.XT, data.y, seed) if config.checkpoint else ""
     state, rows = start(spec, config, toolbox, seed, fp)
+    recorder_ = getattr(toolbox, "pareto", None)
+    saved = state.extra.pop("archive", None)
+    if recorder_ is not None and saved is not None:
+        recorder_.archive = saved
     if hasattr(toolbox.select, "state"):
         toolbox.select.state = state
     logbook, hof = tools.Logbook(), tools.HallOfFame(1, similar=np.array_equal)
@@ -398,7 +404,8 @@ def run_gep(
 
         callbacks.insert(len(guarded), switch)
     if config.checkpoint:
-        callbacks.append(checkpointer(config.checkpoint, config.checkpoint_every, fp, logbook))
+        callbacks.append(checkpointer(config.checkpoint, config.checkpoint_every, fp, logbook,
+                                      recorder_))
     if progress is not None:
         callbacks.append(lambda s: progress(s.gen))
     if on_generation is not None:
@@ -411,5 +418,4 @@ def run_gep(
         for callback in callbacks:
             callback(state)
     state = gep_loop(state, toolbox, config.generations, hof, logbook, record, callbacks, stop)
-    recorder_ = getattr(toolbox, "pareto", None)
     return package(spec, state, hof, logbook, None if recorder_ is None else recorder_.archive)

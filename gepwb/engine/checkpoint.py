@@ -1,6 +1,8 @@
 """Checkpoints of a GEP run: a fingerprint of names and numbers, an ``.npz`` without pickle.
 
-A checkpoint holds the population arrays, the uniform-number block and its cursor, and one
+A checkpoint holds the population arrays, the uniform-number block and its cursor, the run's
+archive of non-dominated models (GEP+; without it a resumed run could choose another final
+model than the uninterrupted run), and one
 JSON document (format, version, fingerprint, generation, evaluation count, the generator's
 state, the Logbook's rows), stored as bytes inside the same ``.npz``. It is read with
 ``numpy.load(allow_pickle=False)`` and every field is checked against the run (shapes, dtypes,
@@ -86,8 +88,10 @@ def fingerprint(spec: Any, config: Any, XT: np.ndarray, y: np.ndarray, seed: Any
     return h.hexdigest()
 
 
-def save(path: str | os.PathLike, state: RunState, fp: str, rows: list[dict]) -> None:
-    """Write ``state`` atomically to ``path``."""
+def save(path: str | os.PathLike, state: RunState, fp: str, rows: list[dict],
+         archive: Any = None) -> None:
+    """Write ``state`` (and the run's archive of non-dominated models, a
+    :class:`gepwb.engine.pareto.Archive`, when given) atomically to ``path``."""
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
     meta = {"format": FORMAT, "version": VERSION, "fingerprint": fp, "gen": int(state.gen),
@@ -98,6 +102,8 @@ def save(path: str | os.PathLike, state: RunState, fp: str, rows: list[dict]) ->
               "a": pop.a, "b": pop.b, "stream_u": state.stream.u,
               "stream_pos": state.stream.pos,
               "meta": np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)}
+    if archive is not None:
+        arrays.update(_archive_arrays(archive, pop))
     buf = io.BytesIO()
     np.savez(buf, **arrays)
     tmp = p.with_name(f".{p.name}.{os.getpid()}.tmp")
@@ -108,6 +114,50 @@ def save(path: str | os.PathLike, state: RunState, fp: str, rows: list[dict]) ->
     os.replace(tmp, p)
 
 
+def _archive_arrays(archive: Any, pop: Population) -> dict[str, np.ndarray]:
+    """The archive's models as arrays (items are (genes, consts, intercept, slope) copies)."""
+    k = len(archive)
+    items = archive.items
+    b_shape = pop.b.shape[1:]
+    return {
+        "arch_complexity": np.asarray(archive.complexity, dtype=np.int64).reshape(k),
+        "arch_loss": np.asarray(archive.loss, dtype=np.float64).reshape(k),
+        "arch_genes": np.array([it[0] for it in items], dtype=np.int64).reshape(
+            (k, *pop.genes.shape[1:])),
+        "arch_consts": np.array([it[1] for it in items], dtype=np.float64).reshape(
+            (k, *pop.consts.shape[1:])),
+        "arch_a": np.array([it[2] for it in items], dtype=np.float64).reshape(k),
+        "arch_b": np.array([it[3] for it in items], dtype=np.float64).reshape((k, *b_shape)),
+    }
+
+
+def _load_archive(arrays: dict[str, np.ndarray], path: Any, spec: Any, b_shape: tuple
+                  ) -> Any:
+    """The archive saved by :func:`save`, validated (None when the file has none)."""
+    from gepwb.engine.pareto import Archive
+
+    if "arch_complexity" not in arrays:
+        return None
+    G, L, C = spec.n_genes, spec.gene_length, spec.n_constants
+    comp = arrays["arch_complexity"]
+    _expect(comp.ndim == 1 and comp.dtype == np.int64, path, "bad archive")
+    k = comp.size
+    shapes = {"arch_loss": ((k,), np.float64), "arch_genes": ((k, G, L), np.int64),
+              "arch_consts": ((k, G, C), np.float64), "arch_a": ((k,), np.float64),
+              "arch_b": ((k, *b_shape), np.float64)}
+    for name, (shape, dtype) in shapes.items():
+        arr = arrays.get(name)
+        _expect(arr is not None and arr.shape == shape and arr.dtype == dtype, path,
+                f"archive array {name!r} is missing or has the wrong shape or type")
+    _expect(k == 0 or bool(spec.is_legal(arrays["arch_genes"])), path,
+            "illegal archived chromosomes")
+    b = arrays["arch_b"]
+    items = tuple((arrays["arch_genes"][i].copy(), arrays["arch_consts"][i].copy(),
+                   float(arrays["arch_a"][i]), b[i].copy() if b.ndim > 1 else float(b[i]))
+                  for i in range(k))
+    return Archive(comp.copy(), arrays["arch_loss"].copy(), items)
+
+
 def _expect(cond: bool, path: Any, what: str) -> None:
     if not cond:
         raise GepwbError(f"checkpoint {path} is not usable: {what}")
@@ -115,7 +165,8 @@ def _expect(cond: bool, path: Any, what: str) -> None:
 
 def load(path: str | os.PathLike, fp: str, spec: Any, population: int,
          new_stream: Any) -> tuple[RunState, list[dict]]:
-    """Read and validate a checkpoint; ``new_stream(rng)`` makes an empty UniformStream."""
+    """Read and validate a checkpoint; ``new_stream(rng)`` makes an empty UniformStream. The
+    saved archive (or None) is in the state's ``extra["archive"]``."""
     try:
         with np.load(path, allow_pickle=False) as z:
             arrays = {k: z[k] for k in z.files}
@@ -160,4 +211,7 @@ def load(path: str | os.PathLike, fp: str, spec: Any, population: int,
     stream.u, stream.pos = u, arrays["stream_pos"].copy()
     pop = Population(arrays["genes"], arrays["consts"], arrays["fit"], arrays["loss"],
                      arrays["a"], arrays["b"])
-    return RunState(pop, rng, stream, gen=gen, n_evals=n_evals), rows
+    archive = _load_archive(arrays, path, spec, arrays["b"].shape[1:])
+    state = RunState(pop, rng, stream, gen=gen, n_evals=n_evals)
+    state.extra["archive"] = archive
+    return state, rows

@@ -106,12 +106,20 @@ def _envelope_text(env: dict[str, Any] | None) -> str:
             f"target band {env['target_band'][0]:.4g} to {env['target_band'][1]:.4g}.")
 
 
+def _linking(model: Any) -> str:
+    """How a fitted GEPRegressor's genes are linked, as the report says it."""
+    if model.linker == "weighted":
+        return "weighted sum (least-squares weights)"
+    return model.best_.linker
+
+
 def _gep_equation(kind: str, target: str, res: dict[str, Any], env: dict | None = None):
     model = res["model"]
     expr = model.sympy(exact=False)
     size = formula_complexity(model.best_)
+    link = _linking(model) + ("; each weight is a node" if model.linker == "weighted" else "")
     note = (f"{size} nodes in {len(model.best_.genes)} genes and their linking "
-            f"({model.best_.linker}); "
+            f"({link}); "
             f"test R {res['test']['R']:.5g}, test MAPE {res['test']['MAPE']:.4g} %. "
             "Protected operators (division by ~0 gives 1, ln|x|, sqrt|x|) are shown "
             "in plain form." + _envelope_text(env))
@@ -236,7 +244,7 @@ def steady_figures(ctx: dict[str, Any], steady: dict, y: dict[str, np.ndarray]) 
                            f"one sub-tree per gene (as the thesis's Fig. {fig}).",
                            tree_figure(steady[t]["GEP"]["model"].best_,
                                        f"GEP {TARGETS[t][0]} — linked by "
-                                       f"{steady[t]['GEP']['model'].best_.linker}")))
+                                       f"{_linking(steady[t]['GEP']['model'])}")))
     return figs
 
 
