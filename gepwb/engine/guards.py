@@ -74,6 +74,9 @@ class GuardConfig:
 
     envelope: str | bool = "gate"
     bounds: tuple[tuple[float, ...], tuple[float, ...]] | None = None
+    #: the target band (low, high); None: from the rows evolution sees. GEPRegressor sets it
+    #: from every training row (the carve-out included), as the final check does
+    band: tuple[float, float] | None = None
     constant_optimisation: bool = True
     optimise_best: int = 3
     optimise_every: int = 5
@@ -112,11 +115,12 @@ def install(toolbox: Any, spec: GenomeSpec, config: Any, data: Any) -> list[Call
     archive recorder last; ``toolbox.pareto`` is that recorder."""
     guards: GuardConfig = config.guards
     lo, hi = box(guards, data.XT)
+    target = tuple(guards.band) if guards.band is not None else env.target_band(data.y)
     if guards.envelope == "gate":
         # a weighted sum's interval adds up each gene's bound on its own, blind to cancellation
         # between genes, so there the gate asks only for a bounded output and the band is
         # left to the archive's check (interval, else the dense sample)
-        band = None if config.linker == WEIGHTED else env.target_band(data.y)
+        band = None if config.linker == WEIGHTED else target
         toolbox.register("evaluate", env.gated_evaluator(
             toolbox.evaluate, spec, config.linker, lo, hi, band))
     callbacks: list[Callable] = []
@@ -128,7 +132,7 @@ def install(toolbox: Any, spec: GenomeSpec, config: Any, data: Any) -> list[Call
                                         toolbox.evaluate, config.backend))
     valid = None
     if guards.envelope != "off":
-        valid = archive_validity(spec, config.linker, lo, hi, env.target_band(data.y),
+        valid = archive_validity(spec, config.linker, lo, hi, target,
                                  config.backend)
     toolbox.pareto = pareto.ParetoRecorder(spec, valid)
     callbacks.append(toolbox.pareto)

@@ -94,9 +94,10 @@ def fit_indexed(uout: np.ndarray, index: np.ndarray, y: np.ndarray, compiled: bo
         else:
             u = np.where(live[..., None], fc / scale[..., None], 0.0)  # unit columns
             gram = np.empty((P, G, G))
-            for i in range(G):
-                for j in range(i, G):
-                    gram[:, i, j] = gram[:, j, i] = seq_sum(u[:, i] * u[:, j])
+            step = max(1, 4_000_000 // max(G * G * n, 1))  # a bounded (step, G, G, n) block
+            for i0 in range(0, P, step):
+                ui = u[i0:i0 + step]
+                gram[i0:i0 + step] = seq_sum(ui[:, :, None, :] * ui[:, None, :, :])
             rhs = seq_sum(u * yc)  # (P, G)
     gram[:, np.arange(G), np.arange(G)] += RIDGE
     dead = ~live

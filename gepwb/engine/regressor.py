@@ -178,10 +178,15 @@ class GEPRegressor(ParamsMixin):
         return GEPConfig(**same, rates=rates, fitness=fit, backend=self.eval_backend,
                          target_loss=self._target_loss(fit, n_cases), guards=guards)
 
-    def _guards(self, box: tuple[np.ndarray, np.ndarray]) -> GuardConfig:
-        """GuardConfig from the parameters of the same names, with the envelope ``box``."""
-        vals = {f.name: getattr(self, f.name) for f in fields(GuardConfig)}
+    def _guards(self, box: tuple[np.ndarray, np.ndarray],
+                band: tuple[float, float] | None = None) -> GuardConfig:
+        """GuardConfig from the parameters of the same names, with the envelope ``box`` and
+        the target ``band`` (of every training row, so that evolution, the archive and the
+        final check judge a formula against the same band)."""
+        vals = {f.name: getattr(self, f.name) for f in fields(GuardConfig) if f.name != "band"}
         vals["bounds"] = (tuple(map(float, box[0])), tuple(map(float, box[1])))
+        if band is not None:
+            vals["band"] = (float(band[0]), float(band[1]))
         return GuardConfig(**vals)
 
     def _box(self, Xa: np.ndarray, names: Sequence[str]) -> tuple[np.ndarray, np.ndarray]:
@@ -249,7 +254,9 @@ class GEPRegressor(ParamsMixin):
         spec = self._spec(names)
         box = self._box(Xa, names)
         try:
-            config = self._config(ya.size, self._guards(box))
+            from gepwb.engine.envelope import target_band
+
+            config = self._config(ya.size, self._guards(box, target_band(ya)))
         except ValueError as exc:
             raise DataError(str(exc)) from None
         train, val, note = np.arange(ya.size), np.zeros(0, dtype=np.int64), ""
