@@ -175,3 +175,27 @@ def test_a_weighted_checkpoint_resumes_to_the_uninterrupted_run(tmp_path):
     assert np.array_equal(resumed.consts, full.consts)
     assert np.array_equal(np.asarray(resumed.slope), np.asarray(full.slope))
     assert np.asarray(full.slope).shape == (spec.n_genes,)
+
+
+@pytest.mark.skipif(not HAVE_NUMBA, reason="numba not installed")
+@pytest.mark.parametrize("functions", ["+,-,*,/", FUNCS])
+def test_threads_and_evaluators_score_a_population_to_the_same_bits(functions):
+    from gepwb.engine.fitness import FitnessSpec
+
+    spec = GenomeSpec.build(head=3, n_genes=6, feature_names=["x", "z"], functions=functions,
+                            n_constants=5)
+    genes, consts = _population(spec, 60, seed=8)
+    rng = np.random.default_rng(9)
+    XT = np.ascontiguousarray(rng.uniform(0.5, 2.0, size=(2, 5000)))
+    y = XT[0] ** 2 + np.sqrt(XT[1])
+    one = mg.evaluator(spec, FitnessSpec(), XT, y, "numba", threads=1)(genes, consts)
+    # the numpy evaluator's exp, log and sqrt may differ from the C library's in the last bit
+    # (the kernels' own test); on arithmetic alone the two evaluators agree to the bit
+    refs = [one] if functions == FUNCS else [
+        one, mg.evaluator(spec, FitnessSpec(), XT, y, "numpy", threads=1)(genes, consts)]
+    for threads in (2, 3):
+        refs.append(mg.evaluator(spec, FitnessSpec(), XT, y, "numba", threads=threads)(
+            genes, consts))
+    for got in refs[1:]:
+        for r, g in zip(one, got, strict=True):
+            assert np.array_equal(r, g)

@@ -52,7 +52,8 @@ def _map(args: argparse.Namespace) -> int:
 
     given = {k: getattr(args, a) for k, a in (
         ("generations", "generations"), ("population", "population"), ("head", "head"),
-        ("genes", "genes"), ("functions", "functions"), ("n_runs", "runs"))
+        ("genes", "genes"), ("linker", "linker"), ("functions", "functions"),
+        ("n_runs", "runs"))
         if getattr(args, a) is not None}
     res = map_comparison(str(resolve_data(args.data)), args.target, args.features, args.seeds,
                          n_jobs=args.jobs, **given)
@@ -146,6 +147,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="head length (default: GEPRegressor's)")
     m.add_argument("--genes", type=positive_int, default=None,
                    help="genes per chromosome (default: GEPRegressor's)")
+    m.add_argument("--linker", choices=("weighted", "add", "mul"), default=None,
+                   help="linking function (default: GEPRegressor's)")
     m.add_argument("--functions", default=None, help="function set (default: GEPRegressor's)")
     m.add_argument("--runs", type=positive_int, default=None,
                    help="independent runs per fit (default: GEPRegressor's)")

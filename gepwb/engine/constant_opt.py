@@ -37,10 +37,11 @@ from gepwb.engine.evaluate import (
     individual_outputs,
     population_outputs,
     resolve_backend,
+    unique_gene_outputs,
 )
 from gepwb.engine.fitness import seq_sum
 from gepwb.engine.genome import GenomeSpec
-from gepwb.engine.multigene import WEIGHTED, combine, fit_weights, gene_parts
+from gepwb.engine.multigene import WEIGHTED, fit_indexed, predict_indexed
 from gepwb.levmar import levenberg_marquardt
 
 
@@ -143,11 +144,12 @@ class _Problem:
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Residuals and (intercept, weights) of the weighted linker: the weights refitted
         by least squares for every trial (variable projection, as the scaling above)."""
-        parts = gene_parts(self.spec, genes, consts, self.XT, self.backend)
-        self.n_evaluations += parts.shape[0]
-        a, w = fit_weights(parts, self.y)
+        uout, index = unique_gene_outputs(self.spec, genes, consts, self.XT, self.backend)
+        uout, index = np.ascontiguousarray(uout), np.ascontiguousarray(index, dtype=np.int64)
+        self.n_evaluations += index.shape[0]
+        a, w = fit_indexed(uout, index, self.y)
         with np.errstate(all="ignore"):
-            r = combine(parts, a, w) - self.y
+            r = predict_indexed(uout, index, a, w) - self.y
         return np.where(np.isfinite(r), r, 1e150), a, w
 
     def residuals_many(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

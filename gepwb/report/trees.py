@@ -43,39 +43,60 @@ def layout(tree, x0: float = 0.0) -> tuple[list[tuple], list[tuple], float]:
     return nodes, edges, right - x0
 
 
+#: genes drawn side by side in one row; more wrap into further rows (12 weighted genes in one
+#: row made a figure too wide to read)
+ROW = 6
+
+
 def tree_figure(formula, title: str) -> str:
-    """One figure: every gene's sub-tree side by side, joined at a root by the linker."""
+    """One figure: every gene's sub-tree side by side (at most :data:`ROW` to a row), joined at
+    a root by the linker; with several rows each row's genes are joined by the linker first."""
     genes = formula.genes
     names = formula.feature_names
-    all_nodes, all_edges, roots, left = [], [], [], 0.0
-    for g in genes:
-        nodes, edges, width = layout(g, left)
-        all_nodes += [(x, d + 1, n) for x, d, n in nodes]
-        all_edges += [(x1, d1 + 1, x2, d2 + 1) for x1, d1, x2, d2 in edges]
-        roots.append(next(x for x, d, _ in nodes if d == 0))
-        left += width + 0.6
-    depth = max(d for _, d, _ in all_nodes)
-    fig = _figure(max(4.0, 0.62 * left + 1.0), 0.75 * (depth + 1) + 0.9)
-    ax = fig.add_subplot(1, 1, 1)
-    link_x = sum(roots) / len(roots)
+    rows = [genes[i:i + ROW] for i in range(0, len(genes), ROW)]
     link = "+" if formula.linker == "add" else "×"
-    for rx in roots:
-        ax.plot([link_x, rx], [0, -1], color="gray", lw=0.8, ls=":")
-    for x1, d1, x2, d2 in all_edges:
-        ax.plot([x1, x2], [-d1, -d2], color="k", lw=0.7)
-    ax.text(link_x, 0, link, ha="center", va="center", fontsize=10,
-            bbox={"boxstyle": "circle", "fc": "#ffe9b3", "ec": "k"})
-    for x, d, n in all_nodes:
-        fc = "#cfe0ff" if n[0] == "f" else ("#d9f2d9" if n[0] == "x" else "#f0f0f0")
-        ax.text(x, -d, _label(n, names), ha="center", va="center", fontsize=8,
-                bbox={"boxstyle": "round,pad=0.25", "fc": fc, "ec": "k", "lw": 0.6})
-    for k, rx in enumerate(roots):
-        ax.text(rx, -0.45, f"gene {k + 1}", ha="center", fontsize=7, color="gray")
-    ax.set_xlim(-0.3, left - 0.3)
+    top = 1 if len(rows) > 1 else 0  # a level for the joint of the rows
+    placed, links, widths, y0, k = [], [], [], top, 0
+    for row in rows:
+        nodes_r, edges_r, roots, left = [], [], [], 0.0
+        for g in row:
+            nodes, edges, width = layout(g, left)
+            nodes_r += [(x, d + y0 + 1, n) for x, d, n in nodes]
+            edges_r += [(x1, d1 + y0 + 1, x2, d2 + y0 + 1) for x1, d1, x2, d2 in edges]
+            roots.append((next(x for x, d, _ in nodes if d == 0), y0 + 1, k))
+            left += width + 0.6
+            k += 1
+        placed.append((nodes_r, edges_r, roots))
+        links.append((sum(r[0] for r in roots) / len(roots), y0))
+        widths.append(left)
+        y0 = max(d for _, d, _ in nodes_r) + 1
+    depth = y0 - 1
+    width = max(widths)
+    fig = _figure(max(4.0, 0.62 * width + 1.0), 0.75 * (depth + 1) + 0.9)
+    ax = fig.add_subplot(1, 1, 1)
+    joint_x = sum(x for x, _ in links) / len(links)
+    for (nodes_r, edges_r, roots), (lx, ly) in zip(placed, links, strict=True):
+        if top:
+            ax.plot([joint_x, lx], [0, -ly], color="gray", lw=0.8, ls=":")
+        for rx, ry, _ in roots:
+            ax.plot([lx, rx], [-ly, -ry], color="gray", lw=0.8, ls=":")
+        for x1, d1, x2, d2 in edges_r:
+            ax.plot([x1, x2], [-d1, -d2], color="k", lw=0.7)
+        for x, d, n in nodes_r:
+            fc = "#cfe0ff" if n[0] == "f" else ("#d9f2d9" if n[0] == "x" else "#f0f0f0")
+            ax.text(x, -d, _label(n, names), ha="center", va="center", fontsize=8,
+                    bbox={"boxstyle": "round,pad=0.25", "fc": fc, "ec": "k", "lw": 0.6})
+        for rx, ry, kk in roots:
+            ax.text(rx, -ry + 0.55, f"gene {kk + 1}", ha="center", fontsize=7, color="gray")
+    for lx, ly in [(joint_x, 0)] * top + links:
+        ax.text(lx, -ly, link, ha="center", va="center", fontsize=10,
+                bbox={"boxstyle": "circle", "fc": "#ffe9b3", "ec": "k"})
+    ax.set_xlim(-0.3, width - 0.3)
     ax.set_ylim(-depth - 0.6, 0.6)
     ax.axis("off")
-    scaled = formula.slope != 1.0 or formula.intercept != 0.0
-    ax.set_title(title + (f"  (output = {formula.intercept:.4g} + {formula.slope:.4g} × tree)"
-                          if scaled else ""), fontsize=9)
+    a, b = float(formula.intercept), float(formula.slope)
+    output = ("" if a == 0.0 and b == 1.0 else f"  (output = {a:.4g} + tree)" if b == 1.0
+              else f"  (output = {a:.4g} + {b:.4g} × tree)")
+    ax.set_title(title + output, fontsize=9)
     fig.tight_layout()
     return to_svg(fig)
