@@ -292,8 +292,8 @@ def _weighted_normal_of(uout, index, i, fm, scale, live, yc, gram, rhs, u, acc, 
     for k in range(n):
         for g in range(G):
             u[k, g] = (uout[index[i, g], k] - fm[i, g]) / scale[i, g] if live[i, g] else 0.0
-    acc[:, :] = 0.0
-    r[:] = 0.0
+    acc[:G, :G] = 0.0
+    r[:G] = 0.0
     for k in range(n):
         for g in range(G):
             ug = u[k, g]
@@ -327,14 +327,14 @@ def _weighted_moments(uout, index, ind_edges, finite, fm, norm2):
 
 
 @njit(cache=CACHE, error_model="numpy", nogil=True, parallel=True)
-def _weighted_normal(uout, index, ind_edges, fm, scale, live, yc, gram, rhs):
-    G, n = index.shape[1], uout.shape[1]
+def _weighted_normal(uout, index, ind_edges, fm, scale, live, yc, gram, rhs, u, acc, r):
+    """The chunks of individuals ``ind_edges`` on numba's threads; chunk j's scratch is
+    ``u[j]``, ``acc[j]``, ``r[j]`` (the caller's, kept between generations: allocating and
+    freeing it here on both threads at once costs page faults and TLB flushes)."""
     for j in prange(ind_edges.shape[0] - 1):
-        u = np.empty((n, G))
-        acc = np.empty((G, G))
-        r = np.empty(G)
         for i in range(ind_edges[j], ind_edges[j + 1]):
-            _weighted_normal_of(uout, index, i, fm, scale, live, yc, gram, rhs, u, acc, r)
+            _weighted_normal_of(uout, index, i, fm, scale, live, yc, gram, rhs, u[j], acc[j],
+                                r[j])
 
 
 @njit(cache=CACHE, error_model="numpy", nogil=True, parallel=True)

@@ -25,6 +25,7 @@ are the same with and without numba, so a run's result is the same on both evalu
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -115,6 +116,11 @@ def fit_indexed(uout: np.ndarray, index: np.ndarray, y: np.ndarray, compiled: bo
     return np.where(good, a, 0.0), np.where(good[:, None], w, 1.0)
 
 
+#: the parallel normal equations' scratch, per calling thread and shape (kept between
+#: generations)
+_SCRATCH: dict[tuple[int, ...], tuple[np.ndarray, ...]] = {}
+
+
 class _Kernel:
     """The compiled loops of :func:`fit_indexed` and :func:`predict_indexed`: serial, or on
     ``threads`` of numba's threads where its parallel kernels may run
@@ -147,9 +153,19 @@ class _Kernel:
         if self.n == 1:
             self.module._weighted_normal_serial(uout, index, fm, scale, live, yc, gram, rhs)
         else:
+            n = uout.shape[1]
+            key = (threading.get_ident(), self.n, n, G)
+            scratch = _SCRATCH.get(key)
+            if scratch is None:
+                if len(_SCRATCH) > 8:
+                    _SCRATCH.clear()
+                # padded, so that no two threads' accumulators share a cache line
+                scratch = _SCRATCH[key] = (np.empty((self.n, n + 8, G)),
+                                           np.empty((self.n, G + 8, G)),
+                                           np.empty((self.n, G + 16)))
             with self.threads(self.n):
                 self.module._weighted_normal(uout, index, self.edges(P, self.n), fm, scale,
-                                             live, yc, gram, rhs)
+                                             live, yc, gram, rhs, *scratch)
         return gram, rhs
 
     def predict(self, uout: np.ndarray, index: np.ndarray, a: np.ndarray,
