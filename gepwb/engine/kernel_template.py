@@ -417,16 +417,26 @@ def _gene_bounds(ug, uc, lo, hi, arity, opcode, guarded, n_func, n_feat, const_s
 
 
 @njit(cache=CACHE, error_model="numpy", nogil=True)
-def _population_bounds(genes, consts, lo, hi, intercept, slope, arity, opcode, guarded,
-                       n_func, n_feat, const_sym, coding_len, dc_len, link_op, add_op, mul_op,
-                       plo, phi):
-    """Output intervals of chromosomes (P, G, L) over a box: distinct genes bounded once,
-    linked left to right, then ``intercept + slope *`` (as ``envelope._link_and_scale``)."""
+def _distinct_bounds(genes, consts, lo, hi, arity, opcode, guarded, n_func, n_feat, const_sym,
+                     coding_len, dc_len):
+    """Bounds of the distinct genes of chromosomes (P, G, L) over the box and the (P, G)
+    index of each chromosome's genes among them."""
     ug, uc, index = _distinct(genes, consts, arity, const_sym, coding_len, dc_len)
     glo = np.empty(ug.shape[0])
     ghi = np.empty(ug.shape[0])
     _gene_bounds(ug, uc, lo, hi, arity, opcode, guarded, n_func, n_feat, const_sym,
                  coding_len, glo, ghi)
+    return glo, ghi, index
+
+
+@njit(cache=CACHE, error_model="numpy", nogil=True)
+def _population_bounds(genes, consts, lo, hi, intercept, slope, arity, opcode, guarded,
+                       n_func, n_feat, const_sym, coding_len, dc_len, link_op, add_op, mul_op,
+                       plo, phi):
+    """Output intervals of chromosomes (P, G, L) over a box: distinct genes bounded once,
+    linked left to right, then ``intercept + slope *`` (as ``envelope._link_and_scale``)."""
+    glo, ghi, index = _distinct_bounds(genes, consts, lo, hi, arity, opcode, guarded, n_func,
+                                       n_feat, const_sym, coding_len, dc_len)
     P, G = index.shape
     for i in range(P):
         olo, ohi = glo[index[i, 0]], ghi[index[i, 0]]
@@ -444,11 +454,8 @@ def _population_weighted_bounds(genes, consts, lo, hi, intercept, weights, arity
     """Output intervals of weighted chromosomes (P, G, L): ``intercept + sum_g w_g gene_g``
     from the distinct genes' bounds, genes of weight 0 left out (as
     ``multigene.weighted_bounds``)."""
-    ug, uc, index = _distinct(genes, consts, arity, const_sym, coding_len, dc_len)
-    glo = np.empty(ug.shape[0])
-    ghi = np.empty(ug.shape[0])
-    _gene_bounds(ug, uc, lo, hi, arity, opcode, guarded, n_func, n_feat, const_sym,
-                 coding_len, glo, ghi)
+    glo, ghi, index = _distinct_bounds(genes, consts, lo, hi, arity, opcode, guarded, n_func,
+                                       n_feat, const_sym, coding_len, dc_len)
     P, G = index.shape
     for i in range(P):
         olo, ohi = 0.0, 0.0
