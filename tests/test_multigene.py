@@ -199,3 +199,11 @@ def test_threads_and_evaluators_score_a_population_to_the_same_bits(functions):
     for got in refs[1:]:
         for r, g in zip(one, got, strict=True):
             assert np.array_equal(r, g)
+
+
+def test_the_weighted_linker_without_linear_scaling_is_a_one_line_error():
+    from gepwb.data import DataError
+
+    X = np.arange(40.0).reshape(20, 2)
+    with pytest.raises(DataError, match="linker 'weighted'.*least squares"):
+        GEPRegressor(linear_scaling=False, generations=2).fit(X, X[:, 0] + 1.0)

@@ -108,6 +108,10 @@ class GEPConfig:
             raise ValueError(f"linker must be one of {', '.join(LINKERS)}, got {self.linker!r}")
         if self.threads < 0:
             raise ValueError(f"threads must be 0 (automatic) or positive, got {self.threads}")
+        if self.linker == WEIGHTED and not self.fitness.linear_scaling:
+            raise ValueError("linker 'weighted' fits an intercept and a weight per gene by least "
+                             "squares, so it has no unscaled form: turn linear scaling off with "
+                             "linker 'add' or 'mul'")
 
 
 @dataclass
