@@ -11,7 +11,7 @@ from gepwb import GEPRegressor
 from gepwb.engine import multigene as mg
 from gepwb.engine.algorithm import Data, GEPConfig, run_gep
 from gepwb.engine.constant_opt import optimise_constants
-from gepwb.engine.evaluate import HAVE_NUMBA
+from gepwb.engine.evaluate import HAVE_NUMBA, unique_gene_outputs
 from gepwb.engine.genome import GenomeSpec
 from gepwb.engine.karva import decode
 from gepwb.engine.pareto import chromosome_complexity, formula_complexity
@@ -52,7 +52,8 @@ def test_a_non_finite_gene_scores_as_nan_outputs_do():
     parts[0, 0] = np.arange(10.0)
     from gepwb.engine.fitness import FitnessSpec
 
-    fit, loss, a, w = mg.score(FitnessSpec(), parts, np.arange(10.0))
+    fit, loss, a, w = mg.score_indexed(FitnessSpec(), parts[0], np.array([[0, 1]]),
+                                       np.arange(10.0))
     assert fit[0] == 0.0 and loss[0] == np.inf
 
 
@@ -80,7 +81,8 @@ def test_the_decoded_formula_is_the_engines_prediction_to_the_bit():
     rng = np.random.default_rng(2)
     X = rng.uniform(0.5, 2.0, size=(50, 2))
     y = 1.0 + X[:, 0] ** 2 - 0.5 * X[:, 1]
-    parts = mg.gene_parts(spec, genes, consts, np.ascontiguousarray(X.T), "numpy")
+    uout, index = unique_gene_outputs(spec, genes, consts, np.ascontiguousarray(X.T), "numpy")
+    parts = uout[index]
     a, w = mg.fit_weights(parts, y)
     pred = mg.combine(parts, a, w)
     for i in range(len(genes)):

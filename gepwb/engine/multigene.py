@@ -43,14 +43,6 @@ RIDGE = 1e-10
 FLAT = 1e-9
 
 
-def gene_parts(spec: GenomeSpec, genes: np.ndarray, consts: np.ndarray, XT: np.ndarray,
-               backend: str = "auto", threads: int = 1) -> np.ndarray:
-    """Outputs of every gene of chromosomes (P, G, L) on ``XT``: shape (P, G, rows) (the rows
-    evaluated on ``threads`` threads when above 1)."""
-    out, index = unique_gene_outputs(spec, genes, consts, XT, backend, threads)
-    return out[index]
-
-
 def fit_weights(parts: np.ndarray, y: np.ndarray, compiled: bool = True, threads: int = 1
                 ) -> tuple[np.ndarray, np.ndarray]:
     """Least-squares intercept (P,) and weights (P, G) of ``y ~ a + sum_g w_g parts_g``.
@@ -200,18 +192,11 @@ def combine(parts: np.ndarray, a: np.ndarray, w: np.ndarray) -> np.ndarray:
         return a[:, None] + out
 
 
-def score(fz: FitnessSpec, parts: np.ndarray, y: np.ndarray
-          ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """(fitness, loss, intercept, weights) of chromosomes from their gene outputs (P, G, n)."""
-    P, G, n = parts.shape
-    return score_indexed(fz, np.ascontiguousarray(parts.reshape(P * G, n)),
-                         np.arange(P * G, dtype=np.int64).reshape(P, G), y)
-
-
 def score_indexed(fz: FitnessSpec, uout: np.ndarray, index: np.ndarray, y: np.ndarray,
                   compiled: bool = True, threads: int = 1
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """:func:`score` from the distinct gene outputs and the (P, G) index."""
+    """(fitness, loss, intercept, weights) of chromosomes from the distinct gene outputs
+    ``uout`` and the (P, G) index of each chromosome's genes among them."""
     a, w = fit_indexed(uout, index, y, compiled, threads)
     loss = losses(fz, predict_indexed(uout, index, a, w, compiled, threads), y)
     return selection_fitness(fz, loss, y.size), loss, a, w
@@ -244,7 +229,9 @@ def scaled_outputs(spec: GenomeSpec, genes: np.ndarray, consts: np.ndarray, XT: 
 
     a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
     if linker == WEIGHTED:
-        return combine(gene_parts(spec, genes, consts, XT, backend), a, b)
+        uout, index = unique_gene_outputs(spec, genes, consts, XT, backend)
+        return predict_indexed(np.ascontiguousarray(uout),
+                               np.ascontiguousarray(index, dtype=np.int64), a, b)
     out = population_outputs(spec, genes, consts, XT, linker, backend)
     with np.errstate(all="ignore"):
         return a[:, None] + b[:, None] * out

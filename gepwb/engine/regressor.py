@@ -23,6 +23,7 @@ import numpy as np
 from gepwb import metrics
 from gepwb.data import DataError
 from gepwb.engine.algorithm import Data, GenerationHook, GEPConfig, OperatorRates
+from gepwb.engine.envelope import target_band
 from gepwb.engine.fitness import FitnessSpec
 from gepwb.engine.genome import GenomeSpec
 from gepwb.engine.guards import GuardConfig
@@ -254,8 +255,6 @@ class GEPRegressor(ParamsMixin):
         spec = self._spec(names)
         box = self._box(Xa, names)
         try:
-            from gepwb.engine.envelope import target_band
-
             config = self._config(ya.size, self._guards(box, target_band(ya)))
         except ValueError as exc:
             raise DataError(str(exc)) from None
@@ -289,7 +288,6 @@ class GEPRegressor(ParamsMixin):
         """The final model from the runs' merged archive (gepwb.engine.guards.final_model):
         ``best_``, ``pareto_`` (non-dominated in complexity and training loss, ``chosen`` on
         the final one), ``envelope_`` (its envelope verdict) and the run's figures."""
-        from gepwb.engine.envelope import target_band
         from gepwb.engine.fitness import selection_fitness
         from gepwb.engine.guards import final_model, merged_archive, validation_losses
 
@@ -300,7 +298,7 @@ class GEPRegressor(ParamsMixin):
             validation_losses(cands, config.fitness, Xa[val], ya[val], Xa, ya)
         if cands:
             j, self.envelope_, notes = final_model(
-                cands, box[0], box[1], target_band(ya), guards.tolerance, use_val,
+                cands, box[0], box[1], guards.band, guards.tolerance, use_val,
                 guards.envelope != "off", rounding_loss(config.fitness, ya))
             chosen = cands[j]
             self.notes_ = self.notes_ + notes
@@ -315,7 +313,7 @@ class GEPRegressor(ParamsMixin):
             self.best_loss_, j = best.loss, -1
             from gepwb.engine.envelope import check_envelope
 
-            self.envelope_ = check_envelope(self.best_, box[0], box[1], target_band(ya))
+            self.envelope_ = check_envelope(self.best_, box[0], box[1], guards.band)
             self.notes_ = self.notes_ + ["no archived model: every one was gated out"]
         n_train = ya.size - val.size
         self.best_fitness_ = float(selection_fitness(config.fitness, np.array([self.best_loss_]),
