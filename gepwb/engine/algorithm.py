@@ -42,6 +42,7 @@ from gepwb.engine.evaluate import population_outputs, resolve_backend
 from gepwb.engine.fitness import FitnessSpec, score_population
 from gepwb.engine.genome import GenomeSpec
 from gepwb.engine.multigene import WEIGHTED, scaled_outputs
+from gepwb.engine.multigene import evaluator as weighted_evaluator
 from gepwb.engine.population import Population, RunState
 from gepwb.engine.selection import make_selector
 from gepwb.errors import GepwbError
@@ -156,10 +157,8 @@ def make_evaluator(spec: GenomeSpec, config: GEPConfig, data: Data) -> Callable[
     XT = np.ascontiguousarray(data.XT, dtype=float)
     y = np.ascontiguousarray(data.y, dtype=float)
     if config.linker == WEIGHTED:
-        from gepwb.engine import multigene
-
-        return multigene.evaluator(spec, fz, XT, y, resolve_backend(config.backend, spec),
-                                   config.threads)
+        return weighted_evaluator(spec, fz, XT, y, resolve_backend(config.backend, spec),
+                                  config.threads)
     if resolve_backend(config.backend, spec, fz.name) == "numba":
         from gepwb.engine import kernel_numba
 
