@@ -91,8 +91,9 @@ def test_summary_lines_match_the_run_folder(text_run) -> None:
         assert f"({n} rows)" in fields[split]
     assert fields["folder"] == "r"
     evolution = json.loads((cwd / "r" / "evolution.json").read_text())
-    assert fields["runs"].startswith("2 runs, final losses ")
-    assert fields["runs"].endswith(f"is from run {evolution['best_run']}")
+    assert fields["runs"].startswith("2 runs + 2 compact, final losses ")  # 2 by default
+    best = evolution["best_run"]
+    assert fields["runs"].endswith(f"is from {'compact ' if best >= 2 else ''}run {best}")
     assert f"{evolution['n_evaluations']:,} evaluations" in fields["time"]
     assert_clean_stderr(res.stderr)
 
@@ -125,7 +126,9 @@ def test_json_is_one_object_with_formula_test_r_and_folder(tmp_path: Path) -> No
     with (tmp_path / "j" / "pareto.csv").open() as fh:  # one count of nodes everywhere
         chosen = [r for r in csv.DictReader(fh) if r["chosen"] == "1"]
     assert [int(r["complexity"]) for r in chosen] == [obj["size"]]
-    assert obj["evaluations"] > 0 and obj["seconds"] > 0 and obj["best_run"] == 0
+    assert obj["evaluations"] > 0 and obj["seconds"] > 0
+    assert obj["runs"] == len(obj["run_losses"]) == len(obj["compact_runs"])
+    assert 0 <= obj["best_run"] < obj["runs"]
     assert_clean_stderr(res.stderr)
 
 

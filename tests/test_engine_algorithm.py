@@ -104,10 +104,26 @@ def test_checkpoint_resume_reproduces_the_uninterrupted_run(tmp_path):
         GEPRegressor(generations=40, checkpoint=str(ck), **{**kw, "random_state": 9}).fit(X, y)
 
 
+def test_resuming_a_finished_run_gives_its_champion(tmp_path):
+    # constant optimisation improves the elite's constants, not its genes: the hall of fame
+    # must take the improved copy (it kept the first one, so a resumed run, whose hall of
+    # fame starts from the saved population, ended with another champion)
+    X, y = _problem()
+    ck = tmp_path / "done.ckpt"
+    kw = dict(population=20, generations=30, random_state=5, n_runs=1, compact_runs=0,
+              functions="+,-,*")
+    full = GEPRegressor(**kw).fit(X, y)
+    GEPRegressor(checkpoint=str(ck), **kw).fit(X, y)
+    resumed = GEPRegressor(checkpoint=str(ck), **kw).fit(X, y)
+    assert resumed.runs_ == full.runs_
+
+
 def test_checkpoint_resume_after_interruption(tmp_path):
     X, y = _problem()
     ck = tmp_path / "run.ckpt"
-    kw = dict(population=20, generations=30, random_state=4, checkpoint_every=10, n_runs=1)
+    # one run (no compact runs), so that ``progress`` counts its generations
+    kw = dict(population=20, generations=30, random_state=4, checkpoint_every=10, n_runs=1,
+              compact_runs=0)
     full = GEPRegressor(**kw).fit(X, y)
 
     class Stop(Exception):
@@ -210,12 +226,13 @@ def test_on_generation_reports_every_generation_and_changes_nothing():
     hooked = GEPRegressor(on_generation=lambda *a: calls.append(a), **kw).fit(X, y)
     plain = GEPRegressor(**kw).fit(X, y)
     assert hooked.best_ == plain.best_ and hooked.runs_ == plain.runs_
-    assert [(r, g) for r, g, _ in calls] == [(r, g) for r in range(2) for g in range(13)]
+    # the 2 runs, then the 2 compact runs (GEPRegressor's default)
+    assert [(r, g) for r, g, _ in calls] == [(r, g) for r in range(4) for g in range(13)]
     best_run = [loss for r, _, loss in calls if r == hooked.best_run_]
     assert best_run == [h["train_loss"] for h in hooked.history_]
     parallel = []
     GEPRegressor(n_jobs=2, on_generation=lambda *a: parallel.append(a), **kw).fit(X, y)
-    assert [(r, g) for r, g, _ in parallel] == [(0, 12), (1, 12)]  # once per finished run
+    assert [(r, g) for r, g, _ in parallel] == [(k, 12) for k in range(4)]  # once per run
 
 
 def test_the_loop_uses_the_toolbox_and_fills_the_hall_of_fame_each_generation(monkeypatch):
@@ -246,5 +263,7 @@ def test_the_loop_uses_the_toolbox_and_fills_the_hall_of_fame_each_generation(mo
     monkeypatch.setattr(algorithm, "build_toolbox", counting_toolbox)
     monkeypatch.setattr(tools.HallOfFame, "update", counting_update)
     r = run_gep(spec, cfg, data, seed=3)
-    assert counts == {"select": 7, "vary": 7, "evaluate": 8, "hof": 8}
+    # the hall of fame: generation 0, each generation, and once more after the last one's
+    # callbacks (constant optimisation may improve the best there)
+    assert counts == {"select": 7, "vary": 7, "evaluate": 8, "hof": 9}
     assert r.history == [dict(row) for row in r.logbook] and len(r.history) == 8

@@ -83,6 +83,32 @@ def pareto_text(front: list[dict], measure: str, shown: int = 3) -> str:
     return text
 
 
+def runs_text(runs: list[dict], best: int) -> str:
+    """The summary's ``runs`` line: each run's final loss, the compact runs' apart, and the
+    run the chosen model comes from."""
+    main = [r for r in runs if not r.get("compact")]
+    small = [r for r in runs if r.get("compact")]
+    text = (f"{len(main)} run{'s' if len(main) != 1 else ''}"
+            + (f" + {len(small)} compact" if small else "")
+            + ", final losses " + ", ".join(num(r.get("loss"), 4) for r in main)
+            + (" (compact " + ", ".join(num(r.get("loss"), 4) for r in small) + ")"
+               if small else ""))
+    if len(runs) > 1:
+        # the model is chosen among every run's archive (the simplest within the tolerance of
+        # the best, pareto.csv), so it need not come from the run of lowest final loss
+        which = "compact " if runs[best].get("compact") else ""
+        text += f"; the chosen model (pareto.csv) is from {which}run {best}"
+    return text
+
+
+def compact_runs(args: argparse.Namespace) -> int:
+    """The compact runs the engine will make (``--compact-runs``, else its default)."""
+    from gepwb.engine.regressor import DEFAULTS
+
+    given = getattr(args, "compact_runs", None)
+    return int(DEFAULTS["compact_runs"] if given is None else given)
+
+
 def split_seed(args: argparse.Namespace) -> int:
     return args.seed if args.split_seed is None else args.split_seed
 
@@ -104,7 +130,7 @@ def run(args: argparse.Namespace) -> int:
 
     console = Console.from_args(args)
     started = time.perf_counter()
-    bar = console.run_bar(args.runs, args.generations)
+    bar = console.run_bar(args.runs + compact_runs(args), args.generations)
     parameters = {k: v for k, v in vars(args).items()
                   if k not in ("func", "command") and v is not None}
     parameters["split_seed"] = split_seed(args)
@@ -158,15 +184,12 @@ def print_summary(args: argparse.Namespace, result, console: Console,
         "best_run": best,
         "runs": len(runs) or args.runs,
         "run_losses": losses,
+        "compact_runs": [bool(r.get("compact")) for r in runs],
         "seed": args.seed,
         "split_seed": split_seed(args),
         "folder": str(result.folder),
     }
-    # the model is chosen among every run's archive (the simplest within the tolerance of the
-    # best, pareto.csv), so the run it comes from need not be the run of lowest final loss
-    run_text = (f"{len(runs)} runs, final losses " + ", ".join(num(v, 4) for v in losses)
-                + f"; the chosen model (pareto.csv) is from run {best}"
-                if len(runs) > 1 else f"1 run (loss {num(losses[0] if losses else None)})")
+    run_text = runs_text(runs, best)
     front = list(getattr(model, "pareto_", []) or [])
     payload["pareto"] = [{"complexity": int(m["complexity"]), "train_loss": m["train_loss"],
                           "chosen": bool(m["chosen"])} for m in front]

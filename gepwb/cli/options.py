@@ -97,6 +97,10 @@ def add_engine_args(p: argparse.ArgumentParser, *, generations: int | None = Non
                    "formula map")
     g.add_argument("--runs", type=positive_int, default=runs,
                    help="independent runs (seeds spawned from --seed); the best is kept")
+    g.add_argument("--compact-runs", type=nonneg_int, default=None,
+                   help="more runs on compact chromosomes (4 genes of head 4) whose short "
+                   "formulas join the accuracy/size front and the final choice; 0: none "
+                   "(default: the engine's, 2)")
     g.add_argument("--jobs", type=jobs_count, default=1,
                    help="workers for the independent runs: parallelises across --runs "
                    "(one run uses several cores only on large data, see --threads); -1 uses "
@@ -205,7 +209,8 @@ def engine_kwargs(args: argparse.Namespace, functions: tuple[str, ...] | str) ->
     given, so the engine's own defaults stay the one source)."""
     finer = {k: getattr(args, k, None) for k in ("tournament_size", "target_fitness",
                                                  "checkpoint_every", "constant_range",
-                                                 "envelope", "bounds", "select_final")}
+                                                 "envelope", "bounds", "select_final",
+                                                 "compact_runs")}
     if getattr(args, "constant_opt", None) is not None:
         finer["constant_optimisation"] = args.constant_opt
     return {

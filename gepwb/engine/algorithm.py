@@ -239,6 +239,14 @@ def gep_loop(state: RunState, toolbox: base.Toolbox, ngen: int, halloffame: tool
     return state
 
 
+def same_individual(a: Any, b: Any) -> bool:
+    """The hall of fame's ``similar``: the same genes *and* the same constants and scores.
+    (Genes alone would keep out the elite whose constants Levenberg-Marquardt improved: same
+    genes, better fitness, so a run resumed from a checkpoint, whose hall of fame starts
+    empty, ended with another champion than the run that was never interrupted.)"""
+    return bool(np.array_equal(a, b) and np.array_equal(a.scores, b.scores))
+
+
 def update_hall_of_fame(halloffame: tools.HallOfFame, state: RunState) -> int:
     """Offer the generation's best to the hall of fame; returns its index. (Elitism keeps
     the best ever in slot 0, so the best of a generation is the only candidate; its DEAP
@@ -378,7 +386,7 @@ def run_gep(
         recorder_.archive = saved
     if hasattr(toolbox.select, "state"):
         toolbox.select.state = state
-    logbook, hof = tools.Logbook(), tools.HallOfFame(1, similar=np.array_equal)
+    logbook, hof = tools.Logbook(), tools.HallOfFame(1, similar=same_individual)
     record = recorder(tracker(spec, config, data))
     target = config.target_loss
 
@@ -421,4 +429,8 @@ def run_gep(
         for callback in callbacks:
             callback(state)
     state = gep_loop(state, toolbox, config.generations, hof, logbook, record, callbacks, stop)
+    # the callbacks of the last generation (constant optimisation) may have improved its best
+    # after the hall of fame saw it; a run resumed from this final state offers that improved
+    # best at its start, so the uninterrupted run must offer it too
+    update_hall_of_fame(hof, state)
     return package(spec, state, hof, logbook, None if recorder_ is None else recorder_.archive)

@@ -190,10 +190,17 @@ class Candidate:
     validation_loss: float = float("nan")
     #: loss on every training row (evolution rows and validation carve-out): what the choice uses
     pooled_loss: float = float("nan")
+    #: the genome spec of its run (a compact run's differs from the others')
+    spec: GenomeSpec | None = None
 
 
-def merged_archive(spec: GenomeSpec, linker: str, archives: Sequence[Any]) -> list[Candidate]:
-    """The non-dominated (complexity, training loss) models over every run's archive."""
+def merged_archive(spec: GenomeSpec | Sequence[GenomeSpec], linker: str,
+                   archives: Sequence[Any]) -> list[Candidate]:
+    """The non-dominated (complexity, training loss) models over every run's archive;
+    ``spec`` is the runs' genome spec, or one per run (compact runs have their own)."""
+    specs = [spec] * len(archives) if isinstance(spec, GenomeSpec) else list(spec)
+    if len(specs) != len(archives):
+        raise ValueError(f"{len(specs)} genome specs for {len(archives)} runs")
     merged = pareto.empty_archive()
     for k, arch in enumerate(archives):
         if arch is None:
@@ -203,7 +210,8 @@ def merged_archive(spec: GenomeSpec, linker: str, archives: Sequence[Any]) -> li
     out = []
     for c, f, (k, (g, cs, a, b)) in zip(merged.complexity, merged.loss, merged.items,
                                         strict=True):
-        out.append(Candidate(decode(spec, g, cs, linker, a, b), int(c), float(f), k, g, cs))
+        out.append(Candidate(decode(specs[k], g, cs, linker, a, b), int(c), float(f), k, g, cs,
+                             spec=specs[k]))
     return out
 
 

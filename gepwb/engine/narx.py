@@ -52,7 +52,7 @@ from gepwb.errors import GepwbError, ModelError, check_choice
 #: Engine defaults of GEP-NARX where they differ from GEPRegressor's.
 NARX_ENGINE_DEFAULTS: dict[str, Any] = {
     "generations": 1000, "functions": "+,-,*,/,sq,tanh", "n_runs": 3, "random_state": 0,
-    "genes": 3, "head": 8, "linker": "add",
+    "genes": 3, "head": 8, "linker": "add", "compact_runs": 0,
 }
 LAG_PARAMS = ("na", "nb", "nk")
 #: GEP-NARX's own parameters besides the orders (the simulation-focused selection)

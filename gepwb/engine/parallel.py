@@ -9,7 +9,7 @@ connected, from the ``gepwb[dask]`` extra).
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import replace
 
 import numpy as np
@@ -60,6 +60,7 @@ def run_many(
     backend: str | None = None,
     progress: Callable[[int], None] | None = None,
     on_generation: GenerationHook | None = None,
+    compact: Sequence[GenomeSpec] = (),
 ) -> list[RunResult]:
     """``n_runs`` independent runs on ``n_jobs`` workers, returned in run order.
 
@@ -68,32 +69,42 @@ def run_many(
     this process after every generation of every run when the runs are here (``n_jobs`` 1),
     and once per finished run, with its last generation, when they run on workers. Neither
     hook changes any result.
+
+    ``compact`` adds one run after the ``n_runs`` runs for each genome spec it holds (the
+    compact runs of :class:`gepwb.engine.regressor.GEPRegressor`): their seeds continue the
+    same spawn (so the first ``n_runs`` results do not depend on them) and their checkpoint
+    files are ``FILE.compact0``, ``FILE.compact1``, ...; they are returned after the others.
     """
     if n_runs < 1:
         raise ValueError("n_runs must be at least 1")
-    seeds = run_seeds(random_state, n_runs)
-    configs = [config] * n_runs
-    if config.checkpoint and n_runs > 1:  # one checkpoint file per run
-        configs = [replace(config, checkpoint=f"{config.checkpoint}.run{k}") for k in range(n_runs)]
-    if n_runs == 1 or n_jobs == 1:
+    total = n_runs + len(compact)
+    seeds = run_seeds(random_state, total)
+    specs = [spec] * n_runs + list(compact)
+    configs = [config] * total
+    if config.checkpoint:  # one checkpoint file per run
+        names = ([config.checkpoint] if n_runs == 1 else
+                 [f"{config.checkpoint}.run{k}" for k in range(n_runs)])
+        names += [f"{config.checkpoint}.compact{j}" for j in range(len(compact))]
+        configs = [replace(config, checkpoint=name) for name in names]
+    if total == 1 or n_jobs == 1:
         out = []
         for k, s in enumerate(seeds):
-            out.append(run_gep(spec, configs[k], data, s, progress if n_runs == 1 else None,
+            out.append(run_gep(specs[k], configs[k], data, s, progress if total == 1 else None,
                                on_generation, k))
-            if progress is not None and n_runs > 1:
+            if progress is not None and total > 1:
                 progress(k + 1)
         return out
     if config.threads == 0:  # automatic: the cores shared out between the runs at once
         from gepwb.engine.evaluate import worker_threads
 
-        share = worker_threads(n_jobs, n_runs, data.XT.shape[1])
+        share = worker_threads(n_jobs, total, data.XT.shape[1])
         configs = [replace(c, threads=share) for c in configs]
     kwargs = {"backend": backend} if backend else {}
     carried = user_records(spec, config)
     with parallel_config(**kwargs):
         jobs = Parallel(n_jobs=n_jobs, return_as="generator")(
-            delayed(_worker_run)(carried, spec, c, data, s)
-            for c, s in zip(configs, seeds, strict=True)
+            delayed(_worker_run)(carried, sp, c, data, s)
+            for sp, c, s in zip(specs, configs, seeds, strict=True)
         )
         out = []
         for k, res in enumerate(jobs):

@@ -48,6 +48,7 @@ _GUARDS = GuardConfig()
 DEFAULTS: dict[str, Any] = {
     "generations": 2000, "n_runs": 2, "head": 3, "genes": 12, "linker": "weighted",
     "functions": ("add", "sub", "mul", "div", "sqrt", "sq", "exp", "ln"),
+    "compact_runs": 2, "compact_genes": 4, "compact_head": 4,
 }
 
 
@@ -107,6 +108,13 @@ class GEPRegressor(ParamsMixin):
     of the training rows; "best": the lowest training loss). Fitted: ``pareto_`` (the
     non-dominated models in complexity and training loss, ``chosen`` on the final one),
     ``envelope_`` (its verdict), ``notes_``.
+
+    Compact runs: ``compact_runs`` more runs on chromosomes of ``compact_genes`` genes of head
+    ``compact_head`` (everything else as the main runs). Their archives join the others', so
+    the front (``pareto_``, pareto.csv) reaches down to short formulas that the main runs' long
+    chromosomes never search for; the final choice takes from the whole front by the same rule
+    (README, "How the defaults were chosen"). 0 switches them off.
+    ``best_spec_`` is the genome of the run the final model comes from.
     """
 
     def __init__(
@@ -141,6 +149,9 @@ class GEPRegressor(ParamsMixin):
         linear_scaling: bool = _FITNESS.linear_scaling,
         target_fitness: float | None = None,
         n_runs: int = DEFAULTS["n_runs"],
+        compact_runs: int = DEFAULTS["compact_runs"],
+        compact_genes: int = DEFAULTS["compact_genes"],
+        compact_head: int = DEFAULTS["compact_head"],
         n_jobs: int = 1,
         backend: str | None = None,
         eval_backend: str = _CONFIG.backend,
@@ -219,12 +230,23 @@ class GEPRegressor(ParamsMixin):
             return fit.max_fitness(n_cases) - float(self.target_fitness)
         return float(self.target_fitness)
 
-    def _spec(self, feature_names: Sequence[str]) -> GenomeSpec:
+    def _spec(self, feature_names: Sequence[str], head: int | None = None,
+              genes: int | None = None) -> GenomeSpec:
         return GenomeSpec.build(
-            head=self.head, n_genes=self.genes, feature_names=feature_names,
+            head=self.head if head is None else head,
+            n_genes=self.genes if genes is None else genes, feature_names=feature_names,
             functions=self.functions, n_constants=self.n_constants,
             constant_range=tuple(self.constant_range),
         )
+
+    def _compact_specs(self, feature_names: Sequence[str]) -> list[GenomeSpec]:
+        """One genome spec per compact run (none when ``compact_runs`` is 0)."""
+        n = self.compact_runs
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 0:
+            raise DataError(f"compact_runs must be a count >= 0, got {n!r}")
+        if n == 0:
+            return []
+        return [self._spec(feature_names, self.compact_head, self.compact_genes)] * int(n)
 
     # ------------------------------------------------------------------ fitting
     def fit(
@@ -253,6 +275,7 @@ class GEPRegressor(ParamsMixin):
                 raise DataError("X_test has a different number of columns from X")
             XT_test = np.ascontiguousarray(Xt.T)
         spec = self._spec(names)
+        compact = self._compact_specs(names)
         box = self._box(Xa, names)
         try:
             config = self._config(ya.size, self._guards(box, target_band(ya)))
@@ -268,23 +291,26 @@ class GEPRegressor(ParamsMixin):
         bar, callback, hook = self._progress_callback()
         try:
             results = run_many(spec, config, data, self.random_state, self.n_runs,
-                               self.n_jobs, self.backend, callback, hook)
+                               self.n_jobs, self.backend, callback, hook, compact)
         finally:
             if bar is not None:
                 bar.close()
         self.spec_ = spec
         self.feature_names_in_ = np.array(names, dtype=object)
         self.n_features_in_ = len(names)
-        self._choose(spec, config, results, Xa, ya, val, box)
+        specs = [spec] * self.n_runs + compact
+        self._choose(specs, config, results, Xa, ya, val, box)
         self.runs_ = [{"run": i, "loss": r.loss, "fitness": r.fitness,
-                       "generations": r.generations, "n_evaluations": r.n_evaluations}
+                       "generations": r.generations, "n_evaluations": r.n_evaluations,
+                       "compact": i >= self.n_runs}
                       for i, r in enumerate(results)]
         self.n_evaluations_ = int(sum(r.n_evaluations for r in results))
         self.n_generations_ = results[self.best_run_].generations
         return self
 
-    def _choose(self, spec: GenomeSpec, config: GEPConfig, results: list, Xa: np.ndarray,
-                ya: np.ndarray, val: np.ndarray, box: tuple[np.ndarray, np.ndarray]) -> None:
+    def _choose(self, specs: list[GenomeSpec], config: GEPConfig, results: list,
+                Xa: np.ndarray, ya: np.ndarray, val: np.ndarray,
+                box: tuple[np.ndarray, np.ndarray]) -> None:
         """The final model from the runs' merged archive (gepwb.engine.guards.final_model):
         ``best_``, ``pareto_`` (non-dominated in complexity and training loss, ``chosen`` on
         the final one), ``envelope_`` (its envelope verdict) and the run's figures."""
@@ -292,7 +318,7 @@ class GEPRegressor(ParamsMixin):
         from gepwb.engine.guards import final_model, merged_archive, validation_losses
 
         guards = config.guards
-        cands = merged_archive(spec, self.linker, [r.archive for r in results])
+        cands = merged_archive(specs, self.linker, [r.archive for r in results])
         use_val = val.size > 0
         if use_val:
             validation_losses(cands, config.fitness, Xa[val], ya[val], Xa, ya)
@@ -304,12 +330,14 @@ class GEPRegressor(ParamsMixin):
             self.notes_ = self.notes_ + notes
             k, self.best_, self.best_loss_ = chosen.run, chosen.formula, chosen.train_loss
             self.best_genes_, self.best_constants_ = chosen.genes, chosen.consts
+            self.best_spec_ = chosen.spec
         else:  # every individual of every run was gated out: keep the hall of fame's
             k = best_run(results)
             best = results[k]
-            self.best_ = decode(spec, best.genes, best.consts, self.linker, best.intercept,
-                                best.slope)
+            self.best_ = decode(specs[k], best.genes, best.consts, self.linker,
+                                best.intercept, best.slope)
             self.best_genes_, self.best_constants_ = best.genes, best.consts
+            self.best_spec_ = specs[k]
             self.best_loss_, j = best.loss, -1
             from gepwb.engine.envelope import check_envelope
 
@@ -335,9 +363,10 @@ class GEPRegressor(ParamsMixin):
             return None, None, user
         from tqdm import tqdm
 
-        bar = tqdm(total=self.n_runs * self.generations, unit="gen", desc="gepwb evolve",
+        runs = self.n_runs + int(self.compact_runs)
+        bar = tqdm(total=runs * self.generations, unit="gen", desc="gepwb evolve",
                    leave=False)
-        done = [0] * self.n_runs
+        done = [0] * runs
 
         def hook(run: int, gen: int, loss: float) -> None:
             if gen > done[run]:

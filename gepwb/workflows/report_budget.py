@@ -29,6 +29,7 @@ class Budget:
         "functions": "+,-,*,/,sqrt,exp,ln,sq"})
     gep_thesis: dict[str, Any] = field(default_factory=lambda: {
         "generations": 3000, "population": 30, "genes": 3, "head": 8, "n_runs": 1,
+        "compact_runs": 0,  # the thesis's settings: one run, no compact runs
         "functions": THESIS_FUNCTIONS, "selection": "roulette", **THESIS_RATES})
     ann: dict[str, Any] = field(default_factory=dict)
     #: dynamic models at the thesis's chosen structures (Table 8.13 and the rows beside it)

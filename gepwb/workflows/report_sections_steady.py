@@ -213,7 +213,9 @@ def pareto_figure(steady: dict) -> Figure | None:
         return None
     gp = next(iter(steady.values()))["GEP"]["model"].get_params()
     return Figure("pareto", "Pareto front of each default GEP fit: the loss of the archive's "
-                  "non-dominated models against their complexity, on the training rows the "
+                  f"non-dominated models ({gp['n_runs']} runs and {gp['compact_runs']} compact "
+                  f"runs of {gp['compact_genes']} genes of head {gp['compact_head']}) "
+                  "against their complexity, on the training rows the "
                   "runs evolved on and on the validation rows carved from them (never the test "
                   "rows); circled: the engine's final choice (select_final="
                   f"{gp['select_final']!r}, tolerance {gp['tolerance']:g}, envelope "
