@@ -197,7 +197,8 @@ def test_an_export_that_fails_after_the_fit_keeps_the_fit(work: Path) -> None:
     # binary functions only: a head of 3000 then expresses thousands of nodes (unary ones, in the
     # default set, make the expressed tree far shorter)
     args += ["--select-final", "best", "--envelope", "off", "--functions", "+,-,*,/",
-             "--runs", "1", "--no-constant-opt", "--linker", "add", "--genes", "4"]
+             "--runs", "1", "--compact-runs", "0", "--no-constant-opt", "--linker", "add",
+             "--genes", "4"]
     line = one_line_error(gepwb(*args, cwd=work), "without formula.txt, formula.tex")
     assert "formula.json" in line
     folder = work / "run"
