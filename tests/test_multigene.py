@@ -61,7 +61,9 @@ def test_a_non_finite_gene_scores_as_nan_outputs_do():
 def test_compiled_sums_are_the_numpy_ones_to_the_bit():
     rng = np.random.default_rng(3)
     for _ in range(20):
-        G, n = int(rng.integers(1, 13)), int(rng.integers(3, 90))
+        # rows within one block of the compiled normal equations, and across several
+        G, n = int(rng.integers(1, 13)), int(rng.choice([rng.integers(3, 90),
+                                                         rng.integers(120, 700)]))
         parts = rng.normal(size=(5, G, n)) * 10.0 ** rng.uniform(-6, 6, size=(5, G, 1))
         parts[0, 0] = 7.0
         parts[1, 0, 0] = np.nan
@@ -69,6 +71,30 @@ def test_compiled_sums_are_the_numpy_ones_to_the_bit():
         a1, w1 = mg.fit_weights(parts, y, compiled=True)
         a2, w2 = mg.fit_weights(parts, y, compiled=False)
         assert np.array_equal(a1, a2) and np.array_equal(w1, w2)
+
+
+@pytest.mark.skipif(not HAVE_NUMBA, reason="numba not installed")
+@pytest.mark.parametrize("measure", ["rmse", "mse", "mae", "r2", "selection-range"])
+def test_compiled_scores_are_the_numpy_losses_to_the_bit(measure):
+    # the compiled path predicts and scores each individual in one pass (on 1-3 threads);
+    # the numpy path is combine + fitness.losses + selection_fitness
+    from gepwb.engine.fitness import FitnessSpec
+
+    fz = FitnessSpec(measure)
+    rng = np.random.default_rng(5)
+    for _ in range(10):
+        # rows within one block of the compiled normal equations, and across several
+        G, n = int(rng.integers(1, 13)), int(rng.choice([rng.integers(3, 90),
+                                                         rng.integers(120, 700)]))
+        uout = rng.normal(size=(7 * G, n)) * 10.0 ** rng.uniform(-3, 3, size=(7 * G, 1))
+        uout[0, 1], uout[1, 2], uout[2] = np.nan, np.inf, 3.0  # NaN, inf, a flat gene
+        index = rng.integers(0, 7 * G, size=(6, G))
+        y = rng.normal(size=n) * 50.0
+        want = mg.score_indexed(fz, uout, index, y, compiled=False)
+        for threads in (1, 2, 3):
+            got = mg.score_indexed(fz, uout, index, y, compiled=True, threads=threads)
+            for g, w in zip(got, want, strict=True):
+                assert np.array_equal(g, w)
 
 
 def _population(spec: GenomeSpec, n: int = 40, seed: int = 1):

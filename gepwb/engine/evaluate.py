@@ -151,13 +151,16 @@ def unique_gene_outputs(
     XT: np.ndarray,
     backend: str = "auto",
     threads: int = 1,
+    scratch: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Evaluate each distinct gene once.
 
     ``genes`` (..., L), ``consts`` (..., C), ``XT`` the data as (features, rows). Returns the
     outputs of the distinct genes, shape (n_unique, rows), and for every input gene the row of
     its output, shaped like ``genes.shape[:-1]``. The compiled evaluator takes the rows in
-    ``threads`` chunks at once when above 1 (the same bits).
+    ``threads`` chunks at once when above 1 (the same bits), and writes into ``scratch`` when
+    it is large enough (:func:`gepwb.engine.kernel_numba.eval_genes`): the outputs are then a
+    view of it, valid until the caller's next call.
     """
     lead = genes.shape[:-1]
     flat = genes.reshape(-1, spec.gene_length)
@@ -169,7 +172,7 @@ def unique_gene_outputs(
         first, inverse = unique_rows(gene_keys(spec, genes, consts))
     ug, uc = flat[first], cflat[first]
     if compiled:
-        out = _nb.eval_genes(spec, ug, uc, XT, threads)
+        out = _nb.eval_genes(spec, ug, uc, XT, threads, scratch)
     else:
         out = eval_genes_numpy(spec, ug, uc, XT)
     return out, inverse.reshape(lead)

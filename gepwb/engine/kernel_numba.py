@@ -287,12 +287,21 @@ class _numba_threads:
 
 
 def eval_genes(
-    spec: GenomeSpec, genes: np.ndarray, consts: np.ndarray, XT: np.ndarray, threads: int = 1
+    spec: GenomeSpec, genes: np.ndarray, consts: np.ndarray, XT: np.ndarray, threads: int = 1,
+    scratch: np.ndarray | None = None,
 ) -> np.ndarray:
     """Outputs (n, rows) of n genes (n, L) with constants (n, C) on data (features, rows);
-    ``threads`` above 1: row chunks on numba's threads where they may run (the same bits)."""
+    ``threads`` above 1: row chunks on numba's threads where they may run (the same bits).
+    ``scratch``, a C-contiguous (at least n, rows) array of the caller's, is written and its
+    first n rows returned (no fresh pages each generation: at 10,000 rows a population's gene
+    outputs are tens of MB, first touched on both threads at once)."""
     module = build()[0]
-    out = np.empty((genes.shape[0], XT.shape[1]))
+    n, rows = genes.shape[0], XT.shape[1]
+    if scratch is not None and scratch.shape[0] >= n and scratch.shape[1] == rows \
+            and scratch.flags.c_contiguous and scratch.dtype == np.float64:
+        out = scratch[:n]
+    else:
+        out = np.empty((n, rows))
     c = consts if consts.shape[1] else np.zeros((genes.shape[0], 1))
     args = (np.ascontiguousarray(genes, dtype=np.int64), np.ascontiguousarray(c, dtype=np.float64),
             np.ascontiguousarray(XT, dtype=np.float64))

@@ -283,28 +283,61 @@ def _weighted_moments_of(uout, index, i, fm, norm2):
     return ok
 
 
+#: rows of the unit columns held at once by :func:`_weighted_normal_of`: with 12 genes 13 KB,
+#: so two threads' blocks stay in one L1 (256 rows ran at 1.15x on two threads, 128 at 1.66x)
+NORMAL_BLOCK = 128
+
+
 @njit(cache=CACHE, error_model="numpy", nogil=True)
-def _weighted_normal_of(uout, index, i, fm, scale, live, yc, gram, rhs, u, acc, r):
+def _weighted_normal_of(uout, index, i, fm, scale, live, yc, gram, rhs, ub, acc):
     """Individual i's unit-column Gram matrix and right-hand side. Every entry is its own sum
-    over the rows in order (``u`` (n, G), ``acc`` (G, G), ``r`` (G,): scratch), so running
-    the entries side by side changes no bit."""
+    over the rows in order, so how the entries are interleaved changes no bit: the unit columns
+    of a block of rows (and ``yc`` as column G) go into ``ub`` (G + 1, block), then four
+    entries at a time run over the block in registers (``acc`` (G, G + 1) carries the sums from
+    block to block). Four chains at once hide the addition's latency; the running sums stay out
+    of memory, which is what let the previous one-row-at-a-time loop (156 memory operations a
+    row) gain only 1.3x on two threads."""
     G, n = index.shape[1], uout.shape[1]
-    for k in range(n):
+    B = ub.shape[1]
+    for g in range(G):
+        for h in range(G + 1):
+            acc[g, h] = 0.0
+    for k0 in range(0, n, B):
+        m = min(B, n - k0)
         for g in range(G):
-            u[k, g] = (uout[index[i, g], k] - fm[i, g]) / scale[i, g] if live[i, g] else 0.0
-    acc[:G, :G] = 0.0
-    r[:G] = 0.0
-    for k in range(n):
+            row = index[i, g]
+            if live[i, g]:
+                f, sc = fm[i, g], scale[i, g]
+                for k in range(m):
+                    ub[g, k] = (uout[row, k0 + k] - f) / sc
+            else:
+                for k in range(m):
+                    ub[g, k] = 0.0
+        for k in range(m):
+            ub[G, k] = yc[k0 + k]
         for g in range(G):
-            ug = u[k, g]
-            for h in range(g, G):
-                acc[g, h] += ug * u[k, h]
-            r[g] += ug * yc[k]
+            h = g
+            while h + 3 <= G:
+                s0, s1, s2, s3 = acc[g, h], acc[g, h + 1], acc[g, h + 2], acc[g, h + 3]
+                for k in range(m):
+                    a = ub[g, k]
+                    s0 += a * ub[h, k]
+                    s1 += a * ub[h + 1, k]
+                    s2 += a * ub[h + 2, k]
+                    s3 += a * ub[h + 3, k]
+                acc[g, h], acc[g, h + 1], acc[g, h + 2], acc[g, h + 3] = s0, s1, s2, s3
+                h += 4
+            while h <= G:
+                s0 = acc[g, h]
+                for k in range(m):
+                    s0 += ub[g, k] * ub[h, k]
+                acc[g, h] = s0
+                h += 1
     for g in range(G):
         for h in range(g, G):
             gram[i, g, h] = acc[g, h] + 0.0
             gram[i, h, g] = acc[g, h] + 0.0
-        rhs[i, g] = r[g] + 0.0
+        rhs[i, g] = acc[g, G] + 0.0
 
 
 @njit(cache=CACHE, error_model="numpy", nogil=True)
@@ -327,14 +360,13 @@ def _weighted_moments(uout, index, ind_edges, finite, fm, norm2):
 
 
 @njit(cache=CACHE, error_model="numpy", nogil=True, parallel=True)
-def _weighted_normal(uout, index, ind_edges, fm, scale, live, yc, gram, rhs, u, acc, r):
+def _weighted_normal(uout, index, ind_edges, fm, scale, live, yc, gram, rhs, ub, acc):
     """The chunks of individuals ``ind_edges`` on numba's threads; chunk j's scratch is
-    ``u[j]``, ``acc[j]``, ``r[j]`` (the caller's, kept between generations: allocating and
-    freeing it here on both threads at once costs page faults and TLB flushes)."""
+    ``ub[j]``, ``acc[j]`` (the caller's, kept between generations, padded apart: allocating it
+    here on both threads at once costs page faults and TLB flushes)."""
     for j in prange(ind_edges.shape[0] - 1):
         for i in range(ind_edges[j], ind_edges[j + 1]):
-            _weighted_normal_of(uout, index, i, fm, scale, live, yc, gram, rhs, u[j], acc[j],
-                                r[j])
+            _weighted_normal_of(uout, index, i, fm, scale, live, yc, gram, rhs, ub[j], acc[j])
 
 
 @njit(cache=CACHE, error_model="numpy", nogil=True, parallel=True)
@@ -352,18 +384,40 @@ def _weighted_moments_serial(uout, index, finite, fm, norm2):
 
 @njit(cache=CACHE, error_model="numpy", nogil=True)
 def _weighted_normal_serial(uout, index, fm, scale, live, yc, gram, rhs):
-    G, n = index.shape[1], uout.shape[1]
-    u = np.empty((n, G))
-    acc = np.empty((G, G))
-    r = np.empty(G)
+    G = index.shape[1]
+    ub = np.empty((G + 1, NORMAL_BLOCK))
+    acc = np.empty((G, G + 1))
     for i in range(index.shape[0]):
-        _weighted_normal_of(uout, index, i, fm, scale, live, yc, gram, rhs, u, acc, r)
+        _weighted_normal_of(uout, index, i, fm, scale, live, yc, gram, rhs, ub, acc)
 
 
 @njit(cache=CACHE, error_model="numpy", nogil=True)
 def _weighted_predict_serial(uout, index, a, w, out):
     for i in range(index.shape[0]):
         _weighted_predict_of(uout, index, i, a, w, out)
+
+
+@njit(cache=CACHE, error_model="numpy", nogil=True)
+def _weighted_score_range(uout, index, i0, i1, a, w, y, kind, M, precision, out, fit, loss,
+                          spare):
+    """Predictions (:func:`_weighted_predict_of`) and then scores (:func:`_score` without
+    scaling: the weighted sum is already fitted) of individuals [i0, i1): the fitness and loss
+    of ``multigene.score_indexed``'s numpy lines, to the bit. ``spare`` (2, P) takes
+    ``_score``'s unused intercept and slope."""
+    for i in range(i0, i1):
+        _weighted_predict_of(uout, index, i, a, w, out)
+    _score(out, y, i0, i1, kind, False, M, precision, fit, loss, spare[0], spare[1])
+
+
+@njit(cache=CACHE, error_model="numpy", nogil=True, parallel=True)
+def _weighted_scores(uout, index, ind_edges, a, w, y, kind, M, precision, out, fit, loss,
+                     spare):
+    """:func:`_weighted_score_range` of the individual chunks ``ind_edges`` on numba's
+    threads: the predictions and the loss sums of one individual stay on one thread, in
+    order, so the bits do not depend on the thread count."""
+    for j in prange(ind_edges.shape[0] - 1):
+        _weighted_score_range(uout, index, ind_edges[j], ind_edges[j + 1], a, w, y, kind, M,
+                              precision, out, fit, loss, spare)
 
 
 # ----------------------------------------------------------------------------- intervals

@@ -152,13 +152,34 @@ class _Kernel:
                 if len(_SCRATCH) > 8:
                     _SCRATCH.clear()
                 # padded, so that no two threads' accumulators share a cache line
-                scratch = _SCRATCH[key] = (np.empty((self.n, n + 8, G)),
-                                           np.empty((self.n, G + 8, G)),
-                                           np.empty((self.n, G + 16)))
+                block = self.module.NORMAL_BLOCK
+                scratch = _SCRATCH[key] = (np.empty((self.n, G + 9, block)),
+                                           np.empty((self.n, G + 8, G + 1)))
             with self.threads(self.n):
                 self.module._weighted_normal(uout, index, self.edges(P, self.n), fm, scale,
                                              live, yc, gram, rhs, *scratch)
         return gram, rhs
+
+    def scores(self, uout: np.ndarray, index: np.ndarray, a: np.ndarray, w: np.ndarray,
+               y: np.ndarray, kind: int, fz: FitnessSpec) -> tuple[np.ndarray, np.ndarray]:
+        """(fitness, loss) of the weighted predictions, predicted and scored in one pass per
+        individual (the numpy ``losses`` and ``selection_fitness``, to the bit)."""
+        P = index.shape[0]
+        key = (threading.get_ident(), -1, P, uout.shape[1])  # the predictions' scratch
+        out = _SCRATCH.get(key, (None,))[0]
+        if out is None:
+            if len(_SCRATCH) > 8:
+                _SCRATCH.clear()
+            out = _SCRATCH.setdefault(key, (np.empty((P, uout.shape[1])),))[0]
+        fit, loss, spare = np.empty(P), np.empty(P), np.empty((2, P))
+        args = (kind, float(fz.selection_range), float(fz.precision), out, fit, loss, spare)
+        if self.n == 1:
+            self.module._weighted_score_range(uout, index, 0, P, a, w, y, *args)
+        else:
+            with self.threads(self.n):
+                self.module._weighted_scores(uout, index, self.edges(P, self.n), a, w, y,
+                                             *args)
+        return fit, loss
 
     def predict(self, uout: np.ndarray, index: np.ndarray, a: np.ndarray,
                 w: np.ndarray) -> np.ndarray:
@@ -198,8 +219,20 @@ def score_indexed(fz: FitnessSpec, uout: np.ndarray, index: np.ndarray, y: np.nd
     """(fitness, loss, intercept, weights) of chromosomes from the distinct gene outputs
     ``uout`` and the (P, G) index of each chromosome's genes among them."""
     a, w = fit_indexed(uout, index, y, compiled, threads)
+    kind = _compiled_measure(fz) if compiled and HAVE_NUMBA else None
+    if kind is not None:  # the predictions scored where they are made, on the same threads
+        fit, loss = _Kernel(threads).scores(uout, index, a, w,
+                                            np.ascontiguousarray(y, dtype=float), kind, fz)
+        return fit, loss, a, w
     loss = losses(fz, predict_indexed(uout, index, a, w, compiled, threads), y)
     return selection_fitness(fz, loss, y.size), loss, a, w
+
+
+def _compiled_measure(fz: FitnessSpec) -> int | None:
+    """The compiled kernels' index of the fitness measure (None: not compiled)."""
+    from gepwb.engine import kernel_numba
+
+    return kernel_numba.build()[2].get(fz.name)
 
 
 def evaluator(spec: GenomeSpec, fz: FitnessSpec, XT: np.ndarray, y: np.ndarray,
@@ -211,9 +244,19 @@ def evaluator(spec: GenomeSpec, fz: FitnessSpec, XT: np.ndarray, y: np.ndarray,
 
     n = row_threads(XT.shape[1], threads)
     compiled = backend == "numba"
+    kept = threading.local()  # the gene outputs' scratch, per calling thread
+
+    def scratch(size: int) -> np.ndarray | None:
+        if not compiled:
+            return None
+        buf = getattr(kept, "buf", None)
+        if buf is None or buf.shape[0] < size:
+            buf = kept.buf = np.empty((size, XT.shape[1]))
+        return buf
 
     def evaluate(genes: np.ndarray, consts: np.ndarray) -> tuple:
-        uout, index = unique_gene_outputs(spec, genes, consts, XT, backend, n)
+        uout, index = unique_gene_outputs(spec, genes, consts, XT, backend, n,
+                                          scratch(genes.shape[0] * genes.shape[1]))
         return score_indexed(fz, np.ascontiguousarray(uout), np.ascontiguousarray(index),
                              y, compiled, n)
 
