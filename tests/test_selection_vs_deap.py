@@ -111,7 +111,8 @@ def small_problem():
 def fit(selection, **kw):
     X, y = small_problem()
     params = dict(population=12, generations=6, head=4, genes=2, n_constants=2,
-                  functions="+,-,*,/", random_state=5, selection=selection, n_runs=1)
+                  functions="+,-,*,/", random_state=5, selection=selection, n_runs=1,
+                  compact_runs=0)  # one run: the selection is counted per generation
     params.update(kw)
     return GEPRegressor(**params).fit(X, y, feature_names=["a", "b"])
 
