@@ -108,9 +108,21 @@ def fit_indexed(uout: np.ndarray, index: np.ndarray, y: np.ndarray, compiled: bo
     return np.where(good, a, 0.0), np.where(good[:, None], w, 1.0)
 
 
-#: the parallel normal equations' scratch, per calling thread and shape (kept between
-#: generations)
+#: the compiled loops' scratch, per calling thread, use and shape (kept between generations)
 _SCRATCH: dict[tuple[int, ...], tuple[np.ndarray, ...]] = {}
+
+
+def _kept(key: tuple[int, ...], make: Callable[[], tuple[np.ndarray, ...]]
+          ) -> tuple[np.ndarray, ...]:
+    """The scratch arrays kept under ``(calling thread, *key)``, made by ``make`` the first
+    time (a few shapes at most are kept)."""
+    key = (threading.get_ident(), *key)
+    kept = _SCRATCH.get(key)
+    if kept is None:
+        if len(_SCRATCH) > 8:
+            _SCRATCH.clear()
+        kept = _SCRATCH[key] = make()
+    return kept
 
 
 class _Kernel:
@@ -145,16 +157,10 @@ class _Kernel:
         if self.n == 1:
             self.module._weighted_normal_serial(uout, index, fm, scale, live, yc, gram, rhs)
         else:
-            n = uout.shape[1]
-            key = (threading.get_ident(), self.n, n, G)
-            scratch = _SCRATCH.get(key)
-            if scratch is None:
-                if len(_SCRATCH) > 8:
-                    _SCRATCH.clear()
-                # padded, so that no two threads' accumulators share a cache line
-                block = self.module.NORMAL_BLOCK
-                scratch = _SCRATCH[key] = (np.empty((self.n, G + 9, block)),
-                                           np.empty((self.n, G + 8, G + 1)))
+            block = self.module.NORMAL_BLOCK
+            # padded, so that no two threads' blocks or accumulators share a cache line
+            scratch = _kept((0, self.n, G), lambda: (np.empty((self.n, G + 9, block)),
+                                                     np.empty((self.n, G + 8, G + 1))))
             with self.threads(self.n):
                 self.module._weighted_normal(uout, index, self.edges(P, self.n), fm, scale,
                                              live, yc, gram, rhs, *scratch)
@@ -165,12 +171,8 @@ class _Kernel:
         """(fitness, loss) of the weighted predictions, predicted and scored in one pass per
         individual (the numpy ``losses`` and ``selection_fitness``, to the bit)."""
         P = index.shape[0]
-        key = (threading.get_ident(), -1, P, uout.shape[1])  # the predictions' scratch
-        out = _SCRATCH.get(key, (None,))[0]
-        if out is None:
-            if len(_SCRATCH) > 8:
-                _SCRATCH.clear()
-            out = _SCRATCH.setdefault(key, (np.empty((P, uout.shape[1])),))[0]
+        n = uout.shape[1]
+        (out,) = _kept((1, P, n), lambda: (np.empty((P, n)),))  # the predictions
         fit, loss, spare = np.empty(P), np.empty(P), np.empty((2, P))
         args = (kind, float(fz.selection_range), float(fz.precision), out, fit, loss, spare)
         if self.n == 1:
