@@ -15,7 +15,7 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
-from gepwb.data import DataError
+from gepwb.data import DataError, open_regular
 
 _PACKAGE = Path(__file__).resolve().parent
 
@@ -84,10 +84,14 @@ def resolve_data(spec: str | os.PathLike[str]) -> Path:
     """The CSV that ``spec`` names: an existing file, else a bundled dataset of that name.
 
     Raises :class:`DataError` (``data file not found: ...``) listing the bundled names when
-    neither matches.
+    neither matches; a path that exists but is a folder (``... is a folder, not a file``) or not
+    a regular file (a FIFO, a device: ``... is not a regular file``) is refused as such.
     """
     path = Path(spec)
-    if path.is_file():
+    if os.path.lexists(path):
+        # a folder, a FIFO or a device is named as what it is (open_regular's one-line
+        # refusal, never read), not reported as a missing bundled dataset
+        os.close(open_regular(path))
         return path
     text = str(spec)
     folder = bundled_dir()

@@ -17,6 +17,7 @@ import json
 import math
 import os
 import re
+import stat
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -125,20 +126,61 @@ def _unescape_sep(sep: str) -> str:
     return {"\\t": "\t", "tab": "\t", "TAB": "\t"}.get(sep, sep)
 
 
-def read_text(path: str | os.PathLike[str], what: str = "data file") -> str:
-    """A text file as ``str``: UTF-8 (a BOM is dropped) or UTF-16 with its BOM.
+def _not_regular(mode: int) -> str:
+    """What a file that is not a regular file is, in words."""
+    if stat.S_ISFIFO(mode):
+        return "it is a FIFO"
+    if stat.S_ISSOCK(mode):
+        return "it is a socket"
+    if stat.S_ISCHR(mode) or stat.S_ISBLK(mode):
+        return "it is a device"
+    return "it is not a plain file"
 
-    Undecodable bytes, binary content or an unreadable file raise :class:`DataError` (one line).
+
+def open_regular(path: str | os.PathLike[str], what: str = "data file") -> int:
+    """A file descriptor for reading ``path``, which must be a regular file.
+
+    The file is opened with ``O_NONBLOCK`` and checked with ``fstat`` before anything is read,
+    so a FIFO, socket or device never blocks the command: it is refused with one
+    :class:`DataError` line (``... is not a regular file (it is a FIFO)``), as is a
+    folder (``... is a folder, not a file``) and a missing path (``... not found: PATH``).
     """
-    p = Path(path)
-    if p.is_dir():
-        raise DataError(f"{what} {p} is a folder, not a file")
-    if not p.is_file():
-        raise DataError(f"{what} not found: {p}")
+    shown = os.fspath(path)
+    flags = os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0)
     try:
-        raw = p.read_bytes()
+        fd = os.open(shown, flags)
+    except (FileNotFoundError, NotADirectoryError):
+        raise DataError(f"{what} not found: {shown}") from None
+    except IsADirectoryError:
+        raise DataError(f"{what} {shown} is a folder, not a file") from None
     except OSError as exc:
-        raise DataError(f"cannot read {what} {p}: {exc.strerror or exc}") from None
+        raise DataError(f"cannot read {what} {shown}: {exc.strerror or exc}") from None
+    mode = os.fstat(fd).st_mode
+    if not stat.S_ISREG(mode):
+        os.close(fd)
+        if stat.S_ISDIR(mode):
+            raise DataError(f"{what} {shown} is a folder, not a file")
+        raise DataError(f"{what} {shown} is not a regular file ({_not_regular(mode)})")
+    return fd
+
+
+def read_regular(path: str | os.PathLike[str], what: str = "data file",
+                 limit: int | None = None) -> bytes:
+    """The bytes of the regular file ``path`` (:func:`open_regular`); beyond ``limit`` bytes
+    it is refused with a :class:`DataError` naming the limit."""
+    fd = open_regular(path, what)
+    try:
+        with os.fdopen(fd, "rb") as fh:
+            raw = fh.read() if limit is None else fh.read(limit + 1)
+    except OSError as exc:
+        raise DataError(f"cannot read {what} {os.fspath(path)}: {exc.strerror or exc}") from None
+    if limit is not None and len(raw) > limit:
+        raise DataError(f"{what} {os.fspath(path)} is larger than the limit of {limit:,} bytes")
+    return raw
+
+
+def decode_text(raw: bytes, p: Path, what: str = "data file") -> str:
+    """``raw`` as text: UTF-8 (a BOM is dropped) or UTF-16 with its BOM (see :func:`read_text`)."""
     if raw.startswith((b"\xff\xfe", b"\xfe\xff")):
         try:
             return raw.decode("utf-16")
@@ -154,6 +196,17 @@ def read_text(path: str | os.PathLike[str], what: str = "data file") -> str:
     if "\x00" in text:
         raise DataError(f"{what} {p} is not a text file (it holds NUL bytes)")
     return text
+
+
+def read_text(path: str | os.PathLike[str], what: str = "data file") -> str:
+    """A text file as ``str``: UTF-8 (a BOM is dropped) or UTF-16 with its BOM.
+
+    Undecodable bytes, binary content, an unreadable file, a folder and anything that is not a
+    regular file (a FIFO, a device: never read, so never a hang) raise :class:`DataError`
+    (one line).
+    """
+    p = Path(path)
+    return decode_text(read_regular(p, what), p, what)
 
 
 def detect_separator(header_line: str) -> str:
@@ -178,7 +231,7 @@ def _number(cell: str, decimal_comma: bool) -> float:
 def read_meta(csv_path: str | os.PathLike[str]) -> dict[str, Any]:
     """The sidecar ``NAME.meta.json`` of a CSV ({} when absent); a corrupt one is a DataError."""
     mp = meta_path(csv_path)
-    if not mp.is_file():
+    if not os.path.exists(mp):  # a FIFO or folder of that name is refused by read_text
         return {}
     text = read_text(mp, "metadata file")
     try:
@@ -212,13 +265,19 @@ def check_magnitude(name: str, col: np.ndarray, where: str = "") -> None:
         )
 
 
-def read_table(
-    path: str | os.PathLike[str], *, sep: str | None = None
-) -> tuple[list[str], list[list[str]], str]:
-    """The header, the rows (as text cells) and the separator of a CSV (see :func:`read_csv`)."""
-    p = Path(path)
-    text = read_text(p)
-    first = next((ln for ln in text.splitlines() if ln.strip()), None)
+_LINE = re.compile(r"[^\r\n]+")
+_RAW_LINE = re.compile(rb"[^\r\n]+")
+#: files from this size on are parsed by numpy's C reader first (:func:`_fast_values`)
+FAST_PARSE_BYTES = 1 << 20
+
+
+def _first_line(text: str) -> str | None:
+    """The first line of ``text`` that is not blank (without splitting the whole text)."""
+    return next((m.group() for m in _LINE.finditer(text) if m.group().strip()), None)
+
+
+def _parse_table(text: str, p: Path, sep: str | None) -> tuple[list[str], list[list[str]], str]:
+    first = _first_line(text)
     if first is None:
         raise DataError(f"data file is empty: {p}")
     sep = _unescape_sep(sep) if sep is not None else _SEP.get() or detect_separator(first)
@@ -241,24 +300,53 @@ def read_table(
     return header, rows, sep
 
 
-def read_csv(
-    path: str | os.PathLike[str], *, require: Sequence[str] = (), sep: str | None = None
-) -> Dataset:
-    """Read a numeric CSV (and its sidecar metadata when present).
-
-    ``require`` names columns that must exist, be numeric, finite and of a magnitude the
-    fitness can square. Columns that are not required may hold text; they become NaN. The
-    separator is ``sep``, else the one of :func:`csv_separator`, else detected from the header
-    (``,``, ``;``, tab or ``|``); with ``;`` or tab, decimal commas (``1,5``) are read too. A UTF-8
-    BOM, quoted headers and spaces around names are fine. Errors are :class:`DataError`, one line.
-    """
+def read_table(
+    path: str | os.PathLike[str], *, sep: str | None = None
+) -> tuple[list[str], list[list[str]], str]:
+    """The header, the rows (as text cells) and the separator of a CSV (see :func:`read_csv`)."""
     p = Path(path)
-    header, rows, sep = read_table(p, sep=sep)
-    for name in require:
-        if name not in header:
-            raise DataError(f"column '{name}' not found in {p}; columns are {', '.join(header)}")
+    return _parse_table(read_text(p), p, sep)
+
+
+def _fast_values(raw: bytes, sep: str | None, *, minimum: int = FAST_PARSE_BYTES
+                 ) -> tuple[list[str], str, np.ndarray] | None:
+    """Header, separator and values of a large plain numeric UTF-8 CSV, parsed by numpy's C
+    reader (about 2 s and 200 MB for a million rows of four columns); None when the file is
+    small or anything about it needs the general reader (quotes, ``\\r`` line ends, text or
+    empty cells, decimal commas, a ragged row), which then gives the exact result or message.
+    """
+    if len(raw) < minimum or raw.startswith((b"\xff\xfe", b"\xfe\xff")) or b'"' in raw \
+            or b"\r" in raw:
+        return None
+    start = 3 if raw.startswith(b"\xef\xbb\xbf") else 0
+    line = next((m for m in _RAW_LINE.finditer(raw, start) if m.group().strip()), None)
+    if line is None:
+        return None
+    first = line.group().decode("utf-8")
+    sep = _unescape_sep(sep) if sep is not None else _SEP.get() or detect_separator(first)
+    header = [h.strip() for h in next(csv.reader([first], delimiter=sep,
+                                                 skipinitialspace=True))]
+    if not all(header):
+        return None
+    import warnings
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            values = np.loadtxt(io.BytesIO(raw), delimiter=sep, dtype=float, comments=None,
+                                skiprows=raw.count(b"\n", 0, line.end()) + 1, ndmin=2,
+                                encoding="utf-8")
+    except (ValueError, TypeError, UnicodeDecodeError):
+        return None
+    if values.shape[1] != len(header) or not values.shape[0]:
+        return None
+    return header, sep, values
+
+
+def _cell_values(header: list[str], rows: list[list[str]], sep: str, required: set[str],
+                 p: Path) -> np.ndarray:
+    """The cells as floats: NaN for text in a column that is not required."""
     values = np.full((len(rows), len(header)), np.nan)
-    required = set(require)
     decimal_comma = sep != ","
     for i, row in enumerate(rows):
         for j, cell in enumerate(row):
@@ -269,6 +357,36 @@ def read_csv(
                     raise DataError(
                         f"column '{header[j]}' is not numeric in {p} (row {i}: {cell!r})"
                     ) from None
+    return values
+
+
+def read_csv(
+    path: str | os.PathLike[str], *, require: Sequence[str] = (), sep: str | None = None
+) -> Dataset:
+    """Read a numeric CSV (and its sidecar metadata when present).
+
+    ``require`` names columns that must exist, be numeric, finite and of a magnitude the
+    fitness can square. Columns that are not required may hold text; they become NaN. The
+    separator is ``sep``, else the one of :func:`csv_separator`, else detected from the header
+    (``,``, ``;``, tab or ``|``); with ``;`` or tab, decimal commas (``1,5``) are read too. A UTF-8
+    BOM, quoted headers and spaces around names are fine. Errors are :class:`DataError`, one line.
+    Large plain numeric files take numpy's fast reader (:func:`_fast_values`), same values.
+    """
+    p = Path(path)
+    raw = read_regular(p)
+    fast = None
+    if len(raw) >= FAST_PARSE_BYTES and decode_text(raw, p) is not None:  # checked, not kept
+        fast = _fast_values(raw, sep)
+    if fast is not None:
+        header, sep, values = fast
+    else:
+        header, rows, sep = _parse_table(decode_text(raw, p), p, sep)
+    del raw
+    for name in require:
+        if name not in header:
+            raise DataError(f"column '{name}' not found in {p}; columns are {', '.join(header)}")
+    if fast is None:
+        values = _cell_values(header, rows, sep, set(require), p)
     ds = Dataset(header, values, read_meta(p), str(p))
     ds.require_finite(require)
     for name in require:

@@ -13,6 +13,12 @@ class ModelError(GepwbError):
     """A model that cannot be used as asked: unstable, diverging, unidentifiable."""
 
 
+class RunFolderError(GepwbError):
+    """A file of a run folder that cannot be used as it is: not a regular file, beyond a size
+    limit (bytes, nodes, nesting depth, digits of a number) or holding a number that is not
+    finite. Raised by ``gepwb.load_run``, ``gepwb predict`` and ``gepwb export``."""
+
+
 class NotFittedError(ModelError, AttributeError):
     """An estimator used before ``fit`` (scikit-learn's ``NotFittedError``, under our base class).
 

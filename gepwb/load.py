@@ -25,30 +25,158 @@ the one-step-ahead prediction from measured outputs.
 
 from __future__ import annotations
 
+import contextlib
 import json
+import math
 import os
-from collections.abc import Mapping, Sequence
+import re
+import sys
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from gepwb.data import DataError, file_sha256, read_csv
+from gepwb.data import DataError, file_sha256, open_regular, read_csv, read_regular
 from gepwb.engine.karva import Formula
-from gepwb.errors import GepwbError
+from gepwb.errors import GepwbError, RunFolderError
 from gepwb.export import formula_from_json, to_latex, to_sympy
 from gepwb.export.names import check_feature_name, code_names
 
+#: bounds on what is read from a run folder (a tampered or corrupt file is refused, in one
+#: line naming the limit, before it can exhaust memory, recursion or time)
+MAX_JSON_BYTES = 8 << 20
+MAX_FORMULA_NODES = 100_000
+MAX_FORMULA_DEPTH = 2_000
+MAX_NUMBER_CHARS = 64
+#: constants, intercept and slope of a loaded formula: finite and at most this in magnitude
+MAX_CONSTANT = 1e150
+_STRING = re.compile(r'"(?:[^"\\]|\\.)*"')
+
+
+def _nesting_depth(text: str) -> int:
+    """The deepest nesting of ``[`` / ``{`` in JSON text (strings skipped), without recursion."""
+    codes = np.frombuffer(_STRING.sub("", text).encode("utf-8"), dtype=np.uint8)
+    step = np.isin(codes, (0x5B, 0x7B)).astype(np.int64) - np.isin(codes, (0x5D, 0x7D))
+    return int(np.cumsum(step).max()) if step.size else 0
+
+
+def loads_bounded(text: str, where: str, *, max_depth: int = 2 * MAX_FORMULA_DEPTH + 8) -> Any:
+    """``json.loads`` for a run folder's file: NaN and Infinity refused, a number of more than
+    :data:`MAX_NUMBER_CHARS` characters or beyond the float range refused, the nesting depth
+    checked first; every refusal a :class:`RunFolderError` naming the limit."""
+    depth = _nesting_depth(text)
+    if depth > max_depth:
+        raise RunFolderError(f"{where} is nested {depth:,} brackets deep, beyond the limit of "
+                             f"{max_depth:,}")
+
+    def number(s: str) -> float | int:
+        if len(s) > MAX_NUMBER_CHARS:
+            raise RunFolderError(f"{where} holds a number of {len(s):,} characters, beyond the "
+                                 f"limit of {MAX_NUMBER_CHARS}")
+        value = float(s) if any(c in s for c in ".eE") else int(s)
+        if isinstance(value, float) and not math.isfinite(value):
+            raise RunFolderError(f"{where} holds the number {s}, beyond the float range")
+        return value
+
+    def constant(s: str) -> None:
+        raise RunFolderError(f"{where} holds {s}, which is not a finite number")
+
+    try:
+        return json.loads(text, parse_float=number, parse_int=number, parse_constant=constant)
+    except json.JSONDecodeError as exc:
+        raise RunFolderError(f"{where} is not valid JSON (line {exc.lineno})") from None
+    except RecursionError:
+        raise RunFolderError(f"{where} is nested too deeply to read") from None
+
 
 def _read_json(path: Path, what: str) -> Any:
+    raw = read_regular(path, what, limit=MAX_JSON_BYTES)
     try:
-        return json.loads(path.read_text(encoding="utf-8"))
+        text = raw.decode("utf-8")
     except UnicodeDecodeError:
         raise GepwbError(f"{what} {path} is not UTF-8 text") from None
-    except json.JSONDecodeError as exc:
-        raise GepwbError(f"{what} {path} is not valid JSON (line {exc.lineno})") from None
-    except OSError as exc:
-        raise GepwbError(f"cannot read {what} {path}: {exc.strerror or exc}") from None
+    return loads_bounded(text, f"{what} {path}")
+
+
+def _finite(value: Any, what: str, where: str) -> float:
+    """A constant of formula.json (a number, or the text of one) checked finite and bounded."""
+    if isinstance(value, str) and len(value) > MAX_NUMBER_CHARS:
+        raise RunFolderError(f"{where}: {what} has {len(value):,} characters, beyond the limit "
+                             f"of {MAX_NUMBER_CHARS}")
+    try:
+        v = float(value)
+    except (TypeError, ValueError, OverflowError):
+        raise RunFolderError(f"{where}: {what} is not a number: {str(value)[:40]!r}") from None
+    if not math.isfinite(v) or abs(v) > MAX_CONSTANT:
+        raise RunFolderError(f"{where}: {what} is {str(value)[:40]}; a formula's numbers must "
+                             f"be finite and at most {MAX_CONSTANT:g} in magnitude")
+    return v
+
+
+def check_formula_bounds(obj: Any, where: str) -> None:
+    """Refuse a formula dict beyond :data:`MAX_FORMULA_NODES` nodes or
+    :data:`MAX_FORMULA_DEPTH` levels, or with a constant, intercept or slope that is not
+    finite or beyond :data:`MAX_CONSTANT` (walked without recursion, before the formula is
+    rebuilt)."""
+    if not isinstance(obj, dict):
+        return
+    for key in ("intercept", "slope"):
+        if key in obj:
+            _finite(obj[key], f"the {key}", where)
+    genes = obj.get("genes")
+    stack = [(g, 1) for g in genes] if isinstance(genes, list) else []
+    nodes = 0
+    while stack:
+        node, depth = stack.pop()
+        nodes += 1
+        if nodes > MAX_FORMULA_NODES:
+            raise RunFolderError(f"{where} holds more than {MAX_FORMULA_NODES:,} nodes (the "
+                                 "limit of a formula gepwb loads)")
+        if depth > MAX_FORMULA_DEPTH:
+            raise RunFolderError(f"{where} is nested more than {MAX_FORMULA_DEPTH:,} levels "
+                                 "deep (the limit of a formula gepwb loads)")
+        if not isinstance(node, list) or len(node) < 2:
+            continue  # formula_from_dict names the bad node
+        if node[0] == "c":
+            _finite(node[1], "a constant", where)
+        elif node[0] == "f" and len(node) == 3 and isinstance(node[2], list):
+            stack.extend((c, depth + 1) for c in node[2])
+
+
+def read_formula(path: str | os.PathLike[str], what: str = "formula") -> Formula:
+    """The :class:`Formula` of a ``formula.json`` file: a regular file (never a FIFO) of at most
+    :data:`MAX_JSON_BYTES`, read by :func:`loads_bounded`, bounded by
+    :func:`check_formula_bounds`, then validated by :func:`gepwb.export.formula_from_json`."""
+    p = Path(path)
+    raw = read_regular(p, what, limit=MAX_JSON_BYTES)
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError:
+        raise GepwbError(f"{p} is not UTF-8 text") from None
+    return formula_from_text(text, str(p))
+
+
+def formula_from_text(text: str | Mapping[str, Any], where: str) -> Formula:
+    """A formula JSON text (a file's, or ``parameters.json``'s ``formula_json``, which may also
+    be its parsed object), bounded and validated as :func:`read_formula` does."""
+    obj = loads_bounded(text, where) if isinstance(text, str) else text
+    if not isinstance(obj, Mapping):
+        raise RunFolderError(f"{where} is not a gepwb formula JSON (expected an object)")
+    check_formula_bounds(dict(obj), where)
+    with _recursion_room(MAX_FORMULA_DEPTH):
+        return formula_from_json(obj)
+
+
+@contextlib.contextmanager
+def _recursion_room(depth: int) -> Iterator[None]:
+    """Enough recursion for a formula of ``depth`` levels (a few frames per level)."""
+    old = sys.getrecursionlimit()
+    sys.setrecursionlimit(max(old, 4 * depth + 2000))
+    try:
+        yield
+    finally:
+        sys.setrecursionlimit(old)
 
 
 def _columns(data: Any, names: Sequence[str]) -> np.ndarray:
@@ -257,7 +385,7 @@ def _train_rows(folder: Path, n: int) -> np.ndarray | None:
     path = folder / "predictions.csv"
     if not path.is_file():
         return None
-    with path.open(encoding="utf-8", newline="") as fh:
+    with open(open_regular(path, "predictions"), encoding="utf-8", newline="") as fh:
         rows = [int(r["row"]) for r in csv.DictReader(fh) if r.get("split") == "train"]
     rows = [r for r in rows if 0 <= r < n]
     return np.array(rows, dtype=int) if rows else None
@@ -273,28 +401,21 @@ def load_run(folder: str | os.PathLike[str]) -> RunModel:
     if not p.is_dir():
         raise GepwbError(f"run folder not found: {p}")
     manifest_path = p / "manifest.json"
-    manifest = _read_json(manifest_path, "manifest") if manifest_path.is_file() else {}
+    manifest = _read_json(manifest_path, "manifest") if os.path.lexists(manifest_path) else {}
     if not isinstance(manifest, dict):
         raise GepwbError(f"manifest {manifest_path} must hold a JSON object")
     narx = None
     params_path = p / "parameters.json"
-    if (p / "formula.json").is_file():
-        try:
-            text = (p / "formula.json").read_text(encoding="utf-8")
-        except UnicodeDecodeError:
-            raise GepwbError(f"{p / 'formula.json'} is not UTF-8 text") from None
-        formula = formula_from_json(text)
-    elif params_path.is_file() and isinstance(_read_json(params_path, "parameters"), dict) \
-            and "formula_json" in _read_json(params_path, "parameters"):
-        params = _read_json(params_path, "parameters")
-        formula = formula_from_json(params["formula_json"])
+    params = _read_json(params_path, "parameters") if os.path.lexists(params_path) else None
+    if os.path.lexists(p / "formula.json"):
+        formula = read_formula(p / "formula.json")
+    elif isinstance(params, dict) and "formula_json" in params:
+        formula = formula_from_text(params["formula_json"], f"{params_path} (formula_json)")
         narx = _narx_spec(params, manifest, formula)
     else:
         raise GepwbError(f"no formula.json in {p} (not a gepwb GEP run folder?)")
-    if narx is None and manifest.get("model") == "GEPNARX" and params_path.is_file():
-        params = _read_json(params_path, "parameters")
-        if isinstance(params, dict):
-            narx = _narx_spec(params, manifest, formula)
+    if narx is None and manifest.get("model") == "GEPNARX" and isinstance(params, dict):
+        narx = _narx_spec(params, manifest, formula)
     target = manifest.get("target")
     target = target if isinstance(target, str) else None
     if target is not None:

@@ -22,6 +22,8 @@ from gepwb.errors import GepwbError
 MANIFEST = "manifest.json"
 RUN_FORMAT = "gepwb.run"
 FILES_FORMAT = "gepwb.files"
+#: a manifest larger than this is not read (gepwb's own are a few kB)
+MAX_MANIFEST_BYTES = 16 << 20
 KINDS = ("run", "files", "file")
 #: file names a run folder written before manifests listed their files may hold
 LEGACY_NAMES = re.compile(
@@ -39,11 +41,15 @@ class OutputError(GepwbError):
 
 
 def read_manifest(folder: str | os.PathLike[str]) -> dict[str, Any] | None:
-    """The folder's manifest as a dict, or None when it has none or it is not JSON."""
+    """The folder's manifest as a dict, or None when it has none, it is not JSON, not a regular
+    file (a FIFO is never opened for a blocking read) or beyond :data:`MAX_MANIFEST_BYTES`."""
+    from gepwb.data import read_regular
+
     path = Path(folder) / MANIFEST
-    try:
-        obj = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError):
+    try:  # a FIFO or device in its place is never read (it would block): not a manifest
+        obj = json.loads(read_regular(path, "manifest", limit=MAX_MANIFEST_BYTES)
+                         .decode("utf-8"))
+    except (GepwbError, OSError, ValueError, RecursionError):
         return None
     return obj if isinstance(obj, dict) else None
 

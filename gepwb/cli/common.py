@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 
 from gepwb.errors import GepwbError
 
@@ -26,20 +27,73 @@ def add_split_args(parser: argparse.ArgumentParser | argparse._ArgumentGroup) ->
 
 
 def positive_int(text: str) -> int:
-    v = int(text)
+    """A positive integer flag (a count)."""
+    v = checked_int(text)
     if v <= 0:
         raise argparse.ArgumentTypeError(f"expected a positive integer, got {text}")
     return v
 
 
 def nonneg_int(text: str) -> int:
+    v = checked_int(text)
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text}")
+    return v
+
+
+#: the seeds a command accepts (numpy, torch and the stdlib all take this range)
+MAX_SEED = 2**32 - 1
+#: largest magnitude of a number flag: beyond it the engine's sums and squares overflow
+MAX_FLAG_MAGNITUDE = 1e100
+
+
+def finite_float(text: str) -> float:
+    """A number flag: finite (no nan, inf) and at most :data:`MAX_FLAG_MAGNITUDE` in size."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not math.isfinite(v):
+        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
+    if abs(v) > MAX_FLAG_MAGNITUDE:
+        raise argparse.ArgumentTypeError(
+            f"expected a number of magnitude at most {MAX_FLAG_MAGNITUDE:g}, got {text!r}")
+    return v
+
+
+def seed_int(text: str) -> int:
+    """A seed: an integer from 0 to :data:`MAX_SEED`."""
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer seed, got {text!r}") from None
+    if not 0 <= v <= MAX_SEED:
+        raise argparse.ArgumentTypeError(f"a seed must be an integer from 0 to {MAX_SEED}, "
+                                         f"got {text}")
+    return v
+
+
+def checked_int(text: str) -> int:
+    """An integer flag of at most 18 digits (a count, an order, a size)."""
     try:
         v = int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text}")
+    if abs(v) >= 10**18:
+        raise argparse.ArgumentTypeError(f"expected an integer below 10**18, got {text[:30]}")
     return v
+
+
+def harden_numbers(parser: argparse.ArgumentParser) -> None:
+    """Give every number flag of every command a checked type: ``float`` becomes
+    :func:`finite_float`, ``int`` :func:`seed_int` for a seed and :func:`checked_int` else, so
+    ``--seed -1``, ``--target-fitness nan`` or ``--speed inf`` are one-line usage errors."""
+    for leaf in _leaf_parsers(parser):
+        for action in leaf._actions:
+            if action.type is float:
+                action.type = finite_float
+            elif action.type is int:
+                action.type = seed_int if action.dest.endswith("seed") else checked_int
 
 
 def require(cond: bool, message: str) -> None:

@@ -54,9 +54,10 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in COMMAND_MODULES:
         importlib.import_module(name).register(sub)
-    from gepwb.cli.common import install_output_options
+    from gepwb.cli.common import harden_numbers, install_output_options
 
     install_output_options(parser)
+    harden_numbers(parser)
     return parser
 
 

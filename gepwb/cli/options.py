@@ -11,9 +11,10 @@
 from __future__ import annotations
 
 import argparse
+import math
 from typing import Any
 
-from gepwb.cli.common import nonneg_int, positive_int
+from gepwb.cli.common import MAX_FLAG_MAGNITUDE, nonneg_int, positive_int
 from gepwb.engine.fitness import fitness_names
 from gepwb.engine.primitives import function_help
 
@@ -156,11 +157,15 @@ def add_engine_args(p: argparse.ArgumentParser, *, generations: int | None = Non
 
 
 def float_pair(text: str) -> tuple[float, float]:
-    """``"-10,10"`` -> (-10.0, 10.0), LO < HI."""
+    """``"-10,10"`` -> (-10.0, 10.0), LO < HI, both finite and at most 1e100 in magnitude
+    (the engine draws from the range: an infinite or astronomic one overflows)."""
     try:
         lo, hi = (float(v) for v in text.split(","))
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected LO,HI, got {text!r}") from None
+    if not all(math.isfinite(v) and abs(v) <= MAX_FLAG_MAGNITUDE for v in (lo, hi)):
+        raise argparse.ArgumentTypeError(f"expected finite LO,HI of magnitude at most "
+                                         f"{MAX_FLAG_MAGNITUDE:g}, got {text!r}")
     if not lo < hi:
         raise argparse.ArgumentTypeError(f"expected LO < HI, got {text!r}")
     return lo, hi

@@ -13,14 +13,16 @@ latex`` prints what the run wrote.
 from __future__ import annotations
 
 import csv
-import json
+import os
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from gepwb.data import open_regular, read_regular
 from gepwb.errors import GepwbError
+from gepwb.load import MAX_JSON_BYTES
 
 FORMATS = ("latex", "python", "sympy", "c")
 
@@ -46,14 +48,16 @@ def read_box(folder: Path, feature_names: list[str]) -> tuple[tuple[float, ...],
                                                               tuple[float, ...]] | None:
     """The box of ``folder/envelope.json`` (validated), or None when the run has none."""
     from gepwb.export.protections import box_from_record
+    from gepwb.load import loads_bounded
 
     path = folder / "envelope.json"
-    if not path.is_file():
+    if not os.path.lexists(path):
         return None
     try:
-        record = json.loads(path.read_text(encoding="utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError):
-        raise GepwbError(f"{path} is not valid JSON; remove it or pass --exact") from None
+        record = loads_bounded(read_regular(path, "envelope", limit=MAX_JSON_BYTES)
+                               .decode("utf-8"), str(path))
+    except (UnicodeDecodeError, GepwbError) as exc:
+        raise GepwbError(f"{path} cannot be used ({exc}); remove it or pass --exact") from None
     return box_from_record(record, feature_names)
 
 
@@ -63,10 +67,10 @@ def _train_targets(folder: Path) -> np.ndarray | None:
     if not path.is_file():
         return None
     try:
-        with path.open(encoding="utf-8", newline="") as fh:
+        with open(open_regular(path, "predictions"), encoding="utf-8", newline="") as fh:
             rows = [(int(r["row"]), float(r["y_true"])) for r in csv.DictReader(fh)
                     if r.get("split") == "train"]
-    except (KeyError, ValueError, TypeError, UnicodeDecodeError):
+    except (KeyError, ValueError, TypeError, UnicodeDecodeError, OSError):
         return None
     rows.sort()
     return np.array([v for _, v in rows]) if rows else None
@@ -76,9 +80,9 @@ def render_with_note(folder: str | Path, fmt: str, name: str = "model",
                      exact: bool = False) -> tuple[str, str]:
     """``(text, note)``: the formula of run folder ``folder`` in format ``fmt`` and a line on
     the protections dropped over the run's envelope box (empty with ``exact``)."""
-    from gepwb.export import formula_from_json, to_c, to_latex, to_python, to_sympy_string
+    from gepwb.export import to_c, to_latex, to_python, to_sympy_string
     from gepwb.export.protections import find_protections
-    from gepwb.load import load_run
+    from gepwb.load import load_run, read_formula
 
     folder = Path(folder)
     if fmt not in FORMATS:
@@ -86,9 +90,9 @@ def render_with_note(folder: str | Path, fmt: str, name: str = "model",
     if not folder.is_dir():
         raise GepwbError(f"run folder not found: {folder}")
     path = folder / "formula.json"
-    if not path.is_file():
+    if not os.path.lexists(path):
         raise GepwbError(f"no formula.json in {folder} (not a gepwb evolve run folder?)")
-    formula = formula_from_json(path.read_text(encoding="utf-8"))
+    formula = read_formula(path)
     box = None if exact else read_box(folder, list(formula.feature_names))
     note = "" if box is None else find_protections(formula, box).note() + \
         " (valid inside the envelope box only; --exact keeps every protection)"
