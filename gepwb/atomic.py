@@ -87,9 +87,15 @@ def _clean_json(obj: Any) -> Any:
     return obj
 
 
+def json_text(obj: Any) -> str:
+    """The text :func:`write_json` writes: standard JSON (non-finite floats as null)."""
+    return json.dumps(_clean_json(json.loads(json.dumps(obj, default=_json_default))),
+                      indent=2) + "\n"
+
+
 def write_json(path: str | os.PathLike[str], obj: Any) -> Path:
-    text = json.dumps(_clean_json(json.loads(json.dumps(obj, default=_json_default))), indent=2)
-    return atomic_write_text(path, text + "\n")
+    """Write ``obj`` as :func:`json_text` atomically."""
+    return atomic_write_text(path, json_text(obj))
 
 
 def format_float(x: float) -> str:

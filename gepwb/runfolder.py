@@ -53,6 +53,109 @@ from gepwb.output_checks import (  # noqa: F401 - re-exported: the runfolder API
     read_manifest,
 )
 
+# ----------------------------------------------------------------------------- locks
+
+
+def lock_path(target: Path, kind: str) -> Path:
+    """The lock file of an output: beside a run folder or file (``.NAME.gepwb-lock``), inside
+    a folder of named files (``DIR/.gepwb-lock``)."""
+    return target / ".gepwb-lock" if kind == "files" else \
+        target.with_name(f".{target.name}.gepwb-lock")
+
+
+class TargetLock:
+    """An exclusive ``flock`` on an output's lock file, holding the owner's PID, so that two
+    commands writing to one target cannot both claim it; the kernel drops it when the process
+    ends (``kill -9`` included), and :meth:`release` removes the file."""
+
+    def __init__(self, path: Path, fd: int) -> None:
+        self.path, self.fd = path, fd
+
+    @classmethod
+    def acquire(cls, path: Path, shown: str) -> TargetLock:
+        """Lock ``path`` at once, or raise :class:`OutputError` naming the holder's PID."""
+        import fcntl
+
+        for _ in range(20):  # a holder that removes the file as we open it: try again
+            try:
+                fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC | os.O_NOFOLLOW, 0o644)
+            except OSError as exc:
+                raise _oserror(exc, "lock the output", path) from None
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                holder = os.pread(fd, 64, 0).decode("ascii", "replace").split()
+                os.close(fd)
+                pid = holder[1] if len(holder) > 1 and holder[0] == "gepwb" else "unknown"
+                raise OutputError(f"another gepwb command (PID {pid}) is writing {shown}; wait "
+                                  "for it to finish or choose another output") from None
+            try:
+                same = os.path.samestat(os.fstat(fd), os.stat(path))
+            except FileNotFoundError:
+                same = False
+            if same:
+                os.ftruncate(fd, 0)
+                os.pwrite(fd, f"gepwb {os.getpid()}\n".encode("ascii"), 0)
+                return cls(path, fd)
+            os.close(fd)
+        raise OutputError(f"cannot lock {shown}: its lock file {path} keeps changing")
+
+    def release(self) -> None:
+        """Remove the lock file (while still holding the lock), then unlock."""
+        if self.fd < 0:
+            return
+        with contextlib.suppress(OSError):
+            if os.path.samestat(os.fstat(self.fd), os.stat(self.path)):
+                os.unlink(self.path)
+        os.close(self.fd)
+        self.fd = -1
+
+
+# ----------------------------------------------------------------------------- free space
+
+#: the fixed part of a run folder (manifest, metrics, formulas, pareto, envelope, parity.png)
+RUN_FOLDER_FIXED_BYTES = 192 * 1024
+#: predictions.csv per row, history.csv per generation (measured: 48 and 115 bytes)
+BYTES_PER_ROW = 64
+BYTES_PER_GENERATION = 160
+SPACE_MARGIN = 1.5
+
+
+def run_folder_bytes(rows: int, generations: int = 0) -> int:
+    """A measured estimate of a steady run folder's size, with :data:`SPACE_MARGIN`."""
+    raw = RUN_FOLDER_FIXED_BYTES + BYTES_PER_ROW * rows + BYTES_PER_GENERATION * generations
+    return int(SPACE_MARGIN * raw)
+
+
+def free_bytes(path: str | os.PathLike[str]) -> int | None:
+    """Bytes free for this user on the filesystem of ``path`` (its nearest existing folder)."""
+    p = Path(os.path.abspath(path))
+    while not p.exists() and p != p.parent:
+        p = p.parent
+    try:
+        st = os.statvfs(p)
+    except OSError:
+        return None
+    return int(st.f_bavail) * int(st.f_frsize)
+
+
+def check_space(target: str | os.PathLike[str], need: int, what: str = "output folder") -> None:
+    """Refuse at once, before the computation, when the filesystem of ``target`` has less
+    than ``need`` bytes free (:func:`run_folder_bytes`)."""
+    free = free_bytes(target)
+    if free is not None and free < need:
+        raise OutputError(f"not enough free space for the {what} {target}: about "
+                          f"{_size(need)} needed, {_size(free)} free; free some space or "
+                          "choose another place")
+
+
+def _size(n: int) -> str:
+    for unit, scale in (("GB", 1e9), ("MB", 1e6), ("kB", 1e3)):
+        if n >= scale:
+            return f"{n / scale:.1f} {unit}"
+    return f"{n} bytes"
+
+
 # ----------------------------------------------------------------------------- reservations
 
 
@@ -67,6 +170,7 @@ class Reservation:
     stage: Path | None = None
     created: list[Path] = field(default_factory=list)
     committed: bool = False
+    lock: TargetLock | None = None
 
 
 _RESERVED: dict[Path, Reservation] = {}
@@ -142,26 +246,39 @@ def reserve(
     overwrite: bool = False,
     inputs: Iterable[str | os.PathLike[str]] = (),
     files: Sequence[str] = (),
+    role: str | None = None,
 ) -> Reservation:
-    """Check ``target`` and prepare it (parent folders, staging folder) before any computation.
+    """Check ``target`` and prepare it (parent folders, staging folder, the lock that keeps a
+    second command off it) before any computation.
 
     Permission and path problems surface here, as :class:`OutputError`. The reservation is
     picked up by :func:`staged_dir` for the same path; :func:`release` undoes what was prepared
-    if the command never committed.
+    if the command never committed. ``role`` names the output in the errors (default "output
+    folder" or "output file").
     """
     inputs = tuple(inputs)
     path = check_target(target, kind=kind, overwrite=overwrite, inputs=inputs, files=files)
     res = Reservation(path, kind, overwrite, tuple(_real(p) for p in inputs if p))
+    role = role or ("output file" if kind == "file" else "output folder")
     try:
         if kind == "run":
             _make_dirs(path.parent, res.created)
+            res.lock = TargetLock.acquire(lock_path(path, kind), os.fspath(target))
+            check_target(path, kind=kind, overwrite=overwrite, inputs=inputs)  # now locked
             res.stage = _make_stage(path.parent, path.name)
         elif kind == "files":
             _make_dirs(path, res.created)
+            res.lock = TargetLock.acquire(lock_path(path, kind), os.fspath(target))
             res.stage = _make_stage(path, "gepwb")
         else:
             _make_dirs(path.parent, res.created)
             _probe_writable(path.parent)
+            res.lock = TargetLock.acquire(lock_path(path, kind), os.fspath(target))
+    except OutputError as exc:
+        release(res)
+        if str(exc).startswith("cannot "):  # name the output: "output folder run: cannot ..."
+            raise OutputError(f"{role} {os.fspath(target)}: {exc}") from None
+        raise
     except BaseException:
         release(res)
         raise
@@ -175,6 +292,9 @@ def release(res: Reservation) -> None:
     if res.stage is not None and res.stage.exists():
         shutil.rmtree(res.stage, ignore_errors=True)
     res.stage = None
+    if res.lock is not None:
+        res.lock.release()
+        res.lock = None
     if not res.committed or res.kind == "file" and not res.target.exists():
         for d in reversed(res.created):
             with contextlib.suppress(OSError):
@@ -253,25 +373,14 @@ def _commit_files(stage: Path, target: Path, overwrite: bool, inputs: Sequence[P
     shutil.rmtree(stage, ignore_errors=True)
 
 
-def _salvage(stage: Path, target: Path, overwrite: bool, keep: Sequence[str],
-             expected: Sequence[str], exc: BaseException) -> GepwbError | None:
-    """After a failure while writing: commit what was written if it holds ``keep``."""
-    if not keep or not all((stage / k).is_file() for k in keep):
-        return None
-    written = set(_list_files(stage))
-    missing = [n for n in expected if n not in written] or ["the rest"]
-    try:
-        _commit_run(stage, target, overwrite)
-        where = target
-    except Exception:
-        where = stage
-    reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-    return GepwbError(f"writing failed ({type(exc).__name__}: {reason}); kept the fit in "
-                      f"{where} without {', '.join(missing)}")
+def _reason(exc: BaseException) -> str:
+    text = " ".join(str(exc).split())
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
 
 
 def _keep_stage(stage: Path, target: Path) -> Path | None:
-    """Rename a finished stage that could not be committed to a visible sibling of the target."""
+    """Rename a stage that could not be committed to a visible sibling of the target (or keep
+    it where it is when even that fails); None when it is gone."""
     kept = target.with_name(f"{target.name}.unsaved-{os.getpid()}")
     try:
         os.replace(stage, kept)
@@ -280,12 +389,83 @@ def _keep_stage(stage: Path, target: Path) -> Path | None:
     return kept
 
 
+def _write_fallback(target: Path, rescue: Mapping[str, str]) -> Path | None:
+    """Write the ``rescue`` files (formula.json, metrics.json) where they fit: beside the
+    target (``NAME.unsaved-PID``), else in the system's temporary folder; None if nowhere."""
+    from gepwb.data import atomic_write_text
+
+    places = [lambda: target.with_name(f"{target.name}.unsaved-{os.getpid()}"),
+              lambda: Path(tempfile.mkdtemp(prefix=f"gepwb-{target.name}.unsaved-",
+                                            dir=tempfile.gettempdir()))]
+    for place in places:
+        folder = None
+        try:
+            folder = place()
+            folder.mkdir(exist_ok=True)
+            for name, text in rescue.items():
+                atomic_write_text(folder / name, text)
+            return folder
+        except OSError:
+            if folder is not None:
+                shutil.rmtree(folder, ignore_errors=True)
+    return None
+
+
+def _salvage(stage: Path, target: Path, overwrite: bool, keep: Sequence[str],
+             expected: Sequence[str], exc: BaseException,
+             rescue: Mapping[str, str]) -> tuple[GepwbError | None, Path | None]:
+    """After a failure while writing: commit what was written if it holds ``keep``; else keep
+    the stage in sight; else write ``rescue`` elsewhere. Returns the one-line error and the
+    place kept (None, None: nothing to keep)."""
+    if keep and all((stage / k).is_file() for k in keep):
+        written = set(_list_files(stage))
+        missing = [n for n in expected if n not in written] or ["the rest"]
+        try:
+            _commit_run(stage, target, overwrite)
+            where: Path | None = target
+        except Exception:
+            where = _keep_stage(stage, target)
+        if where is not None:
+            return GepwbError(f"writing failed ({_reason(exc)}); kept the fit in {where} "
+                              f"without {', '.join(missing)}"), where
+    if not rescue:
+        return None, None
+    where = _write_fallback(target, rescue)
+    names = " and ".join(rescue)
+    if where is None:
+        return GepwbError(f"writing failed ({_reason(exc)}); {names} could not be written "
+                          f"anywhere (not at {target.parent}, nor in "
+                          f"{tempfile.gettempdir()})"), None
+    return GepwbError(f"writing failed ({_reason(exc)}); kept {names} in {where} (the run "
+                      f"folder {target} could not be written)"), where
+
+
+def _on_failure(exc: BaseException, stage: Path, path: Path, res: Reservation | None,
+                kind: str, overwrite: bool, keep: Sequence[str], expected: Sequence[str],
+                rescue: Mapping[str, str]) -> GepwbError | None:
+    """What :func:`staged_dir` does when writing failed: the error that says where the fit
+    was kept (the reservation marked committed, the kept stage spared), or None."""
+    if kind != "run" or not isinstance(exc, Exception):
+        return None
+    error, where = _salvage(stage, path, overwrite, keep, expected, exc, rescue)
+    if error is None:
+        return None
+    if res is not None:
+        res.committed = True
+        if where == stage:
+            res.stage = None  # kept: release() must not remove it
+    if where != stage:
+        shutil.rmtree(stage, ignore_errors=True)
+    return error
+
+
 @contextlib.contextmanager
 def staged_dir(
     target: str | os.PathLike[str],
     *,
     keep: Sequence[str] = (),
     expected: Sequence[str] = (),
+    rescue: Mapping[str, str] | None = None,
 ) -> Iterator[Path]:
     """Yield a staging folder; on success its files land at ``target``, on error they vanish.
 
@@ -293,7 +473,9 @@ def staged_dir(
     ``overwrite`` and staging folder are used. Without one (the Python API), ``target`` must be
     new or an earlier gepwb run folder, which is replaced. ``keep``: files that, when all are
     written before a failure, are committed anyway (the fit is not lost); the error then says
-    which of ``expected`` were not written.
+    which of ``expected`` were not written. ``rescue``: name -> text of those files, written
+    beside the target or in the system's temporary folder when the stage could not hold them
+    (a full disk); the error names the place, which always exists.
     """
     path = Path(os.path.abspath(target))
     res = _RESERVED.get(path)
@@ -307,18 +489,15 @@ def staged_dir(
     try:
         yield stage
     except BaseException as exc:
-        rescue = None
-        if kind == "run" and isinstance(exc, Exception):
-            rescue = _salvage(stage, path, overwrite, keep, expected, exc)
-        if rescue is None:
+        error = _on_failure(exc, stage, path, res, kind, overwrite, keep, expected,
+                            dict(rescue or {}))
+        if error is None:
             shutil.rmtree(stage, ignore_errors=True)
             for d in reversed(created):
                 with contextlib.suppress(OSError):
                     d.rmdir()
             raise
-        if res is not None:
-            res.committed = True
-        raise rescue from None
+        raise error from None
     try:
         if kind == "files":
             _commit_files(stage, path, overwrite, inputs)
@@ -332,6 +511,7 @@ def staged_dir(
             raise
         if res is not None:
             res.committed = True
+            res.stage = None  # kept where it is, or renamed: release() must not remove it
         reason = " ".join(str(exc).split()) or type(exc).__name__
         raise GepwbError(f"could not put the run at {target} ({reason}); it is kept in "
                          f"{kept}") from None

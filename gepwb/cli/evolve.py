@@ -162,6 +162,11 @@ def print_summary(args: argparse.Namespace, result, console: Console,
                                               result.y[result.train_idx],
                                               exact_file=result.folder / "formula.txt", box=box)
     protected = protections(model.best_, box)
+    n_train = int(result.train_idx.size)
+    if size > n_train:
+        console.note(f"the formula has {size} nodes but the fit had only {n_train} training "
+                     f"row{'s' if n_train != 1 else ''}: it may fit them by heart; use more rows "
+                     "or a smaller model (--head, --genes)")
     train, test = result.metrics["train"], result.metrics["test"]
     runs = result.runs
     best = int(getattr(model, "best_run_", 0))

@@ -99,11 +99,13 @@ def main(argv: Sequence[str] | None = None) -> int:
             return 2
         from gepwb.cli.common import output_reservation
         from gepwb.cli.console import Console
+        from gepwb.cli.preflight import preflight
         from gepwb.data import csv_separator
 
         # library warnings of any command: caught, then said once per source in our words
         with csv_separator(getattr(args, "sep", None)), output_reservation(args), \
                 Console.from_args(args).warnings():
+            preflight(args)  # checkpoints, --jobs: checked before any computation
             return int(args.func(args) or 0)
     except GepwbError as exc:
         if debug:

@@ -167,8 +167,11 @@ def load(path: str | os.PathLike, fp: str, spec: Any, population: int,
          new_stream: Any) -> tuple[RunState, list[dict]]:
     """Read and validate a checkpoint; ``new_stream(rng)`` makes an empty UniformStream. The
     saved archive (or None) is in the state's ``extra["archive"]``."""
+    from gepwb.data import open_regular
+
+    fd = open_regular(path, "checkpoint")  # a FIFO or device is refused, never read
     try:
-        with np.load(path, allow_pickle=False) as z:
+        with os.fdopen(fd, "rb") as fh, np.load(fh, allow_pickle=False) as z:
             arrays = {k: z[k] for k in z.files}
         meta = json.loads(arrays.pop("meta").tobytes().decode())
     except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile,
@@ -215,3 +218,20 @@ def load(path: str | os.PathLike, fp: str, spec: Any, population: int,
     state = RunState(pop, rng, stream, gen=gen, n_evals=n_evals)
     state.extra["archive"] = archive
     return state, rows
+
+
+def saved_generation(path: str | os.PathLike) -> int | None:
+    """The generation a checkpoint file holds (its metadata only, nothing validated), or None
+    when there is none or it cannot be read: for the note "resumed from checkpoint"."""
+    from gepwb.data import open_regular
+
+    if not os.path.lexists(path):
+        return None
+    try:
+        with os.fdopen(open_regular(path, "checkpoint"), "rb") as fh, \
+                np.load(fh, allow_pickle=False) as z:
+            gen = json.loads(z["meta"].tobytes().decode()).get("gen")
+    except (GepwbError, OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile,
+            UnicodeDecodeError, AttributeError):
+        return None
+    return gen if isinstance(gen, int) and not isinstance(gen, bool) and gen >= 0 else None

@@ -9,6 +9,7 @@ connected, from the ``gepwb[dask]`` extra).
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable, Sequence
 from dataclasses import replace
 
@@ -43,10 +44,36 @@ def user_records(spec: GenomeSpec, config: GEPConfig) -> list:
     return out
 
 
+_WATCHED: set[int] = set()
+
+
+def end_with_parent(parent: int, every: float = 0.5) -> None:
+    """In a worker process started by ``parent``: a daemon thread that ends this process as
+    soon as ``parent`` is gone (killed with SIGKILL included: the worker is then re-parented,
+    so ``os.getppid()`` changes), so no worker outlives the command as an orphan. Nothing is
+    done in ``parent`` itself (the threading backend) or in a process it did not start (a dask
+    worker, whose nanny is its parent)."""
+    if os.getpid() == parent or os.getppid() != parent or parent in _WATCHED:
+        return
+    import threading
+    import time
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(every)
+        os._exit(1)
+
+    _WATCHED.add(parent)
+    threading.Thread(target=watch, name="gepwb-parent-watch", daemon=True).start()
+
+
 def _worker_run(carried: list, spec: GenomeSpec, config: GEPConfig, data: Data,
-                seed: np.random.SeedSequence) -> RunResult:
+                seed: np.random.SeedSequence, parent: int = 0) -> RunResult:
     """run_gep in a worker; ``carried`` comes first so its records are registered before the
-    genome that names them is unpickled."""
+    genome that names them is unpickled; ``parent`` is the PID of the process that started
+    the workers (:func:`end_with_parent`)."""
+    if parent:
+        end_with_parent(parent)
     return run_gep(spec, config, data, seed)
 
 
@@ -86,6 +113,10 @@ def run_many(
                  [f"{config.checkpoint}.run{k}" for k in range(n_runs)])
         names += [f"{config.checkpoint}.compact{j}" for j in range(len(compact))]
         configs = [replace(config, checkpoint=name) for name in names]
+    if n_jobs < 0 and backend != "dask":  # joblib's count from the end: -1 every core
+        n_jobs = max((os.cpu_count() or 1) + 1 + n_jobs, 1)
+    if n_jobs > 0:
+        n_jobs = min(n_jobs, total)  # a worker per run at most
     if total == 1 or n_jobs == 1:
         out = []
         for k, s in enumerate(seeds):
@@ -103,7 +134,7 @@ def run_many(
     carried = user_records(spec, config)
     with parallel_config(**kwargs):
         jobs = Parallel(n_jobs=n_jobs, return_as="generator")(
-            delayed(_worker_run)(carried, sp, c, data, s)
+            delayed(_worker_run)(carried, sp, c, data, s, os.getpid())
             for sp, c, s in zip(specs, configs, seeds, strict=True)
         )
         out = []

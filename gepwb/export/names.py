@@ -25,6 +25,10 @@ import sympy as sp
 from gepwb.errors import GepwbError
 
 MAX_NAME_LENGTH = 200
+#: the character rule of column names, as the refusal states it (and the README)
+NAME_RULE = ("a column name holds letters, digits, spaces and _ - . , : ; ( ) [ ] / % # + * ^ "
+             "° µ ² ³ · = < > @ & | ! ? ~ only: no quotes, backslashes, back-ticks, $, braces, "
+             "control characters, emoji or other symbols")
 _ALLOWED = re.compile(r"^[\w .,:;()\[\]/%#+*^°µ²³·=<>@&|!?~-]+$")
 _FORBIDDEN = set("'\"\\`${}")
 _ASCII_IDENT = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
@@ -62,7 +66,8 @@ def check_feature_name(name: object, what: str = "feature name") -> str:
     if bad or not _ALLOWED.match(name):
         bad = bad or sorted({ch for ch in name if not _ALLOWED.match(ch)})
         chars = " ".join(repr(ch) for ch in bad)
-        raise GepwbError(f"{what} {shown!r} holds characters a column name cannot have: {chars}")
+        raise GepwbError(f"{what} {shown!r} holds characters a column name cannot have: {chars} "
+                         f"({NAME_RULE})")
     return name
 
 

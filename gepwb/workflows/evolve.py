@@ -183,6 +183,10 @@ def evolve_steady(
     check_target(target, y, f"in {path}")
     train_idx, test_idx = split_rows(ds.n_rows, test_size, test_frac, split_seed)
     check_target(target, y[train_idx], "on the training rows")
+    from gepwb.runfolder import check_space, run_folder_bytes
+
+    # a full disk is found now, not after the fit (measured size of the folder, with a margin)
+    check_space(out, run_folder_bytes(ds.n_rows, int(engine.get("generations", 0) or 0)))
 
     from gepwb.engine.regressor import GEPRegressor
 

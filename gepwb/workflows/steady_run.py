@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from gepwb.atomic import json_text
 from gepwb.data import atomic_write_bytes, atomic_write_text, write_csv, write_json
 from gepwb.errors import GepwbError
 from gepwb.metrics import scores
@@ -163,7 +164,10 @@ def write_steady_run(
                 ("formula.py", formula_py), ("formula.txt", formula_txt), ("formula.c", formula_c))
                 if t is not None), *(["history.csv"] if history is not None else []),
                 *extra_json, "parity.png"]
-    with staged_dir(out_dir, keep=keep, expected=expected) as stage:
+    rescue = {"formula.json": extra_text["formula.json"],
+              "metrics.json": json_text(metrics)} \
+        if keep else None
+    with staged_dir(out_dir, keep=keep, expected=expected, rescue=rescue) as stage:
         write_manifest(
             stage,
             command=command,

@@ -1,0 +1,121 @@
+"""Checks made before a command computes anything (issue 22): what it will write, how many
+workers it starts, and the notes a user should see first.
+
+:func:`preflight` runs in :func:`gepwb.cli.main.main` right after the command's output is
+reserved (:mod:`gepwb.runfolder`: the run folder, a predict ``--out`` or a ``--json`` file are
+probed and locked there), so a bad place is refused within seconds of the start:
+
+- ``--checkpoint``: an existing checkpoint must be a regular file (a FIFO is never read), and
+  the folder it goes in must be writable (``checkpoint CK: cannot write in DIR: ...``);
+- ``--jobs``: capped at the number of runs (compact runs included) and of the cores this
+  process may use, with a note (``--jobs 1000`` on two runs starts two workers, not 1000);
+- a checkpoint that will be resumed is said so (``resumed from checkpoint CK (generation N)``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import tempfile
+from pathlib import Path
+
+from gepwb.cli.console import Console
+from gepwb.runfolder import OutputError
+
+
+def usable_cores() -> int:
+    """The cores this process may run on (its CPU affinity), at least 1."""
+    try:
+        return max(len(os.sched_getaffinity(0)), 1)
+    except (AttributeError, OSError):
+        return max(os.cpu_count() or 1, 1)
+
+
+def total_runs(args: argparse.Namespace) -> int | None:
+    """The runs a command makes (``--runs`` plus the compact runs), None when it has none."""
+    runs = getattr(args, "runs", None)
+    if not isinstance(runs, int) or isinstance(runs, bool):
+        return None
+    if "compact_runs" in vars(args):
+        from gepwb.cli.evolve import compact_runs
+
+        return runs + compact_runs(args)
+    return runs
+
+
+def cap_jobs(args: argparse.Namespace, console: Console) -> None:
+    """Cap ``args.jobs`` at the runs and the usable cores (joblib's negative counts resolved),
+    saying so in a note when it changes."""
+    jobs = getattr(args, "jobs", None)
+    if not isinstance(jobs, int) or isinstance(jobs, bool) or jobs == 1:
+        return
+    cores = usable_cores()
+    wanted = jobs if jobs > 0 else max(cores + 1 + jobs, 1)
+    remote = getattr(args, "backend", None) == "dask" and getattr(args, "scheduler", None)
+    runs = total_runs(args)
+    limits = [n for n in (runs, None if remote else cores) if n is not None]
+    cap = max(min([wanted, *limits]), 1)
+    if cap != jobs:
+        why = []
+        if runs is not None and cap == runs:
+            why.append(f"{runs} run{'s' if runs != 1 else ''}, compact ones included")
+        if not remote and cap == cores:
+            why.append(f"{cores} usable core{'s' if cores != 1 else ''}")
+        if jobs > 0:
+            console.note(f"--jobs {jobs} capped at {cap} ({'; '.join(why) or 'joblib'})")
+        args.jobs = cap
+
+
+def checkpoint_files(args: argparse.Namespace) -> list[Path]:
+    """The checkpoint files a GEP command will read and write (one per run, as the engine
+    names them: FILE, or FILE.run0, FILE.run1, ..., and FILE.compact0, ...)."""
+    ck = getattr(args, "checkpoint", None)
+    if not isinstance(ck, str) or not ck:
+        return []
+    runs = getattr(args, "runs", 1) or 1
+    compact = 0
+    if "compact_runs" in vars(args):
+        from gepwb.cli.evolve import compact_runs
+
+        compact = compact_runs(args)
+    names = [ck] if runs == 1 else [f"{ck}.run{k}" for k in range(runs)]
+    return [Path(n) for n in names + [f"{ck}.compact{j}" for j in range(compact)]]
+
+
+def _probe_folder(path: Path, shown: str) -> None:
+    """Refuse ``path`` (a file to be written) unless its folder, or the nearest existing folder
+    above it, is a folder gepwb can create a file in."""
+    folder = Path(os.path.abspath(path)).parent
+    while not os.path.lexists(folder) and folder != folder.parent:
+        folder = folder.parent
+    if not folder.is_dir():
+        raise OutputError(f"checkpoint {shown}: cannot write in {folder}: not a folder")
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=".gepwb-probe.", dir=folder)
+    except OSError as exc:
+        raise OutputError(f"checkpoint {shown}: cannot write in {folder}: "
+                          f"{exc.strerror or exc} (checked before the run)") from None
+    os.close(fd)
+    os.unlink(tmp)
+
+
+def check_checkpoints(args: argparse.Namespace, console: Console) -> None:
+    """Every checkpoint file: an existing one is a regular file (said to be resumed, with its
+    generation), and its folder is writable; before any computation."""
+    from gepwb.data import open_regular
+    from gepwb.engine.checkpoint import saved_generation
+
+    for path in checkpoint_files(args):
+        if os.path.lexists(path):
+            os.close(open_regular(path, "checkpoint"))
+            gen = saved_generation(path)
+            if gen is not None:
+                console.note(f"resumed from checkpoint {path} (generation {gen})")
+        _probe_folder(path, str(path))
+
+
+def preflight(args: argparse.Namespace) -> None:
+    """Every check of this module, in order (see the module docstring)."""
+    console = Console.from_args(args)
+    check_checkpoints(args, console)
+    cap_jobs(args, console)
