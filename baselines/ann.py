@@ -32,12 +32,12 @@ import math
 from collections.abc import Iterable, Sequence
 
 import numpy as np
-from scipy.special import expit
 
 from gepwb.errors import GepwbError, ModelError, check_choice, check_is_fitted
 from gepwb.levmar import levenberg_marquardt
 from gepwb.metrics import r, r2
 from gepwb.params import ParamsMixin
+from gepwb.portable import expit, matmul
 
 NORMALISATIONS = ("thesis", "minmax")
 MINMAX_OUTPUT_RANGE = (0.1, 0.9)
@@ -183,10 +183,11 @@ class SteadyANN(ParamsMixin):
 
     @staticmethod
     def forward(w: np.ndarray, Xn: np.ndarray, hidden: int) -> tuple[np.ndarray, np.ndarray]:
-        """Hidden activations H (m, h) and normalised outputs o (m,)."""
+        """Hidden activations H (m, h) and normalised outputs o (m,): products and logsig of
+        :mod:`gepwb.portable` (the same bits on every CPU; BLAS's and libm's are not)."""
         W1, b1, W2, b2 = SteadyANN.unpack(w, Xn.shape[1], hidden)
-        H = expit(Xn @ W1.T + b1)
-        return H, expit(H @ W2 + b2)
+        H = expit(matmul(Xn, W1.T) + b1)
+        return H, expit(matmul(H, W2) + b2)
 
     @staticmethod
     def residuals(w: np.ndarray, Xn: np.ndarray, t: np.ndarray, hidden: int, decay: float):

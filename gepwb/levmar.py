@@ -21,7 +21,9 @@ between processes and between calls in one process (valgrind: "Invalid read of s
 
 - the sums ``J^T J``, ``J^T e`` and ``e^T e`` are ``numpy.einsum`` loops (numpy's own, in a fixed
   order, never threaded);
-- the small linear solve and the caller's residual and Jacobian functions run with BLAS and
+- the small linear solve is our own Cholesky (:func:`gepwb.portable.cholesky_solve`), the same
+  bits on every CPU;
+- the caller's residual and Jacobian functions run with BLAS and
   LAPACK held to one thread (:func:`one_blas_thread`): OpenBLAS's results for a 100x100 solve or
   a 12000x100 product differ between one thread and several, and a joblib/loky worker runs with
   fewer threads than the main process.
@@ -36,7 +38,8 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg.lapack import dpotrf, dpotrs
+
+from gepwb.portable import cholesky_solve
 
 #: why a fit stopped, by status
 MESSAGES = {
@@ -194,16 +197,12 @@ def _iterate(fun, jac, x, max_nfev, ftol, xtol, gtol, scale, mu0) -> LMResult:
 
 
 def _step(A: np.ndarray, g: np.ndarray, damping: np.ndarray) -> np.ndarray | None:
-    """Solve (A + diag(damping)) h = -g by Cholesky (LAPACK potrf/potrs, what
-    ``scipy.linalg.cho_factor``/``cho_solve`` call, without their checks: this runs for every
-    trial step); None when that matrix is not positive definite in floating point (the caller
-    then raises mu)."""
+    """Solve (A + diag(damping)) h = -g by Cholesky (:func:`gepwb.portable.cholesky_solve`, a
+    loop of our own: LAPACK's ``potrf`` in OpenBLAS rounds differently on different CPUs);
+    None when that matrix is not positive definite in floating point (the caller then raises
+    mu)."""
     M = A.copy()
     M.flat[:: M.shape[0] + 1] += damping  # the diagonal (np.diag_indices_from costs more)
     if not np.all(np.isfinite(M)):
         return None
-    c, info = dpotrf(M, lower=1, clean=0)
-    if info != 0:
-        return None
-    h, info = dpotrs(c, -g, lower=1)
-    return h if info == 0 and np.all(np.isfinite(h)) else None
+    return cholesky_solve(M, -g)

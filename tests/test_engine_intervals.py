@@ -63,7 +63,6 @@ def test_hand_worked_bounds():
 
 
 #: correctly rounded in IEEE arithmetic: the compiled and the numpy form agree to the bit
-EXACT = {"add", "sub", "mul", "div", "inv", "sq", "cube", "sqrt"}
 
 
 def _random_intervals(rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -88,12 +87,7 @@ def test_compiled_forms_agree_with_the_vectorised_ones(name):
     lo, hi = prim.interval(*args)
     with np.errstate(all="ignore"):
         got = np.array([scalar(*((a[0][i], a[1][i]) for a in args)) for i in range(3000)])
-    if name in EXACT:
-        assert np.array_equal(got[:, 0], lo) and np.array_equal(got[:, 1], hi)
-        return
-    # the C library's elementary functions and numpy's agree within a couple of ulps
-    for g, want in ((got[:, 0], lo), (got[:, 1], hi)):
-        same = (g == want) | (np.isnan(g) & np.isnan(want))
-        close = np.abs(g - want) <= 4 * np.spacing(np.abs(want))
-        assert np.all(same | close), name
-        assert np.array_equal(np.isinf(g), np.isinf(want))
+    # every form, the elementary functions included, gives the same bits: both call
+    # gepwb.portable's one implementation (numpy's and the C library's would differ by an ulp)
+    assert np.array_equal(got[:, 0], lo, equal_nan=True), name
+    assert np.array_equal(got[:, 1], hi, equal_nan=True), name

@@ -24,7 +24,15 @@ from functools import wraps
 
 import numpy as np
 
+from gepwb import portable as pm
 from gepwb.engine.jit import HAVE_NUMBA
+from gepwb.portable import cos_s as _pcos
+from gepwb.portable import exp_s as _pexp
+from gepwb.portable import log10_s as _plog10
+from gepwb.portable import log_s as _plog
+from gepwb.portable import power_s as _ppow
+from gepwb.portable import sin_s as _psin
+from gepwb.portable import tanh_s as _ptanh
 
 Interval = tuple[float, float]
 UNBOUNDED: Interval = (-math.inf, math.inf)
@@ -128,7 +136,7 @@ def pow_(a, b):
     """|a|^b: b ln|a| is bilinear in (b, ln|a|), so the extremes lie at the corners."""
     m, big = _abs(*a)
     good = _ok(a, b) & ~((m == 0.0) & (b[0] < 0))
-    vals = [np.power(x, e) for x in (m, big) for e in (b[0], b[1])]
+    vals = [pm.power(x, e) for x in (m, big) for e in (b[0], b[1])]
     zero_zero = (m == 0.0) & (b[0] <= 0.0) & (b[1] >= 0.0)
     vals.append(np.where(zero_zero, 1.0, vals[0]))  # 0^0 = 1
     return _corners(vals, good)
@@ -140,12 +148,12 @@ def _monotone(f, x):
 
 @_vectorised
 def exp(x):
-    return _monotone(np.exp, x)
+    return _monotone(pm.exp, x)
 
 
 @_vectorised
 def tanh(x):
-    return _monotone(np.tanh, x)
+    return _monotone(pm.tanh, x)
 
 
 @_vectorised
@@ -172,12 +180,12 @@ def _log(f, x):
 
 @_vectorised
 def ln(x):
-    return _log(np.log, x)
+    return _log(pm.log, x)
 
 
 @_vectorised
 def log10(x):
-    return _log(np.log10, x)
+    return _log(pm.log10, x)
 
 
 def _periodic(f, x, peak: float):
@@ -202,12 +210,12 @@ def _periodic(f, x, peak: float):
 
 @_vectorised
 def sin(x):
-    return _periodic(np.sin, x, math.pi / 2)
+    return _periodic(pm.sin, x, math.pi / 2)
 
 
 @_vectorised
 def cos(x):
-    return _periodic(np.cos, x, 0.0)
+    return _periodic(pm.cos, x, 0.0)
 
 
 # ----------------------------------------------------------------------------- compiled forms
@@ -215,8 +223,8 @@ def cos(x):
 # Python without it): the envelope gate bounds a whole population in one compiled call
 # (:func:`gepwb.engine.kernel_numba.interval_evaluator`). Each vectorised function above
 # carries its form as ``.scalar``; on add, sub, mul, div, inv, sq, cube and sqrt both give the
-# same bits, elsewhere the C library's functions may differ from numpy's by an ulp (a test
-# checks every function against its vectorised form).
+# same bits, and on the others too: both call :mod:`gepwb.portable`'s one implementation of
+# exp, log, pow, sin, cos and tanh (a test checks every function against its vectorised form).
 
 if HAVE_NUMBA:
     from numba import njit
@@ -295,8 +303,8 @@ def div_s(a, b):
 def pow_s(a, b):
     m, big = _s_abs(a)
     good = _s_ok(a) and _s_ok(b) and not (m == 0.0 and b[0] < 0)
-    v0, v1 = np.power(m, b[0]), np.power(m, b[1])
-    v2, v3 = np.power(big, b[0]), np.power(big, b[1])
+    v0, v1 = _ppow(m, b[0]), _ppow(m, b[1])
+    v2, v3 = _ppow(big, b[0]), _ppow(big, b[1])
     v4 = 1.0 if (m == 0.0 and b[0] <= 0.0 and b[1] >= 0.0) else v0  # 0^0 = 1
     if v0 != v0 or v1 != v1 or v2 != v2 or v3 != v3 or v4 != v4:
         return -_INF, _INF
@@ -306,12 +314,12 @@ def pow_s(a, b):
 
 @_compiled
 def exp_s(x):
-    return _s_out(np.exp(x[0]), np.exp(x[1]), _s_ok(x))
+    return _s_out(_pexp(x[0]), _pexp(x[1]), _s_ok(x))
 
 
 @_compiled
 def tanh_s(x):
-    return _s_out(np.tanh(x[0]), np.tanh(x[1]), _s_ok(x))
+    return _s_out(_ptanh(x[0]), _ptanh(x[1]), _s_ok(x))
 
 
 @_compiled
@@ -337,8 +345,8 @@ def _s_log(x, base10):
     if not (_s_ok(x) and m > EPS):
         return -_INF, _INF
     if base10:
-        return _s_out(np.log10(m), np.log10(big), True)
-    return _s_out(np.log(m), np.log(big), True)
+        return _s_out(_plog10(m), _plog10(big), True)
+    return _s_out(_plog(m), _plog(big), True)
 
 
 @_compiled
@@ -372,12 +380,12 @@ def _s_periodic(x, f_lo, f_hi, peak):
 
 @_compiled
 def sin_s(x):
-    return _s_periodic(x, np.sin(x[0]), np.sin(x[1]), math.pi / 2)
+    return _s_periodic(x, _psin(x[0]), _psin(x[1]), math.pi / 2)
 
 
 @_compiled
 def cos_s(x):
-    return _s_periodic(x, np.cos(x[0]), np.cos(x[1]), 0.0)
+    return _s_periodic(x, _pcos(x[0]), _pcos(x[1]), 0.0)
 
 
 for _v, _s in ((add, add_s), (sub, sub_s), (mul, mul_s), (div, div_s), (inv, inv_s),

@@ -15,9 +15,11 @@ are the same with and without numba, so a run's result is the same on both evalu
 
 - :func:`fit_weights`: the least-squares ``a, W`` of each chromosome: the genes centred and
   divided by their norms, sums taken strictly left to right (:func:`gepwb.engine.fitness.
-  seq_sum`, never a threaded BLAS dot product), a ridge of :data:`RIDGE` on the unit diagonal
-  so that two equal genes share a weight instead of making the system singular, and weight 0
-  for a gene whose output does not vary;
+  seq_sum`, never a threaded BLAS dot product); genes whose outputs are equal (or exactly
+  collinear) merged into one regressor whose weight they share equally, then the normal
+  equations solved by a Cholesky in gene order with a rank rule (:data:`RANK_TOL`), our own
+  loop (LAPACK's kernels round differently on different CPUs): a gene that the genes before it
+  already span, or whose output does not vary, gets weight 0;
 - :func:`combine`: ``a + (((w_1 g_1) + w_2 g_2) + ...)``, the order in which the decoded formula
   (:func:`fold`) evaluates, so the formula reproduces the engine's prediction to the bit;
 - :func:`weighted_bounds`: the output interval over a box from the genes' intervals.
@@ -31,14 +33,20 @@ from typing import Any
 
 import numpy as np
 
+from gepwb import portable as pm
 from gepwb.engine.evaluate import unique_gene_outputs
 from gepwb.engine.fitness import FitnessSpec, losses, selection_fitness, seq_sum
 from gepwb.engine.genome import GenomeSpec
 from gepwb.engine.jit import HAVE_NUMBA
 
 WEIGHTED = "weighted"
-#: ridge added to the diagonal of the genes' (unit) correlation matrix
-RIDGE = 1e-10
+#: a gene whose unit column lies within this squared distance of the span of the genes before
+#: it is dropped (weight 0): the rank rule of the Cholesky solve (:func:`gepwb.portable.
+#: gram_solve_rank`)
+RANK_TOL = 1e-10
+#: two genes whose unit columns have a correlation of at least 1 - COLLINEAR in magnitude are
+#: one regressor: they are solved for once and share its weight equally
+COLLINEAR = 1e-12
 #: a gene whose centred norm is below this share of the largest gets weight 0
 FLAT = 1e-9
 
@@ -92,20 +100,47 @@ def fit_indexed(uout: np.ndarray, index: np.ndarray, y: np.ndarray, compiled: bo
                 ui = u[i0:i0 + step]
                 gram[i0:i0 + step] = seq_sum(ui[:, :, None, :] * ui[:, None, :, :])
             rhs = seq_sum(u * yc)  # (P, G)
-    gram[:, np.arange(G), np.arange(G)] += RIDGE
-    dead = ~live
-    gram[dead[:, :, None] | dead[:, None, :]] = 0.0
-    gram[:, np.arange(G), np.arange(G)] += dead  # identity rows: weight 0 for a flat gene
-    rhs = np.where(live, rhs, 0.0)
     ok = np.all(np.isfinite(gram), axis=(1, 2)) & np.all(np.isfinite(rhs), axis=1)
     gram[~ok] = np.eye(G)
     rhs[~ok] = 0.0
-    v = np.linalg.solve(gram, rhs[..., None])[..., 0]
+    v = _solve_merged(gram, np.where(live, rhs, 0.0), live & ok[:, None])
     w = np.where(live, v / scale, 0.0)
     with np.errstate(all="ignore"):
         a = ym - seq_sum(w * fm)
     good = finite & ok & np.all(np.isfinite(w), axis=1) & np.isfinite(a)
     return np.where(good, a, 0.0), np.where(good[:, None], w, 1.0)
+
+
+def _collinear_leaders(gram: np.ndarray, live: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For each gene, the first live gene whose unit column is collinear with its own (itself
+    when none is; (P, G) indices) and the sign of that correlation (P, G)."""
+    P, G = live.shape
+    lead = np.tile(np.arange(G), (P, 1))
+    diag = np.sqrt(np.abs(np.diagonal(gram, axis1=1, axis2=2)))
+    with np.errstate(all="ignore"):
+        corr = np.abs(gram) >= (1.0 - COLLINEAR) * (diag[:, :, None] * diag[:, None, :])
+    rows = np.arange(P)
+    for j in range(1, G):
+        for i in range(j):
+            hit = corr[:, i, j] & live[:, i] & live[:, j] & (lead[:, i] == i) & (lead[:, j] == j)
+            lead[hit, j] = i
+    sign = np.where(gram[rows[:, None], lead, np.arange(G)[None, :]] < 0.0, -1.0, 1.0)
+    return lead, sign
+
+
+def _solve_merged(gram: np.ndarray, rhs: np.ndarray, live: np.ndarray) -> np.ndarray:
+    """The unit-column weights (P, G): collinear genes merged into their first (leader), the
+    leaders solved by :func:`gepwb.portable.gram_solve_rank`, each leader's weight shared
+    equally among its group (with the sign of each member's correlation)."""
+    P, G = live.shape
+    lead, sign = _collinear_leaders(gram, live)
+    leader = lead == np.arange(G)[None, :]
+    v, _ = pm.gram_solve_rank(gram, rhs, live & leader, RANK_TOL)
+    rows = np.arange(P)[:, None]
+    count = np.zeros((P, G))
+    np.add.at(count, (np.broadcast_to(rows, (P, G)), lead), live.astype(float))
+    share = np.where(live, count[rows, lead], 1.0)
+    return np.where(live, sign * v[rows, lead] / share, 0.0)
 
 
 #: the compiled loops' scratch, per calling thread, use and shape (kept between generations)

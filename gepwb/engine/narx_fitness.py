@@ -32,6 +32,7 @@ from gepwb import dynamic
 from gepwb.dynamic import Lags
 from gepwb.engine.karva import Formula, Tree
 from gepwb.engine.primitives import EPS, PRIMITIVES
+from gepwb.portable import lstsq, matmul
 
 if TYPE_CHECKING:
     from gepwb.engine.regressor import GEPRegressor
@@ -186,11 +187,10 @@ def optimise_constants(formula: Formula, focus: str, U: np.ndarray, y: np.ndarra
                        bound: float, *, k: int = 10, max_iterations: int = 30
                        ) -> tuple[Formula, float]:
     """Fit the constants, intercept and slope of ``formula`` to its ``focus`` error on the
-    training record (trust-region least squares, Jacobian by forward differences simulated in
-    one batch). Returns the better of the result and the formula as given, with its error."""
-    from scipy.optimize import least_squares
-
-    from gepwb.levmar import one_blas_thread
+    training record (Levenberg-Marquardt, :func:`gepwb.levmar.levenberg_marquardt`, which gives
+    the same bits in every process and on every CPU; Jacobian by forward differences simulated
+    in one batch). Returns the better of the result and the formula as given, with its error."""
+    from gepwb.levmar import levenberg_marquardt
 
     c = compile_formula(formula)
     m = lags.max_lag
@@ -209,14 +209,11 @@ def optimise_constants(formula: Formula, focus: str, U: np.ndarray, y: np.ndarra
     start = float(errors(predictions(focus, c.fn, c.theta[None, :], U, y, lags, bound, k),
                          y, lags, bound)[0])
     try:
-        # scipy's trust-region reflective solver (its own Python and LAPACK's SVD, not the MINPACK
-        # LM that gepwb.levmar replaces), with BLAS on one thread so that a joblib worker, which
-        # runs with fewer BLAS threads, gives the same bits as the main process
-        with np.errstate(all="ignore"), one_blas_thread():  # overflowing trials are rejected
-            sol = least_squares(lambda th: resid_batch(th[None, :])[0], c.theta, jac=jac,
-                                method="trf", max_nfev=max_iterations, x_scale="jac")
+        with np.errstate(all="ignore"):  # overflowing trials are rejected
+            sol = levenberg_marquardt(lambda th: resid_batch(th[None, :])[0], jac, c.theta,
+                                      max_nfev=max_iterations)
         theta = sol.x
-    except (ValueError, FloatingPointError, np.linalg.LinAlgError):
+    except (ValueError, FloatingPointError):
         return formula, start
     err = float(errors(predictions(focus, c.fn, theta[None, :], U, y, lags, bound, k),
                        y, lags, bound)[0])
@@ -304,9 +301,9 @@ def surrogate_error(U: np.ndarray, y: np.ndarray, lags: Lags, cut: int) -> float
         return float("inf")
     phi, target = dynamic.regressors(U_fit, y_fit, lags)
     mu, sd = phi.mean(axis=0), phi.std(axis=0) + 1e-12
-    theta, *_ = np.linalg.lstsq(_poly_features((phi - mu) / sd), target, rcond=None)
+    theta = lstsq(_poly_features((phi - mu) / sd), target)
     bound = dynamic.divergence_bound(y_fit)
-    ys, at = dynamic.free_run(lambda row: float((_poly_features((row - mu) / sd) @ theta)[0]),
+    ys, at = dynamic.free_run(lambda row: float(matmul(_poly_features((row - mu) / sd), theta)[0]),
                               U_tail, y_tail, lags, bound=bound)
     if at is not None:
         return float("inf")

@@ -33,8 +33,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from gepwb import portable as pm
 from gepwb.engine import intervals as iv
 from gepwb.engine import torch_forms as tf
+from gepwb.portable import cos_s, exp_s, log10_s, log_s, power_s, sin_s, tanh_s
 
 
 class _LazySympy:
@@ -111,16 +113,16 @@ def _inv(x: np.ndarray) -> np.ndarray:
 
 def _ln(x: np.ndarray) -> np.ndarray:
     ok, safe = _where_ok(x)
-    return np.where(ok, np.log(np.abs(safe)), 0.0)
+    return np.where(ok, pm.log(np.abs(safe)), 0.0)
 
 
 def _log10(x: np.ndarray) -> np.ndarray:
     ok, safe = _where_ok(x)
-    return np.where(ok, np.log10(np.abs(safe)), 0.0)
+    return np.where(ok, pm.log10(np.abs(safe)), 0.0)
 
 
 def _pow(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    return np.power(np.abs(a), b)
+    return pm.power(np.abs(a), b)
 
 
 # scalar forms, inlined by the compiled evaluator (numba); the same formulas as above
@@ -141,19 +143,19 @@ def _s_div(a: float, b: float) -> float:
 
 
 def _s_pow(a: float, b: float) -> float:
-    return np.power(abs(a), b)
+    return power_s(abs(a), b)
 
 
 def _s_exp(x: float) -> float:
-    return math.exp(x)
+    return exp_s(x)
 
 
 def _s_ln(x: float) -> float:
-    return math.log(abs(x)) if abs(x) > EPS else 0.0
+    return log_s(abs(x)) if abs(x) > EPS else 0.0
 
 
 def _s_log10(x: float) -> float:
-    return math.log10(abs(x)) if abs(x) > EPS else 0.0
+    return log10_s(abs(x)) if abs(x) > EPS else 0.0
 
 
 def _s_sqrt(x: float) -> float:
@@ -173,15 +175,15 @@ def _s_inv(x: float) -> float:
 
 
 def _s_sin(x: float) -> float:
-    return math.sin(x)
+    return sin_s(x)
 
 
 def _s_cos(x: float) -> float:
-    return math.cos(x)
+    return cos_s(x)
 
 
 def _s_tanh(x: float) -> float:
-    return math.tanh(x)
+    return tanh_s(x)
 
 
 def _real_number(x: sp.Expr) -> bool:
@@ -233,7 +235,7 @@ def _builtins() -> tuple[Primitive, ...]:
         P("pow", 2, _pow, lambda a, b: sp.Abs(a) ** b, _s_pow, lambda a, b: sp.Abs(a) ** b,
           "np.power(np.abs({0}), {1})", "pow(fabs({0}), {1})", interval=iv.pow_,
           aliases=("^", "**", "power"), torch=tf.pow_, label="^"),
-        P("exp", 1, np.exp, lambda x: sp.exp(x), _s_exp, lambda x: sp.exp(x),
+        P("exp", 1, pm.exp, lambda x: sp.exp(x), _s_exp, lambda x: sp.exp(x),
           "np.exp({0})", "exp({0})", interval=iv.exp, torch=tf.exp),
         P("ln", 1, _ln, lambda x: _guarded(x, lambda: sp.log(sp.Abs(x)), 0), _s_ln,
           lambda x: sp.log(sp.Abs(x)), "_pln({0})", "gepwb_pln({0})",
@@ -263,11 +265,11 @@ def _builtins() -> tuple[Primitive, ...]:
           _c_helper("gepwb_pinv", "x", "1.0 / x", "1.0"), iv.inv,
           "1 / x is 1 where |x| <= 1e-10", ("1/x", "reciprocal"),
           guarded_arg=0, torch=tf.inv, label="1/x"),
-        P("sin", 1, np.sin, lambda x: sp.sin(x), _s_sin, lambda x: sp.sin(x),
+        P("sin", 1, pm.sin, lambda x: sp.sin(x), _s_sin, lambda x: sp.sin(x),
           "np.sin({0})", "sin({0})", interval=iv.sin, torch=tf.sin),
-        P("cos", 1, np.cos, lambda x: sp.cos(x), _s_cos, lambda x: sp.cos(x),
+        P("cos", 1, pm.cos, lambda x: sp.cos(x), _s_cos, lambda x: sp.cos(x),
           "np.cos({0})", "cos({0})", interval=iv.cos, torch=tf.cos),
-        P("tanh", 1, np.tanh, lambda x: sp.tanh(x), _s_tanh, lambda x: sp.tanh(x),
+        P("tanh", 1, pm.tanh, lambda x: sp.tanh(x), _s_tanh, lambda x: sp.tanh(x),
           "np.tanh({0})", "tanh({0})", interval=iv.tanh, torch=tf.tanh),
     )
 
