@@ -17,9 +17,12 @@ libraries choose at run time on this machine:
 
 Fits (``--quick`` gives smaller budgets, for CI): the README's main job (rig torque map, GEP),
 a dynamic fit of the README (``evolve-narx`` on the PRBS record, validated on the square wave),
-and the two steady torque fits (GEP, ANN) whose scores the committed report holds
-(``results/replication``). Exit 0 when every configuration gives the bytes of the native run,
-1 with the differing files otherwise, 2 when a command fails.
+the two steady torque fits (GEP, ANN) whose scores the committed report holds
+(``results/replication``), and the report's Hammerstein table, which stays on BLAS/LAPACK: for
+it the largest relative difference across configurations is printed (the spread the committed
+report's tests allow for, 1e-7). Exit 0 when every configuration gives the bytes of the native
+run (the Hammerstein table: within 1e-7), 1 with the differing files otherwise, 2 when a
+command fails.
 """
 
 from __future__ import annotations
@@ -66,7 +69,13 @@ def fits(quick: bool) -> dict[str, list[str]]:
                         "--seed", "0", "--no-progress", "--out", "{out}"],
         "report-steady": [sys.executable, str(ROOT / "tools" / "portability_check.py"),
                           "--report-fits", "{out}"],
+        "report-hammerstein": [sys.executable, str(ROOT / "tools" / "portability_check.py"),
+                               "--report-sweeps", "{out}"],
     }
+
+
+#: fits whose numbers may differ across CPUs (BLAS/LAPACK kept), within this relative spread
+TOLERANT = {"report-hammerstein": 1e-7}
 
 
 def report_fits(out: Path) -> None:
@@ -84,6 +93,39 @@ def report_fits(out: Path) -> None:
         (out / f"{kind}.json").write_text(json.dumps(scores, sort_keys=True, default=float))
 
 
+def report_sweeps(out: Path) -> None:
+    """The committed report's Hammerstein table (orders 1-7, as tests/test_report_committed.py
+    recomputes it) into ``out``: its RLS and least squares stay on BLAS/LAPACK."""
+    from gepwb.workflows import report_dynamic
+
+    rep = json.loads((ROOT / "results" / "replication" / "report.json").read_text())
+    args = {"train_csv": str(ROOT / rep["data"]["train"]["path"]),
+            "val_csv": str(ROOT / rep["data"]["validation"]["path"]),
+            "samples": rep["budget"]["samples"], "seed": rep["seed"]}
+    rows = [report_dynamic.sweep_entry("hammerstein", {"na": m, "nb": m}, {"order": 1},
+                                       **args)[0] for m in range(1, 8)]
+    rows = [{k: v for k, v in r.items() if k != "fit_seconds"} for r in rows]
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "sweep.json").write_text(json.dumps(rows, sort_keys=True, default=float))
+
+
+def numbers(obj) -> list[float]:
+    if isinstance(obj, dict):
+        return [v for k in sorted(obj) for v in numbers(obj[k])]
+    if isinstance(obj, list):
+        return [v for x in obj for v in numbers(x)]
+    return [float(obj)] if isinstance(obj, (int, float)) and not isinstance(obj, bool) else []
+
+
+def spread(a: Path, b: Path) -> float:
+    """The largest relative difference between the numbers of two JSON files."""
+    x, y = numbers(json.loads(a.read_text())), numbers(json.loads(b.read_text()))
+    if len(x) != len(y):
+        return float("inf")
+    return max((abs(u - v) / max(abs(u), abs(v)) for u, v in zip(x, y, strict=True)
+                if u != v), default=0.0)
+
+
 def run_one(name: str, argv: list[str], config: str, root: Path) -> tuple[Path, float]:
     out = root / config / name
     env = {**os.environ, **CONFIGS[config]}
@@ -92,22 +134,29 @@ def run_one(name: str, argv: list[str], config: str, root: Path) -> tuple[Path, 
                           capture_output=True, text=True)
     if proc.returncode != 0:
         tail = (proc.stderr or proc.stdout).strip().splitlines()[-3:]
-        raise SystemExit(f"portability_check: {name} under {config} failed "
-                         f"(exit {proc.returncode}): {' | '.join(tail)}")
+        print(f"portability_check: {name} under {config} failed (exit {proc.returncode}): "
+              f"{' | '.join(tail)}", file=sys.stderr)
+        raise SystemExit(2)
     return out, time.perf_counter() - t0
 
 
 def compared_files(folder: Path) -> list[Path]:
-    names = ("formula.json", "predictions.csv", "GEP.json", "ANN.json")
+    names = ("formula.json", "predictions.csv", "GEP.json", "ANN.json", "sweep.json")
     return sorted(p for p in folder.rglob("*") if p.name in names)
 
 
-def differences(base: Path, other: Path) -> list[str]:
+def differences(base: Path, other: Path, rel: float = 0.0) -> list[str]:
     found = []
     for f in compared_files(base):
         g = other / f.relative_to(base)
         if not g.is_file():
             found.append(f"{g}: missing")
+        elif rel and f.suffix == ".json":
+            worst = spread(f, g)
+            print(f"    {g.relative_to(other.parent.parent)}: largest relative difference "
+                  f"{worst:.3g} (allowed {rel:g})")
+            if worst > rel:
+                found.append(f"{g}: relative difference {worst:.3g} above {rel:g}")
         elif f.read_bytes() != g.read_bytes():
             diff = difflib.unified_diff(f.read_text().splitlines(), g.read_text().splitlines(),
                                         lineterm="", n=0)
@@ -122,9 +171,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--configs", nargs="*", default=list(CONFIGS), help="configurations")
     ap.add_argument("--keep", type=Path, help="keep the run folders here")
     ap.add_argument("--report-fits", type=Path, help=argparse.SUPPRESS)
+    ap.add_argument("--report-sweeps", type=Path, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.report_fits:
         report_fits(args.report_fits)
+        return 0
+    if args.report_sweeps:
+        report_sweeps(args.report_sweeps)
         return 0
     root = Path(tempfile.mkdtemp(prefix="gepwb-portability-"))
     bad = []
@@ -139,7 +192,7 @@ def main(argv: list[str] | None = None) -> int:
                 if base is None:
                     base = out
                 else:
-                    diff = differences(base, out)
+                    diff = differences(base, out, TOLERANT.get(name, 0.0))
                     bad += diff
                     status = "identical" if not diff else f"{len(diff)} file(s) differ"
                 print(f"{name:14s} {config:12s} {secs:7.1f} s  {status}", flush=True)
