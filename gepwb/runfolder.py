@@ -263,9 +263,9 @@ def reserve(
     try:
         if kind == "run":
             _make_dirs(path.parent, res.created)
+            res.stage = _make_stage(path.parent, path.name)
             res.lock = TargetLock.acquire(lock_path(path, kind), os.fspath(target))
             check_target(path, kind=kind, overwrite=overwrite, inputs=inputs)  # now locked
-            res.stage = _make_stage(path.parent, path.name)
         elif kind == "files":
             _make_dirs(path, res.created)
             res.lock = TargetLock.acquire(lock_path(path, kind), os.fspath(target))

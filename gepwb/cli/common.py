@@ -205,5 +205,6 @@ def output_reservation(args: argparse.Namespace):
 
             raise OutputError(f"--checkpoint {checkpoint} is inside --out {target}, which is "
                               "replaced at the end; put the checkpoint beside the run folder")
+    role = "--json file" if dest == "json" else None
     return reserved(target, kind=kind, overwrite=bool(getattr(args, "overwrite", False)),
-                    inputs=inputs, files=files)
+                    inputs=inputs, files=files, role=role)

@@ -31,4 +31,9 @@ def run(args: argparse.Namespace) -> int:
     res = predict_csv(args.run, args.data, args.out, sep=getattr(args, "sep", None))
     what = "free-run simulation" if res["kind"] == "narx" else "predictions"
     print(f"gepwb predict: wrote {res['out']} ({res['rows']} rows, {what} in y_pred)")
+    if res.get("empty"):
+        from gepwb.cli.console import Console
+
+        Console.from_args(args).note(f"{res['empty']} of {res['rows']} rows have no finite "
+                                     "prediction (an empty y_pred cell)")
     return 0

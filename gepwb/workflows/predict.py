@@ -26,8 +26,10 @@ def predict_csv(run_dir: str | os.PathLike[str], data_csv: str | os.PathLike[str
                 out_csv: str | os.PathLike[str], *, sep: str | None = None) -> dict[str, Any]:
     """Predict every row of ``data_csv`` with the run's model; write ``out_csv``.
 
-    Returns ``{"rows", "kind", "features", "out"}``. Errors are one-line :class:`DataError` /
-    :class:`gepwb.errors.GepwbError`; nothing is written then.
+    Returns ``{"rows", "kind", "features", "out", "empty"}`` (``empty``: rows whose prediction
+    is not finite, written as empty cells). Errors are one-line :class:`DataError` /
+    :class:`gepwb.errors.GepwbError`; nothing is written then, also when a steady model gives
+    no finite prediction on any row.
     """
     model = load_run(run_dir)
     header, rows, used_sep = read_table(data_csv, sep=sep)
@@ -47,8 +49,14 @@ def predict_csv(run_dir: str | os.PathLike[str], data_csv: str | os.PathLike[str
     else:
         ds = read_csv(data_csv, require=model.feature_names, sep=sep)
         y_pred = model.predict(ds.matrix(model.feature_names))
+    y_pred = np.asarray(y_pred, dtype=float)
+    empty = int(np.count_nonzero(~np.isfinite(y_pred)))
+    if model.kind == "steady" and y_pred.size and empty == y_pred.size:
+        raise DataError(f"the run's formula gives no finite prediction on any of the "
+                        f"{y_pred.size} rows of {data_csv} (every value overflows or is "
+                        "undefined); nothing written")
     out_rows = [[*row, format_float(v) if math.isfinite(v) else ""]
-                for row, v in zip(rows, np.asarray(y_pred, dtype=float).tolist(), strict=True)]
+                for row, v in zip(rows, y_pred.tolist(), strict=True)]
     write_csv(out_csv, [*header, PRED_COLUMN], out_rows, sep=used_sep)  # the data's separator
     return {"rows": len(out_rows), "kind": model.kind, "features": model.feature_names,
-            "out": str(Path(out_csv))}
+            "out": str(Path(out_csv)), "empty": empty}
