@@ -154,6 +154,11 @@ def open_regular(path: str | os.PathLike[str], what: str = "data file") -> int:
     except IsADirectoryError:
         raise DataError(f"{what} {shown} is a folder, not a file") from None
     except OSError as exc:
+        with contextlib.suppress(OSError):  # a socket cannot be opened: say what it is
+            mode = os.stat(shown).st_mode
+            if not stat.S_ISREG(mode):
+                raise DataError(f"{what} {shown} is not a regular file "
+                                f"({_not_regular(mode)})") from None
         raise DataError(f"cannot read {what} {shown}: {exc.strerror or exc}") from None
     mode = os.fstat(fd).st_mode
     if not stat.S_ISREG(mode):

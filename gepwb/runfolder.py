@@ -94,6 +94,11 @@ class TargetLock:
             except FileNotFoundError:
                 same = False
             if same:
+                held = os.pread(fd, 4096, 0)
+                if held and not re.fullmatch(rb"gepwb \d+\n", held):  # not ours: untouched
+                    os.close(fd)
+                    raise OutputError(f"refusing to use {path} as the lock of {shown}: it is a "
+                                      "file gepwb did not write; move it")
                 os.ftruncate(fd, 0)
                 os.pwrite(fd, f"gepwb {os.getpid()}\n".encode("ascii"), 0)
                 return cls(path, fd)

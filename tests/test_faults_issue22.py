@@ -496,3 +496,44 @@ def test_a_million_row_csv_loads_in_10_s_and_500_mb(tmp_path: Path) -> None:
     assert shape == "(1000000, 4)"
     assert float(seconds) < 10, seconds
     assert int(kb) < 500_000, kb
+
+
+@pytest.mark.parametrize("raw", [
+    b"a,b\n1_000,2\n", b"a,b\n0x10,2\n", b"a,b\n1 ,2 \n", b"a\tb\n1\t 2\n",
+    b"a,b\nnan,inf\n-Infinity,NaN\n", b"a,b\n+1,-2\n", b"a,b\n.5,5.\n", b"a,b\n#1,2\n",
+    b"a;b\n1;2\n", b"a|b\n1|2\n", b"a,b\n1,2\n\n3,4\n", b"a,b\n1,2\n   \n3,4\n",
+    "a,b\n\u0661,2\n".encode(), "a,b\n\uff11,2\n".encode(), "a,b\n1\u00a0,2\n".encode(),
+])
+def test_the_fast_csv_reader_never_differs(tmp_path: Path, raw: bytes) -> None:
+    """Large inputs: on every odd cell the fast reader either agrees to the bit or steps
+    aside (underscores, hex, comments, other digits are the general reader's)."""
+    from gepwb import data as gd
+
+    fast = gd._fast_values(raw, None, minimum=0)
+    header, rows, sep = gd._parse_table(gd.decode_text(raw, tmp_path), tmp_path, None)
+    if fast is not None:
+        assert fast[0] == header
+        assert fast[2].tobytes() == gd._cell_values(header, rows, sep, set(), tmp_path).tobytes()
+
+
+def test_adversarial_sockets_sidecars_and_foreign_lock_files(work: Path) -> None:
+    """Adversarial pass: a socket as data, a FIFO sidecar, a user's file at the lock's name
+    (never overwritten or removed), a huge population and an astronomic simulation."""
+    import socket
+
+    sock = socket.socket(socket.AF_UNIX)
+    try:
+        sock.bind(str(work / "sock.csv"))
+        refused(work, evolve("run", data="sock.csv"), "is not a regular file (it is a socket)")
+    finally:
+        sock.close()
+    write_data(work / "m.csv")
+    os.mkfifo(work / "m.meta.json")
+    refused(work, evolve("run", data="m.csv"), "metadata file m.meta.json is not a regular file")
+    (work / ".mine.gepwb-lock").write_text("my notes\n")
+    refused(work, evolve("mine"), "it is a file gepwb did not write")
+    big = evolve("run")
+    big[big.index("--head") + 1] = "1000000000"
+    refused(work, big, "GB of memory")
+    refused(work, ["simulate", "mvem", "--duration", "1e50", "--sample-time", "1e-50", "--out",
+                   "sim"], "more than the limit of 10,000,000")

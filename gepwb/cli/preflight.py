@@ -9,7 +9,8 @@ probed and locked there), so a bad place is refused within seconds of the start:
   the folder it goes in must be writable (``checkpoint CK: cannot write in DIR: ...``);
 - ``--jobs``: capped at the number of runs (compact runs included) and of the cores this
   process may use, with a note (``--jobs 1000`` on two runs starts two workers, not 1000);
-- a checkpoint that will be resumed is said so (``resumed from checkpoint CK (generation N)``).
+- a checkpoint that will be resumed is said so (``resumed from checkpoint CK (generation N)``);
+- a population too large for the memory, a simulation of astronomic length: refused at once.
 """
 
 from __future__ import annotations
@@ -114,8 +115,67 @@ def check_checkpoints(args: argparse.Namespace, console: Console) -> None:
         _probe_folder(path, str(path))
 
 
+#: the most samples a simulation may ask for (``--duration`` / ``--sample-time``)
+MAX_SAMPLES = 10_000_000
+#: share of the available memory the population arrays may take
+MEMORY_SHARE = 0.5
+
+
+def check_samples(args: argparse.Namespace) -> None:
+    """A simulation's ``--duration`` over its step (``--sample-time`` or ``--dt``): both
+    positive, and at most :data:`MAX_SAMPLES` samples (an astronomic count would exhaust the
+    memory after a long wait)."""
+    duration = getattr(args, "duration", None)
+    flag = "--sample-time" if getattr(args, "sample_time", None) is not None else "--dt"
+    step = getattr(args, "sample_time", None) or getattr(args, "dt", None)
+    if not isinstance(duration, float) or not isinstance(step, float):
+        return
+    if duration <= 0 or step <= 0:
+        raise _usage(f"--duration and {flag} must be positive, got {duration!r} and {step!r}")
+    if duration / step > MAX_SAMPLES:
+        raise _usage(f"--duration {duration:g} at {flag} {step:g} asks for {duration / step:.3g} "
+                     f"samples, more than the limit of {MAX_SAMPLES:,}")
+
+
+def _usage(message: str) -> Exception:
+    from gepwb.errors import GepwbError
+
+    return GepwbError(message)
+
+
+def available_memory() -> int | None:
+    """Bytes of memory available now (Linux ``MemAvailable``), None elsewhere."""
+    try:
+        with open("/proc/meminfo", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        return None
+    return None
+
+
+def check_memory(args: argparse.Namespace) -> None:
+    """A GEP population whose arrays (symbols and constants, parents, offspring and the
+    archive: four copies) would take more than :data:`MEMORY_SHARE` of the available memory
+    is refused at once, naming the flags, instead of failing with "out of memory"."""
+    sizes = [getattr(args, k, None) for k in ("population", "head", "genes", "n_constants")]
+    if not all(isinstance(v, int) for v in sizes):
+        return
+    population, head, genes, n_constants = sizes
+    need = 4 * 8 * population * genes * (2 * head + 1 + n_constants)
+    free = available_memory()
+    if free is not None and need > MEMORY_SHARE * free:
+        raise _usage(f"--population {population} x --genes {genes} x (--head {head}, "
+                     f"--n-constants {n_constants}) needs about {need / 1e9:.3g} GB of memory, "
+                     f"more than the {MEMORY_SHARE * free / 1e9:.3g} GB it may use here; make "
+                     "them smaller")
+
+
 def preflight(args: argparse.Namespace) -> None:
     """Every check of this module, in order (see the module docstring)."""
     console = Console.from_args(args)
+    check_samples(args)
+    check_memory(args)
     check_checkpoints(args, console)
     cap_jobs(args, console)
