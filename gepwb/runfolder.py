@@ -464,6 +464,22 @@ def _on_failure(exc: BaseException, stage: Path, path: Path, res: Reservation | 
     return error
 
 
+def _not_committed(exc: Exception, stage: Path, path: Path, res: Reservation | None,
+                   keep: Sequence[str], shown: str) -> GepwbError | None:
+    """A finished stage that could not be put at ``path``: kept in sight when it holds
+    ``keep`` (the error names the place), else removed (None: re-raise)."""
+    kept = _keep_stage(stage, path) if keep and all((stage / k).is_file() for k in keep) \
+        else None
+    if kept is None:
+        shutil.rmtree(stage, ignore_errors=True)
+        return None
+    if res is not None:
+        res.committed = True
+        res.stage = None  # kept where it is, or renamed: release() must not remove it
+    reason = " ".join(str(exc).split()) or type(exc).__name__
+    return GepwbError(f"could not put the run at {shown} ({reason}); it is kept in {kept}")
+
+
 @contextlib.contextmanager
 def staged_dir(
     target: str | os.PathLike[str],
@@ -509,17 +525,10 @@ def staged_dir(
         else:
             _commit_run(stage, path, overwrite)
     except Exception as exc:
-        kept = _keep_stage(stage, path) if keep and all((stage / k).is_file() for k in keep) \
-            else None
-        if kept is None:
-            shutil.rmtree(stage, ignore_errors=True)
+        error = _not_committed(exc, stage, path, res, keep, os.fspath(target))
+        if error is None:
             raise
-        if res is not None:
-            res.committed = True
-            res.stage = None  # kept where it is, or renamed: release() must not remove it
-        reason = " ".join(str(exc).split()) or type(exc).__name__
-        raise GepwbError(f"could not put the run at {target} ({reason}); it is kept in "
-                         f"{kept}") from None
+        raise error from None
     except BaseException:
         shutil.rmtree(stage, ignore_errors=True)
         raise

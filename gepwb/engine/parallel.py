@@ -44,6 +44,14 @@ def user_records(spec: GenomeSpec, config: GEPConfig) -> list:
     return out
 
 
+def effective_jobs(n_jobs: int, total: int, backend: str | None = None) -> int:
+    """Workers to start: joblib's negative counts resolved on the cores (-1: every core; not for
+    dask, whose cluster decides), and never more than the ``total`` runs."""
+    if n_jobs < 0 and backend != "dask":
+        n_jobs = max((os.cpu_count() or 1) + 1 + n_jobs, 1)
+    return min(n_jobs, total) if n_jobs > 0 else n_jobs
+
+
 _WATCHED: set[int] = set()
 
 
@@ -113,10 +121,7 @@ def run_many(
                  [f"{config.checkpoint}.run{k}" for k in range(n_runs)])
         names += [f"{config.checkpoint}.compact{j}" for j in range(len(compact))]
         configs = [replace(config, checkpoint=name) for name in names]
-    if n_jobs < 0 and backend != "dask":  # joblib's count from the end: -1 every core
-        n_jobs = max((os.cpu_count() or 1) + 1 + n_jobs, 1)
-    if n_jobs > 0:
-        n_jobs = min(n_jobs, total)  # a worker per run at most
+    n_jobs = effective_jobs(n_jobs, total, backend)
     if total == 1 or n_jobs == 1:
         out = []
         for k, s in enumerate(seeds):
