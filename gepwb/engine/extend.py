@@ -82,6 +82,7 @@ def register_primitive(
     torch: Callable | None = None,
     label: str = "",
     replace: bool = False,
+    derivative: Callable | None = None,
 ) -> Primitive:
     """Add a primitive to the function set; returns its record.
 
@@ -93,7 +94,10 @@ def register_primitive(
     the argument whose ``|x| <= 1e-10`` triggers the protection (the envelope's pole rule);
     ``torch`` the same function on torch tensors (default: derived from ``sympy`` when the
     torch export needs it, :func:`gepwb.export.torch_export.derive_torch`); ``label`` the
-    expression-tree label (default: the name).
+    expression-tree label (default: the name); ``derivative(*trees)`` the partial derivative
+    of each argument as expression trees (:mod:`gepwb.engine.derivatives`, e.g. for cosh:
+    ``lambda x: (("f", "sinh", (x,)),)``; default: none, so a shape constraint through it is
+    never certified).
     """
     if not isinstance(name, str) or not name.isidentifier():
         raise ValueError(f"a primitive's name must be an identifier, got {name!r}")
@@ -106,6 +110,8 @@ def register_primitive(
                          f"got {guarded_arg!r}")
     if torch is not None and not callable(torch):
         raise ValueError("torch= must be a callable")
+    if derivative is not None and not callable(derivative):
+        raise ValueError("derivative= must be a callable")
     plain = _latex_function(name, latex, arity) if latex else sympy
     prim = Primitive(
         name=name, arity=int(arity), numpy=numpy, sympy=sympy,
@@ -113,7 +119,7 @@ def register_primitive(
         py=python if python is not None else derive_python(sympy, arity),
         c=c if c is not None else derive_c(sympy, arity),
         interval=interval, protected=protected, aliases=tuple(aliases), latex=latex,
-        guarded_arg=guarded_arg, torch=torch, label=label,
+        guarded_arg=guarded_arg, torch=torch, label=label, derivative=derivative,
     )
     return add_primitive(prim, replace=replace)
 

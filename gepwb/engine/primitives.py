@@ -30,12 +30,14 @@ import math
 import re
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from dataclasses import replace as _with_field
 
 import numpy as np
 
 from gepwb import portable as pm
 from gepwb.engine import intervals as iv
 from gepwb.engine import torch_forms as tf
+from gepwb.engine.derivatives import BUILTIN_RULES
 from gepwb.portable import cos_s, exp_s, log10_s, log_s, power_s, sin_s, tanh_s
 
 
@@ -68,7 +70,8 @@ class Primitive:
     argument; the envelope's pole rule, :mod:`gepwb.engine.envelope`); ``torch``: the same
     protected function on torch tensors (None: derived from ``sympy`` by the torch export,
     :mod:`gepwb.export.torch_export`); ``label``: the short label of expression-tree figures
-    ("": the name; :func:`tree_label`).
+    ("": the name; :func:`tree_label`); ``derivative``: the partial derivatives as trees
+    (:mod:`gepwb.engine.derivatives`; None: unknown, shape constraints then not certified).
     """
 
     name: str
@@ -88,6 +91,10 @@ class Primitive:
     guarded_arg: int | None = None
     torch: Callable[..., object] | None = None
     label: str = ""
+    #: the partial derivatives (one tree per argument) from the argument trees; None: no
+    #: rule, so a shape constraint through this primitive is never certified
+    #: (:mod:`gepwb.engine.derivatives`)
+    derivative: Callable[..., tuple] | None = None
 
     def __reduce__(self):  # pickled by name: a fitted model holds no functions
         return (primitive, (self.name,))
@@ -277,7 +284,8 @@ def _builtins() -> tuple[Primitive, ...]:
 # ----------------------------------------------------------------------------- the registry
 
 #: every primitive known, by name, in registration order (built-ins first); a live dict
-PRIMITIVES: dict[str, Primitive] = {p.name: p for p in _builtins()}
+PRIMITIVES: dict[str, Primitive] = {
+    p.name: _with_field(p, derivative=BUILTIN_RULES[p.name]) for p in _builtins()}
 BUILTIN_NAMES = tuple(PRIMITIVES)
 ALL_FUNCTIONS = BUILTIN_NAMES  # Table 8.4's set plus sin, cos (Eqs. 8.1-8.2) and tanh
 DEFAULT_FUNCTIONS = ("add", "sub", "mul", "div")
