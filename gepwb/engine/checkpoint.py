@@ -71,6 +71,8 @@ def seed_numbers(seed: Any) -> Any:
 def fingerprint(spec: Any, config: Any, XT: np.ndarray, y: np.ndarray, seed: Any) -> str:
     kept = {k: v for k, v in asdict(config).items()
             if k not in ("checkpoint", "generations", "checkpoint_every", "threads")}
+    if isinstance(kept.get("guards"), dict) and not kept["guards"].get("shape"):
+        del kept["guards"]["shape"]  # no shape constraints: the fingerprint as before them
     doc = {
         "genome": {"head": spec.head, "n_genes": spec.n_genes, "n_features": spec.n_features,
                    "functions": [p.name for p in spec.functions],

@@ -84,6 +84,9 @@ class GuardConfig:
     select_final: str = "validation"
     validation_fraction: float = 0.2
     tolerance: float = pareto.DEFAULT_TOLERANCE
+    #: shape constraints (:class:`gepwb.engine.shape.ShapeConstraint`, parsed): the gate of
+    #: evolution, the archive and the final choice keep them (empty: none, as before)
+    shape: tuple[Any, ...] = ()
 
     def __post_init__(self) -> None:
         if isinstance(self.envelope, (bool, np.bool_)):
@@ -123,6 +126,12 @@ def install(toolbox: Any, spec: GenomeSpec, config: Any, data: Any) -> list[Call
         band = None if config.linker == WEIGHTED else target
         toolbox.register("evaluate", env.gated_evaluator(
             toolbox.evaluate, spec, config.linker, lo, hi, band))
+    if guards.shape:
+        from gepwb.engine.shape import shape_gate
+
+        toolbox.register("evaluate", shape_gate(toolbox.evaluate, spec, config.linker,
+                                                guards.shape, lo, hi, _y_range(target),
+                                                config.backend))
     callbacks: list[Callable] = []
     if guards.constant_optimisation and guards.optimise_best > 0 and spec.uses_constants:
         co = ConstantOptConfig(n_best=guards.optimise_best, every=guards.optimise_every,
@@ -134,9 +143,39 @@ def install(toolbox: Any, spec: GenomeSpec, config: Any, data: Any) -> list[Call
     if guards.envelope != "off":
         valid = archive_validity(spec, config.linker, lo, hi, target,
                                  config.backend)
+    if guards.shape:
+        valid = _with_shape(valid, spec, config.linker, guards.shape, lo, hi,
+                            _y_range(target), config.backend)
     toolbox.pareto = pareto.ParetoRecorder(spec, valid)
     callbacks.append(toolbox.pareto)
     return callbacks
+
+
+def _y_range(band: tuple[float, float]) -> float:
+    """range(y) from the target band ``[min - range, max + range]``."""
+    return (float(band[1]) - float(band[0])) / 3.0
+
+
+def _with_shape(valid: Callable[..., np.ndarray] | None, spec: GenomeSpec, linker: str,
+                shape: Sequence[Any], lo: np.ndarray, hi: np.ndarray, y_range: float,
+                backend: str) -> Callable[..., np.ndarray]:
+    """The archive's admission: ``valid`` (the envelope's, or None) and the shape probe."""
+    from gepwb.engine.shape import shape_validity
+
+    keeps = shape_validity(spec, linker, shape, lo, hi, y_range, backend)
+    if valid is None:
+        return keeps
+
+    def both(genes: np.ndarray, consts: np.ndarray, a: np.ndarray, b: np.ndarray
+             ) -> np.ndarray:
+        ok = np.asarray(valid(genes, consts, a, b), dtype=bool)
+        rest = np.flatnonzero(ok)
+        if rest.size:
+            ok[rest] = keeps(genes[rest], consts[rest], np.asarray(a)[rest],
+                             np.asarray(b)[rest])
+        return ok
+
+    return both
 
 
 #: Sobol' points (plus corners and centre) of the archive's admission check: the same as the
@@ -234,7 +273,8 @@ def validation_losses(cands: list[Candidate], fitness: Any, X_val: np.ndarray,
 
 def final_model(cands: list[Candidate], lo: np.ndarray, hi: np.ndarray,
                 band: tuple[float, float], tolerance: float, use_validation: bool,
-                check: bool, absolute: float = 0.0
+                check: bool, absolute: float = 0.0,
+                shape_check: Callable[[Formula], bool] | None = None
                 ) -> tuple[int, env.EnvelopeResult | None, list[str]]:
     """Index of the final model in ``cands``, its envelope verdict and notes.
 
@@ -242,7 +282,9 @@ def final_model(cands: list[Candidate], lo: np.ndarray, hi: np.ndarray,
     row when ``use_validation``, else on the training loss; losses within ``absolute`` of the
     best count as equal) is repeated without a candidate that
     fails the dense-sample check (``check``), until one passes; if none does, the first choice
-    is kept and a note says so.
+    is kept and a note says so. With ``shape_check`` (True for a formula that keeps every
+    shape constraint) a candidate must pass it too, and when none does the index is -1 (the
+    caller falls back on a model that keeps the constraints).
     """
     comp = np.array([c.complexity for c in cands], dtype=float)
     tl = np.array([c.train_loss for c in cands], dtype=float)
@@ -259,11 +301,15 @@ def final_model(cands: list[Candidate], lo: np.ndarray, hi: np.ndarray,
             break
         first = j if first is None else first
         result = env.check_envelope(cands[j].formula, lo, hi, band)
-        if not check or result.ok:
+        if (not check or result.ok) and (shape_check is None or shape_check(cands[j].formula)):
             return int(j), result, notes
-        notes.append(f"archived model of complexity {cands[j].complexity} blows up inside the "
-                     f"envelope ({result.verdict}); the next candidate was taken")
+        why = (f"blows up inside the envelope ({result.verdict})" if check and not result.ok
+               else "breaks a shape constraint")
+        notes.append(f"archived model of complexity {cands[j].complexity} {why}; the next "
+                     "candidate was taken")
         alive[j] = False
+    if shape_check is not None:
+        return -1, None, notes
     j = int(first) if first is not None else int(np.argmin(tl))
     notes.append("no archived model passed the envelope check; kept the first choice")
     return j, env.check_envelope(cands[j].formula, lo, hi, band), notes

@@ -109,6 +109,14 @@ class GEPRegressor(ParamsMixin):
     non-dominated models in complexity and training loss, ``chosen`` on the final one),
     ``envelope_`` (its verdict), ``notes_``.
 
+    Shape constraints (:mod:`gepwb.engine.shape`): ``shape`` a list such as
+    ``["increasing:torque_nm", "convex:speed_rpm", "positive", "bounds:0,50"]``; evolution
+    gives no fitness to a formula that a probe of the box finds breaking one, the archive and
+    the final choice admit only formulas that keep every one (interval certificate of the
+    derivative with box bisection, else a dense sample); fitted ``shape_`` holds one
+    :class:`~gepwb.engine.shape.ShapeResult` per constraint. When no archived formula keeps
+    them, the model is the constant that does, and a note says so.
+
     Compact runs: ``compact_runs`` more runs on chromosomes of ``compact_genes`` genes of head
     ``compact_head`` (everything else as the main runs). Their archives join the others', so
     the front (``pareto_``, pareto.csv) reaches down to short formulas that the main runs' long
@@ -170,6 +178,7 @@ class GEPRegressor(ParamsMixin):
         select_final: str = _GUARDS.select_final,
         validation_fraction: float = _GUARDS.validation_fraction,
         tolerance: float = _GUARDS.tolerance,
+        shape: Sequence[str] | str | None = None,
     ) -> None:
         params = locals()
         for name in self._param_names():  # scikit-learn: store the parameters as given
@@ -191,11 +200,18 @@ class GEPRegressor(ParamsMixin):
                          target_loss=self._target_loss(fit, n_cases), guards=guards)
 
     def _guards(self, box: tuple[np.ndarray, np.ndarray],
-                band: tuple[float, float] | None = None) -> GuardConfig:
+                band: tuple[float, float] | None = None,
+                names: Sequence[str] | None = None) -> GuardConfig:
         """GuardConfig from the parameters of the same names, with the envelope ``box`` and
         the target ``band`` (of every training row, so that evolution, the archive and the
-        final check judge a formula against the same band)."""
-        vals = {f.name: getattr(self, f.name) for f in fields(GuardConfig) if f.name != "band"}
+        final check judge a formula against the same band); ``shape`` parsed for the features
+        ``names``."""
+        from gepwb.engine.shape import parse_shapes
+
+        vals = {f.name: getattr(self, f.name) for f in fields(GuardConfig)
+                if f.name not in ("band", "shape")}
+        if getattr(self, "shape", None):
+            vals["shape"] = parse_shapes(self.shape, names or [])
         vals["bounds"] = (tuple(map(float, box[0])), tuple(map(float, box[1])))
         if band is not None:
             vals["band"] = (float(band[0]), float(band[1]))
@@ -278,7 +294,7 @@ class GEPRegressor(ParamsMixin):
         compact = self._compact_specs(names)
         box = self._box(Xa, names)
         try:
-            config = self._config(ya.size, self._guards(box, target_band(ya)))
+            config = self._config(ya.size, self._guards(box, target_band(ya), names))
         except ValueError as exc:
             raise DataError(str(exc)) from None
         train, val, note = np.arange(ya.size), np.zeros(0, dtype=np.int64), ""
@@ -322,15 +338,28 @@ class GEPRegressor(ParamsMixin):
         use_val = val.size > 0
         if use_val:
             validation_losses(cands, config.fitness, Xa[val], ya[val], Xa, ya)
+        shapes: dict[int, list] = {}
+        keeps = self._shape_check(guards, box, shapes) if guards.shape else None
+        self.shape_ = []
+        j = -1
         if cands:
             j, self.envelope_, notes = final_model(
                 cands, box[0], box[1], guards.band, guards.tolerance, use_val,
-                guards.envelope != "off", rounding_loss(config.fitness, ya))
-            chosen = cands[j]
+                guards.envelope != "off", rounding_loss(config.fitness, ya), keeps)
             self.notes_ = self.notes_ + notes
+        if guards.shape:
+            from gepwb.engine.shape import data_notes
+
+            self.notes_ = self.notes_ + data_notes(guards.shape, Xa, ya, self.spec_.feature_names)
+        if j >= 0:
+            chosen = cands[j]
+            self.shape_ = shapes.get(id(chosen.formula), [])
             k, self.best_, self.best_loss_ = chosen.run, chosen.formula, chosen.train_loss
             self.best_genes_, self.best_constants_ = chosen.genes, chosen.consts
             self.best_spec_ = chosen.spec
+        elif guards.shape:  # no archived model keeps the constraints: a constant does
+            k = best_run(results)
+            self._constant_model(specs[k], results[k], config, Xa, ya, box, bool(cands))
         else:  # every individual of every run was gated out: keep the hall of fame's
             k = best_run(results)
             best = results[k]
@@ -352,6 +381,42 @@ class GEPRegressor(ParamsMixin):
         self.best_run_ = k
         self.history_ = results[k].history
         self.logbook_ = results[k].logbook
+
+    def _shape_check(self, guards: GuardConfig, box: tuple[np.ndarray, np.ndarray],
+                     found: dict[int, list]) -> Callable[[Formula], bool]:
+        """True for a formula that keeps every shape constraint over ``box``; its verdicts
+        are kept in ``found`` under the formula's id."""
+        from gepwb.engine.shape import check_shapes
+
+        y_range = (guards.band[1] - guards.band[0]) / 3.0
+
+        def keeps(formula: Formula) -> bool:
+            found[id(formula)] = check_shapes(formula, guards.shape, box[0], box[1], y_range)
+            return all(r.ok for r in found[id(formula)])
+
+        return keeps
+
+    def _constant_model(self, spec: GenomeSpec, best: Any, config: GEPConfig, Xa: np.ndarray,
+                        ya: np.ndarray, box: tuple[np.ndarray, np.ndarray],
+                        had_candidates: bool) -> None:
+        """The fallback when no archived formula keeps the shape constraints: the constant
+        that keeps them (:func:`gepwb.engine.shape.constant_formula`), with a note."""
+        from gepwb.engine.envelope import check_envelope
+        from gepwb.engine.fitness import losses
+        from gepwb.engine.shape import check_shapes, constant_formula
+
+        guards = config.guards
+        self.best_ = constant_formula(ya, guards.shape, spec.feature_names)
+        self.best_genes_, self.best_constants_, self.best_spec_ = best.genes, best.consts, spec
+        self.best_loss_ = float(losses(config.fitness, self.best_.evaluate(Xa)[None, :], ya)[0])
+        self.envelope_ = check_envelope(self.best_, box[0], box[1], guards.band)
+        self.shape_ = check_shapes(self.best_, guards.shape, box[0], box[1],
+                                   (guards.band[1] - guards.band[0]) / 3.0)
+        which = "archived model" if had_candidates else "model (every one was gated out)"
+        self.notes_ = self.notes_ + [
+            f"no {which} keeps the shape constraints "
+            f"({', '.join(c.text for c in guards.shape)}): the model is the constant "
+            f"{self.best_.genes[0][1]:.6g}, which keeps them"]
 
     def _progress_callback(self) -> tuple[Any, Callable | None, GenerationHook | None]:
         """(tqdm bar, progress callable, on_generation hook) for ``fit``: the bar counts
