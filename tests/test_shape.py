@@ -179,3 +179,25 @@ def test_cli_bad_shape_is_one_line(tmp_path: Path, capsys) -> None:
                "--shape", "increasing:torque", "--out", str(tmp_path / "r"), "--no-progress"])
     err = capsys.readouterr().err.strip()
     assert rc == 2 and len(err.splitlines()) == 1 and "increasing:torque" in err
+
+
+def test_extrapolation_split_and_bench_map(tmp_path: Path, capsys) -> None:
+    from gepwb.cli.main import main
+    from gepwb.data import DataError
+    from gepwb.workflows.bench import extrapolation_split
+
+    X, _, feats = _rig()
+    tr, te = extrapolation_split(X, feats, "extrapolate:speed_rpm")
+    assert X[tr, 2].max() < X[te, 2].min() and len(tr) + len(te) == len(X)
+    for bad in ("extrapolate:rpm", "extrapolate:speed_rpm:1.5", "beyond"):
+        with pytest.raises(DataError):
+            extrapolation_split(X, feats, bad)
+    out = tmp_path / "map.json"
+    rc = main(["bench", "map", "--data", "steady_state_81", "--target", "torque_nm",
+               "--features", ",".join(feats), "--seeds", "1", "--generations", "5",
+               "--population", "10", "--split", "extrapolate:speed_rpm:0.7",
+               "--shape", "increasing:throttle_pct", "--json", str(out)])
+    assert rc == 0 and "extrapolate:speed_rpm:0.7 split" in capsys.readouterr().out
+    res = json.loads(out.read_text())
+    assert res["split"] == "extrapolate:speed_rpm:0.7"
+    assert res["parameters"]["shape"] == ["increasing:throttle_pct"]

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 
 from gepwb.cli.common import nonneg_int, positive_int
-from gepwb.cli.options import Formatter
+from gepwb.cli.options import Formatter, add_shape_arg
 from gepwb.data import write_json
 
 
@@ -55,12 +55,17 @@ def _map(args: argparse.Namespace) -> int:
         ("genes", "genes"), ("linker", "linker"), ("functions", "functions"),
         ("n_runs", "runs"))
         if getattr(args, a) is not None}
+    if args.shape:
+        given["shape"] = list(args.shape)
     res = map_comparison(str(resolve_data(args.data)), args.target, args.features, args.seeds,
-                         n_jobs=args.jobs, **given)
+                         split=args.split, first_seed=args.first_seed, n_jobs=args.jobs,
+                         **given)
     if args.json:
         write_json(args.json, res)
     r2 = " ".join(f"{v:.4f}" for v in res["test_r2"])
-    print(f"map: {args.target} from {','.join(args.features)}: median test R2 "
+    print(f"map: {args.target} from {','.join(args.features)}"
+          + (f" ({args.split} split)" if args.split != "random" else "")
+          + (f" with {', '.join(args.shape)}" if args.shape else "") + ": median test R2 "
           f"{res['median_test_r2']:.4f} (min {res['min_test_r2']:.4f}; per seed {r2}), "
           f"{res['seconds_per_fit']:.2f} s per fit (CPU {res['cpu_seconds_per_fit']:.2f} s), "
           f"sizes {' '.join(map(str, res['sizes']))} nodes")
@@ -137,6 +142,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     m.add_argument("--features", required=True, type=lambda s: s.split(","),
                    help="input columns, A,B,C")
     m.add_argument("--seeds", type=positive_int, default=5, help="seeded splits (one fit each)")
+    m.add_argument("--first-seed", type=int, default=0,
+                   help="the first seed (the seeds are FIRST, FIRST+1, ...)")
+    m.add_argument("--split", default="random", metavar="random|extrapolate:FEATURE[:Q]",
+                   help="random: seeded 80/20 splits; extrapolate:FEATURE[:Q]: fit on the rows "
+                   "with FEATURE below its Q-quantile (default 0.8), test on the rest, the "
+                   "seed varying the evolution only")
+    add_shape_arg(m)
     # every engine setting defaults to GEPRegressor's (gepwb evolve's): the map is measured
     # with the defaults a user gets
     m.add_argument("--generations", type=positive_int, default=None,

@@ -24,6 +24,7 @@ from gepwb.cli.options import (
     Formatter,
     add_engine_args,
     add_output_args,
+    add_shape_arg,
     engine_flags,
     engine_kwargs,
 )
@@ -35,6 +36,7 @@ from gepwb.cli.summary import (
     protections,
     readable_formula,
     score_text,
+    shape_lines,
 )
 from gepwb.cli.summary import seconds_text as secs
 
@@ -59,6 +61,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="seed of the train/test split (default: --seed), so the split can "
                    "stay fixed while --seed varies the evolution")
     add_engine_args(p)
+    add_shape_arg(p.add_argument_group("shape constraints"))
     add_output_args(p)
     p.add_argument("--out", required=True, help="run folder to write")
     p.set_defaults(func=run)
@@ -150,6 +153,15 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def shape_summary(model, console: Console, payload: dict) -> None:
+    """The shape constraints' verdicts into the JSON summary, their notes to stderr."""
+    if getattr(model, "shape_", None):
+        payload["shape"] = [r.record() for r in model.shape_]
+        for note in getattr(model, "notes_", []) or []:
+            if "shape" in note or "contradicts" in note:
+                console.note(note)
+
+
 def print_summary(args: argparse.Namespace, result, console: Console,
                   started: float | None = None) -> None:
     """The summary lines of a finished evolve (or its JSON object with ``--json``)."""
@@ -198,6 +210,7 @@ def print_summary(args: argparse.Namespace, result, console: Console,
     front = list(getattr(model, "pareto_", []) or [])
     payload["pareto"] = [{"complexity": int(m["complexity"]), "train_loss": m["train_loss"],
                           "chosen": bool(m["chosen"])} for m in front]
+    shape_summary(model, console, payload)
     lines = [
         ("formula", f"{args.target} = {formula_line(text, str(result.folder))}"),
         ("size", f"{size} nodes" + (f" (constants to {digits} significant digits)" if digits
@@ -207,6 +220,7 @@ def print_summary(args: argparse.Namespace, result, console: Console,
         ("train", score_text(train, int(result.train_idx.size))),
         ("test", score_text(test, int(result.test_idx.size)) if test else "no test rows"),
         *([("pareto", pareto_text(front, str(model.fitness)))] if front else []),
+        *shape_lines(getattr(model, "shape_", None) or []),
         ("runs", run_text),
         ("time", f"{secs(result.seconds)} evolving, {evaluations:,} evaluations; "
                  f"{secs(wall)} in all"),

@@ -215,7 +215,7 @@ def engine_kwargs(args: argparse.Namespace, functions: tuple[str, ...] | str) ->
     finer = {k: getattr(args, k, None) for k in ("tournament_size", "target_fitness",
                                                  "checkpoint_every", "constant_range",
                                                  "envelope", "bounds", "select_final",
-                                                 "compact_runs")}
+                                                 "compact_runs", "shape")}
     if getattr(args, "constant_opt", None) is not None:
         finer["constant_optimisation"] = args.constant_opt
     return {
@@ -269,4 +269,15 @@ def engine_flags(args: argparse.Namespace) -> list[str]:
         parts += ["--constant-range", ",".join(repr(v) for v in args.constant_range)]
     if getattr(args, "rates", None):
         parts += ["--rates", ",".join(f"{k}={v!r}" for k, v in args.rates.items())]
+    for constraint in getattr(args, "shape", None) or ():
+        parts += ["--shape", constraint]
     return parts
+
+
+def add_shape_arg(g: argparse._ArgumentGroup) -> None:
+    """``--shape``, repeatable: the shape constraints of :mod:`gepwb.engine.shape`."""
+    g.add_argument("--shape", action="append", default=None, metavar="CONSTRAINT",
+                   help="shape constraint kept over the envelope box, repeatable: "
+                   "increasing:X, decreasing:X, convex:X, concave:X (X a feature), positive, "
+                   "bounds:LO,HI (certified by interval bounds of the derivative, else "
+                   "checked on a dense sample; envelope.json's 'shape')")

@@ -156,3 +156,16 @@ def formula_line(text: str, folder: str | None = None) -> str:
         return text
     where = f" (see {folder}/formula.txt)" if folder else ""
     return f"{text[:MAX_FORMULA_CHARS - 60]} ... [{len(text)} characters{where}]"
+
+
+def shape_lines(results: Sequence[Any]) -> list[tuple[str, str]]:
+    """One summary line per shape constraint (``GEPRegressor.shape_``): its verdict, how it
+    was reached and the bounds of the constrained quantity."""
+    lines = []
+    for r in results:
+        lo, hi = (num(v, 4) for v in r.bounds)
+        how = ("by interval bounds over the box" if r.verdict == "certified"
+               else f"on {r.points:,} points ({r.method})" if r.points else f"by {r.method}")
+        what = "value" if r.constraint.startswith(("positive", "bounds")) else "derivative"
+        lines.append(("shape", f"{r.constraint} {r.verdict} {how}; {what} in [{lo}, {hi}]"))
+    return lines

@@ -146,9 +146,36 @@ def sklearn_split(n_rows: int, seed: int, test_size: float = 0.2) -> tuple[np.nd
     return perm[n_test:], perm[:n_test]
 
 
+def extrapolation_split(X: np.ndarray, features: list[str], split: str
+                        ) -> tuple[np.ndarray, np.ndarray]:
+    """``"extrapolate:FEATURE[:Q]"``: train on the rows whose FEATURE lies below its
+    Q-quantile (default 0.8, numpy's linear quantile), test on the rest (beyond the box the
+    model was fitted on)."""
+    from gepwb.data import DataError
+
+    parts = split.split(":")
+    if len(parts) not in (2, 3) or parts[0] != "extrapolate" or parts[1] not in features:
+        raise DataError(f"bad split {split!r}: expected random or extrapolate:FEATURE[:Q] with "
+                        f"FEATURE in {', '.join(features)}")
+    try:
+        q = float(parts[2]) if len(parts) == 3 else 0.8
+    except ValueError:
+        raise DataError(f"bad split {split!r}: Q must be a number in (0, 1)") from None
+    if not 0.0 < q < 1.0:
+        raise DataError(f"bad split {split!r}: Q must be in (0, 1)")
+    x = X[:, features.index(parts[1])]
+    inner = x < np.quantile(x, q)
+    if inner.sum() < 2 or inner.all():
+        raise DataError(f"split {split!r} leaves no training or no test rows")
+    return np.flatnonzero(inner), np.flatnonzero(~inner)
+
+
 def map_comparison(csv: str, target: str, features: list[str], seeds: int = 5,
+                   split: str = "random", first_seed: int = 0,
                    **gep_params: Any) -> dict[str, Any]:
-    """Median test R^2 of GEPRegressor over ``seeds`` 80/20 splits of an engine map."""
+    """Median test R^2 of GEPRegressor over ``seeds`` fits of an engine map: seeded 80/20
+    splits (``split="random"``), or one extrapolation split (:func:`extrapolation_split`)
+    with the seed varying the evolution only; seeds ``first_seed``, ``first_seed + 1``, ..."""
     from gepwb import GEPRegressor, metrics
     from gepwb.data import read_csv
 
@@ -157,8 +184,9 @@ def map_comparison(csv: str, target: str, features: list[str], seeds: int = 5,
     from gepwb.engine.pareto import formula_complexity
 
     r2s, secs, cpus, sizes, formulas = [], [], [], [], []
-    for seed in range(seeds):
-        tr, te = sklearn_split(len(y), seed)
+    for seed in range(first_seed, first_seed + seeds):
+        tr, te = (sklearn_split(len(y), seed) if split == "random"
+                  else extrapolation_split(X, features, split))
         t0, c0 = time.perf_counter(), time.process_time()
         model = GEPRegressor(random_state=seed, **gep_params).fit(X[tr], y[tr],
                                                                    feature_names=features)
@@ -168,7 +196,8 @@ def map_comparison(csv: str, target: str, features: list[str], seeds: int = 5,
         sizes.append(formula_complexity(model.best_))
         formulas.append(str(model.sympy(exact=False)))
     return {"data": csv, "target": target, "features": features, "seeds": seeds,
-            "parameters": gep_params, "test_r2": r2s, "median_test_r2": float(np.median(r2s)),
+            "first_seed": first_seed, "split": split, "parameters": gep_params,
+            "test_r2": r2s, "median_test_r2": float(np.median(r2s)),
             "min_test_r2": float(np.min(r2s)), "seconds_per_fit": float(np.mean(secs)),
             "cpu_seconds_per_fit": float(np.mean(cpus)), "sizes": sizes,
             "formulas": formulas}

@@ -292,7 +292,13 @@ def _pareto_and_envelope(model: Any, failed: dict[str, str],
         except Exception as exc:  # an export that fails must not lose the fit
             failed["pareto.csv"] = f"{type(exc).__name__}: {exc}"
     result = getattr(model, "envelope_", None)
-    return text, None if result is None else _finite_json(envelope_record(result))
+    if result is None:
+        return text, None
+    record = envelope_record(result)
+    shape = getattr(model, "shape_", None)
+    if shape:  # one object per shape constraint (gepwb.engine.shape.ShapeResult.record)
+        record["shape"] = [r.record() for r in shape]
+    return text, _finite_json(record)
 
 
 def _formula_cell(to_string: Callable[[Any], str], formula: Any) -> str:
