@@ -217,15 +217,21 @@ def certify(tree: Tree, c: ShapeConstraint, lo: np.ndarray, hi: np.ndarray, tol:
 
 
 def line_points(lo: np.ndarray, hi: np.ndarray, k: int, n_lines: int, n_steps: int,
-                seed: int = 0) -> np.ndarray:
+                seed: int = 0, edges: bool = False) -> np.ndarray:
     """Points on ``n_lines`` lines along feature ``k`` through the box (the other features
-    from a scrambled Sobol' sample), ``n_steps`` equally spaced points each, line by line:
-    shape (n_lines * n_steps, features)."""
+    from a scrambled Sobol' sample; with ``edges`` the first lines are the box's edges along
+    ``k``, the other features at their corners, up to half the lines: a shape's worst point
+    is often on the boundary), ``n_steps`` equally spaced points each, line by line: shape
+    (n_lines * n_steps, features)."""
     from scipy.stats import qmc
 
     d = lo.size
     m = max(1, int(math.ceil(math.log2(max(n_lines, 1)))))
     base = qmc.Sobol(d, scramble=True, seed=seed).random_base2(m)[:n_lines]
+    if edges:
+        n_edge = min(2 ** (d - 1), n_lines // 2)
+        bits = (np.arange(n_edge)[:, None] >> np.arange(d - 1)) & 1
+        base[:n_edge, np.arange(d) != k] = bits
     base = lo + base * (hi - lo)
     pts = np.repeat(base, n_steps, axis=0)
     pts[:, k] = np.tile(np.linspace(lo[k], hi[k], n_steps), n_lines)
@@ -272,7 +278,7 @@ class ProbeSet:
         blocks, self.steps, self.tols = [], [], []
         for c in self.constraints:
             k = 0 if c.feature is None else c.feature
-            blocks.append(line_points(lo, hi, k, n_lines, n_steps, seed))
+            blocks.append(line_points(lo, hi, k, n_lines, n_steps, seed, edges=True))
             width = float(hi[k] - lo[k])
             self.steps.append(width / (n_steps - 1) if width > 0 else 1.0)
             self.tols.append(tolerance(c, lo, hi, y_range))
@@ -350,7 +356,7 @@ def shape_gate(evaluate: Callable[[np.ndarray, np.ndarray], tuple], spec: Any, l
 
 def shape_validity(spec: Any, linker: str, constraints: Sequence[ShapeConstraint],
                    lo: np.ndarray, hi: np.ndarray, y_range: float, backend: str = "auto",
-                   n_lines: int = 64, n_steps: int = 33) -> Callable[..., np.ndarray]:
+                   n_lines: int = 64, n_steps: int = 65) -> Callable[..., np.ndarray]:
     """``valid(genes, consts, a, b)`` for the archive: True where a denser probe than the
     gate's (other lines, finer steps) finds no violation."""
     probes = ProbeSet(constraints, np.asarray(lo, float), np.asarray(hi, float), y_range,
