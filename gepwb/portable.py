@@ -13,8 +13,10 @@ things on a fitting path break that, and this module replaces each:
   rounds exactly, the same on every CPU), after FDLIBM (Sun Microsystems, 1993: ``e_exp.c``,
   ``e_log.c``, ``k_sin.c``, ``k_cos.c``) and Cephes (Moshier, ``tanh.c``). Errors: ``exp``,
   ``log`` below 1 ulp; ``log10``, ``sin``, ``cos`` (for ``|x| < 2**20 pi/2``), ``tanh`` a few
-  ulp; ``power(a, b) = exp(b log a)`` grows by ``|b ln a|`` ulp. Beyond ``2**20 pi/2`` the
-  argument reduction of ``sin``/``cos`` loses digits (the result stays in [-1, 1]).
+  ulp; ``power(a, b) = exp(b log a)`` grows by ``|b ln a|`` ulp. Beyond ``2**20 pi/2``,
+  ``sin``/``cos`` first reduce x modulo 2 pi as rounded to a double (an exact ``fmod``): a
+  value in [-1, 1] that moves with x as the true one does, but not sin of the exact x (whose
+  digits such an argument no longer carries).
   Each comes twice with the same operations in the same order: a scalar form (``*_s``),
   compiled by numba where numba is present (LLVM contracts no ``a * b + c`` into an FMA without
   ``fastmath``), and a numpy form on arrays; a test holds them equal to the bit.
@@ -67,22 +69,35 @@ _EXP_OVER = 7.09782712893383973096e02  # exp(x) overflows above this
 _EXP_UNDER = -7.45133219101941108420e02  # and is 0 below this
 
 
+def _py(func):
+    """The plain Python form of a compiled function (the function itself without numba): the
+    array forms call it on arrays, so scalar and array forms run the same lines."""
+    return getattr(func, "py_func", func)
+
+
 @_compiled
-def exp_s(x: float) -> float:
-    """e**x (scalar): x = k ln2 + r, |r| <= ln2 / 2, a rational form of e**r, scaled by 2**k."""
-    if x != x:
-        return x
-    if x > _EXP_OVER:
-        return _INF
-    if x < _EXP_UNDER:
-        return 0.0
+def _exp_reduced(x):
+    """e**x = y 2**k for x in range: x = k ln2 + r, |r| <= ln2 / 2, a rational form of e**r.
+    Floats or arrays (only + - * / and floor)."""
     k = np.floor(x * _INV_LN2 + 0.5)
     hi = x - k * _LN2_HI
     lo = k * _LN2_LO
     r = hi - lo
     t = r * r
     c = r - t * (_E1 + t * (_E2 + t * (_E3 + t * (_E4 + t * _E5))))
-    y = 1.0 - ((lo - (r * c) / (2.0 - c)) - hi)
+    return 1.0 - ((lo - (r * c) / (2.0 - c)) - hi), k
+
+
+@_compiled
+def exp_s(x: float) -> float:
+    """e**x (scalar)."""
+    if x != x:
+        return x
+    if x > _EXP_OVER:
+        return _INF
+    if x < _EXP_UNDER:
+        return 0.0
+    y, k = _exp_reduced(x)
     return math.ldexp(y, int(k))
 
 
@@ -91,14 +106,7 @@ def exp(x):
     x = np.asarray(x, dtype=float)
     with np.errstate(all="ignore"):
         mid = (x <= _EXP_OVER) & (x >= _EXP_UNDER)
-        xs = np.where(mid, x, 0.0)
-        k = np.floor(xs * _INV_LN2 + 0.5)
-        hi = xs - k * _LN2_HI
-        lo = k * _LN2_LO
-        r = hi - lo
-        t = r * r
-        c = r - t * (_E1 + t * (_E2 + t * (_E3 + t * (_E4 + t * _E5))))
-        y = 1.0 - ((lo - (r * c) / (2.0 - c)) - hi)
+        y, k = _py(_exp_reduced)(np.where(mid, x, 0.0))
         out = np.ldexp(y, k.astype(np.int64))
         out = np.where(mid, out, np.where(x > _EXP_OVER, _INF, 0.0))
         return np.where(np.isnan(x), x, out)[()]
@@ -117,9 +125,22 @@ _INV_LN10 = 0.43429448190325182
 
 
 @_compiled
+def _log_reduced(m, k):
+    """ln(2**k m) for sqrt(1/2) <= m < sqrt(2): FDLIBM's series of ln(1 + f) in s = f / (2 + f).
+    Floats or arrays."""
+    f = m - 1.0
+    s = f / (2.0 + f)
+    z = s * s
+    w = z * z
+    t1 = w * (_L2 + w * (_L4 + w * _L6))
+    t2 = z * (_L1 + w * (_L3 + w * (_L5 + w * _L7)))
+    hfsq = 0.5 * f * f
+    return k * _LN2_HI - ((hfsq - (s * (hfsq + (t2 + t1)) + k * _LN2_LO)) - f)
+
+
+@_compiled
 def log_s(x: float) -> float:
-    """ln x (scalar): x = 2**k (1 + f), sqrt(1/2) <= 1 + f < sqrt(2), ln(1 + f) by
-    FDLIBM's series in s = f / (2 + f)."""
+    """ln x (scalar): x = 2**k m, sqrt(1/2) <= m < sqrt(2)."""
     if x != x or x < 0.0:
         return _NAN
     if x == 0.0:
@@ -130,15 +151,7 @@ def log_s(x: float) -> float:
     if m < _SQRT_HALF:
         m = m * 2.0
         e = e - 1
-    f = m - 1.0
-    k = float(e)
-    s = f / (2.0 + f)
-    z = s * s
-    w = z * z
-    t1 = w * (_L2 + w * (_L4 + w * _L6))
-    t2 = z * (_L1 + w * (_L3 + w * (_L5 + w * _L7)))
-    hfsq = 0.5 * f * f
-    return k * _LN2_HI - ((hfsq - (s * (hfsq + (t2 + t1)) + k * _LN2_LO)) - f)
+    return _log_reduced(m, float(e))
 
 
 def log(x):
@@ -148,16 +161,7 @@ def log(x):
         mid = (x > 0.0) & (x < _INF)
         m, e = np.frexp(np.where(mid, x, 1.0))
         low = m < _SQRT_HALF
-        m = np.where(low, m * 2.0, m)
-        k = (e - low).astype(float)
-        f = m - 1.0
-        s = f / (2.0 + f)
-        z = s * s
-        w = z * z
-        t1 = w * (_L2 + w * (_L4 + w * _L6))
-        t2 = z * (_L1 + w * (_L3 + w * (_L5 + w * _L7)))
-        hfsq = 0.5 * f * f
-        out = k * _LN2_HI - ((hfsq - (s * (hfsq + (t2 + t1)) + k * _LN2_LO)) - f)
+        out = _py(_log_reduced)(np.where(low, m * 2.0, m), (e - low).astype(float))
         edge = np.where(x == 0.0, -_INF, np.where(x == _INF, _INF, _NAN))
         return np.where(mid, out, edge)[()]
 
@@ -206,6 +210,8 @@ def power(a, b):
 
 # ------------------------------------------------------- sin, cos (FDLIBM k_sin.c, k_cos.c)
 _INV_PIO2 = 6.36619772367581382433e-01
+_TWO_PI = 6.28318530717958623200e00  # 2 pi rounded to a double
+_SIN_BIG = 1.6470993291652855e06  # 2**20 pi / 2: beyond it, first x mod _TWO_PI (exact fmod)
 _PIO2_1 = 1.57079632673412561417e00  # pi/2, its leading 33 bits: n * _PIO2_1 is exact
 _PIO2_2 = 6.07710050630396597660e-11  # the next 33 bits: n * _PIO2_2 is exact too
 _PIO2_2T = 2.02226624879595063154e-21  # pi/2 - _PIO2_1 - _PIO2_2
@@ -239,19 +245,26 @@ def _kernel_cos(r: float) -> float:
 
 
 @_compiled
-def _sincos_s(x: float, shift: int) -> float:
-    """sin x (shift 0) or cos x (shift 1): x = n pi/2 + r (pi/2 in three parts, FDLIBM's
-    e_rem_pio2.c), |r| <= pi/4, quadrant n + shift
-    (mod 4, taken in floating point: exact, and no integer overflow for huge x)."""
-    if x != x or x == _INF or x == -_INF:
-        return _NAN
+def _reduce_pio2(x, shift):
+    """x = n pi/2 + r (pi/2 in three parts, FDLIBM's e_rem_pio2.c), |r| <= pi/4, and the
+    quadrant (n + shift) mod 4, taken in floating point (exact; no integer overflow for huge
+    x). Floats or arrays."""
     fn = np.floor(x * _INV_PIO2 + 0.5)
     r0 = x - fn * _PIO2_1
     w = fn * _PIO2_2
     r1 = r0 - w
-    r = r1 - (fn * _PIO2_2T - ((r0 - r1) - w))
     qf = fn + shift
-    q = qf - 4.0 * np.floor(qf * 0.25)
+    return r1 - (fn * _PIO2_2T - ((r0 - r1) - w)), qf - 4.0 * np.floor(qf * 0.25)
+
+
+@_compiled
+def _sincos_s(x: float, shift: int) -> float:
+    """sin x (shift 0) or cos x (shift 1)."""
+    if x != x or x == _INF or x == -_INF:
+        return _NAN
+    if abs(x) > _SIN_BIG:
+        x = np.fmod(x, _TWO_PI)
+    r, q = _reduce_pio2(x, shift)
     if q == 0.0:
         v = _kernel_sin(r)
     elif q == 1.0:
@@ -280,19 +293,9 @@ def _sincos(x, shift: int):
     with np.errstate(all="ignore"):
         fin = np.isfinite(x)
         xs = np.where(fin, x, 0.0)
-        fn = np.floor(xs * _INV_PIO2 + 0.5)
-        r0 = xs - fn * _PIO2_1
-        w = fn * _PIO2_2
-        r1 = r0 - w
-        r = r1 - (fn * _PIO2_2T - ((r0 - r1) - w))
-        qf = fn + shift
-        q = qf - 4.0 * np.floor(qf * 0.25)
-        z = r * r
-        ks = r + (z * r) * (_S1 + z * (_S2 + z * (_S3 + z * (_S4 + z * (_S5 + z * _S6)))))
-        cq = z * (_C1 + z * (_C2 + z * (_C3 + z * (_C4 + z * (_C5 + z * _C6)))))
-        hz = 0.5 * z
-        w = 1.0 - hz
-        kc = w + (((1.0 - w) - hz) + z * cq)
+        xs = np.where(np.abs(xs) > _SIN_BIG, np.fmod(xs, _TWO_PI), xs)
+        r, q = _py(_reduce_pio2)(xs, shift)
+        ks, kc = _py(_kernel_sin)(r), _py(_kernel_cos)(r)
         v = np.where(q == 0, ks, np.where(q == 1, kc, np.where(q == 2, -ks, -kc)))
         v = np.minimum(np.maximum(v, -1.0), 1.0)
         return np.where(fin, v, _NAN)[()]
@@ -318,8 +321,15 @@ _TQ2 = 4.84406305325125486048e03
 
 
 @_compiled
+def _tanh_small(z):
+    """tanh z for 0 <= z < 0.625: Cephes's rational form. Floats or arrays."""
+    s = z * z
+    return z + z * s * ((_TP0 * s + _TP1) * s + _TP2) / (((s + _TQ0) * s + _TQ1) * s + _TQ2)
+
+
+@_compiled
 def tanh_s(x: float) -> float:
-    """tanh x (scalar): a rational form for |x| < 0.625, 1 - 2 / (e**2|x| + 1) above."""
+    """tanh x (scalar): the rational form below 0.625, 1 - 2 / (e**2|x| + 1) above."""
     if x != x:
         return x
     z = abs(x)
@@ -328,8 +338,7 @@ def tanh_s(x: float) -> float:
     elif z >= 0.625:
         t = 1.0 - 2.0 / (exp_s(2.0 * z) + 1.0)
     else:
-        s = z * z
-        t = z + z * s * ((_TP0 * s + _TP1) * s + _TP2) / (((s + _TQ0) * s + _TQ1) * s + _TQ2)
+        t = _tanh_small(z)
     return t if x >= 0.0 else -t
 
 
@@ -339,9 +348,7 @@ def tanh(x):
     with np.errstate(all="ignore"):
         z = np.abs(x)
         big = 1.0 - 2.0 / (exp(2.0 * np.minimum(z, 22.0)) + 1.0)
-        s = z * z
-        small = z + z * s * ((_TP0 * s + _TP1) * s + _TP2) / (((s + _TQ0) * s + _TQ1) * s + _TQ2)
-        t = np.where(z > 22.0, 1.0, np.where(z >= 0.625, big, small))
+        t = np.where(z > 22.0, 1.0, np.where(z >= 0.625, big, _py(_tanh_small)(z)))
         return np.where(np.isnan(x), x, np.where(x >= 0.0, t, -t))[()]
 
 

@@ -154,7 +154,12 @@ def test_plain_templates_equal_the_protected_form_away_from_the_guard(name: str)
     names = [f"a{k}" for k in range(prim.arity)]
     src = plain_python(prim).format(*names)
     got = eval(src, {"np": np, "abs": abs}, dict(zip(names, args, strict=True)))  # noqa: S307
-    assert np.array_equal(got, prim.numpy(*args))
+    want = prim.numpy(*args)
+    # the exported templates call numpy's functions, the engine gepwb.portable's: the same
+    # value to within 2 ulp (exactly, for the correctly rounded div and inv)
+    assert np.all(np.abs(got - want) <= 2 * np.spacing(np.abs(want)))
+    if name in ("div", "inv"):
+        assert np.array_equal(got, want)
 
 
 @pytest.mark.skipif(GCC is None, reason="gcc not found")

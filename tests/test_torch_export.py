@@ -46,10 +46,12 @@ def test_forward_matches_numpy_evaluator(functions, linker):
         assert got.dtype == np.float64
         fin = np.isfinite(expected)
         assert np.array_equal(fin, np.isfinite(got)), formula
-        # rows where the formula amplifies a 2-ulp change of its inputs past 1e-13 (sin of a
-        # huge argument, say) are ill-conditioned: libm and torch may differ by an ulp there
+        # rows where the formula amplifies a 20-ulp change of its inputs past 1e-13 (sin of a
+        # huge argument, say) are ill-conditioned: torch's functions and the engine's
+        # (gepwb.portable; its pow is exp(b ln a), a few ulp off where |b ln a| is large) may
+        # differ by those few ulp there
         with np.errstate(invalid="ignore"):
-            wobble = np.abs(formula.evaluate(X * (1 + 4.5e-16)) - expected)
+            wobble = np.abs(formula.evaluate(X * (1 + 4.5e-15)) - expected)
         stable = fin & (wobble <= 1e-13 * (1 + np.abs(expected)))
         np.testing.assert_allclose(got[stable], expected[stable], rtol=1e-12, atol=1e-12,
                                    err_msg=str(formula))

@@ -27,6 +27,7 @@ from types import ModuleType
 import numpy as np
 from numba import njit, types
 
+from gepwb import portable
 from gepwb.engine import fitness as _fit
 from gepwb.engine import primitives as _prims
 from gepwb.engine.genome import GenomeSpec
@@ -186,12 +187,14 @@ def template_text() -> str:
 
 def module_name(text: str, sources: list[str | None]) -> str:
     """The generated module's name: a hash of its text (template included), of the sources of
-    the functions it calls and of the fixed kernels here. numba's on-disk cache is keyed by
+    the functions it calls, of :mod:`gepwb.portable` (which they call in turn) and of the fixed
+    kernels here. numba's on-disk cache is keyed by
     the module file, and does not look into the functions that file calls, so any change to
     any of them must give another file."""
     from gepwb.engine import kernel_numba as _fixed  # the fixed kernels the template calls
 
     fixed = [_source_of(f) or "" for f in (_fixed._keys, _fixed._dedupe, _fixed._link)]
+    fixed.append(inspect.getsource(portable))  # what every primitive's scalar form calls
     digest = hashlib.sha256("\0".join([text, *[s or "" for s in sources], *fixed]).encode())
     return f"gepwb_kernel_{digest.hexdigest()[:20]}"
 
