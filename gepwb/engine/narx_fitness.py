@@ -13,7 +13,7 @@ constant vectors at once, so
 - :func:`k_step_batch` is the multiple-shooting prediction y(t | t-k): every window of k
   samples, started from measured outputs, evaluated in parallel as rows (k numpy calls);
 - :func:`optimise_constants` fits the formula's constants, intercept and slope to the
-  simulation (or k-step) error by ``scipy.optimize.least_squares``; the Jacobian's columns
+  simulation (or k-step) error by our Levenberg-Marquardt (:mod:`gepwb.levmar`); the columns
   (one perturbed parameter each) are simulated in the same batch as the residual.
 
 The errors are mean squared errors over the samples from ``max_lag`` on (thesis Eq. 8.4); a
@@ -29,6 +29,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from gepwb import dynamic
+from gepwb import portable as pm
 from gepwb.dynamic import Lags
 from gepwb.engine.karva import Formula, Tree
 from gepwb.engine.primitives import EPS, PRIMITIVES
@@ -72,9 +73,23 @@ def _render(tree: Tree, counter: list[int], used: set[str]) -> str:
                                                  for c in tree[2])) + ")"
 
 
+class _PortableNumpy:
+    """``np`` for the rendered export templates: numpy, but its exp, log, log10, power, sin,
+    cos and tanh are :mod:`gepwb.portable`'s (the engine's own, the same bits on every CPU;
+    numpy picks its loops per CPU)."""
+
+    exp, log, log10 = staticmethod(pm.exp), staticmethod(pm.log), staticmethod(pm.log10)
+    power, sin, cos = staticmethod(pm.power), staticmethod(pm.sin), staticmethod(pm.cos)
+    tanh = staticmethod(pm.tanh)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(np, name)
+
+
 def compile_formula(formula: Formula) -> CompiledFormula:
     """numpy source of ``formula`` with every constant, the intercept and the slope read from
-    ``theta`` (so one call serves a batch of parameter vectors), in the evaluator's order."""
+    ``theta`` (so one call serves a batch of parameter vectors), in the evaluator's order, its
+    elementary functions :mod:`gepwb.portable`'s (:class:`_PortableNumpy`)."""
     counter, used = [0], set()
     genes = [_render(g, counter, used) for g in formula.genes]
     op = " + " if formula.linker == "add" else " * "
@@ -83,7 +98,7 @@ def compile_formula(formula: Formula) -> CompiledFormula:
         linked = f"({linked}{op}{g})"
     n = counter[0]
     src = f"def _f(_th, *_x):\n    return _th[{n}] + _th[{n + 1}] * ({linked})\n"
-    ns: dict[str, object] = {"np": np, "EPS": EPS}
+    ns: dict[str, object] = {"np": _PortableNumpy(), "EPS": EPS}
     for name in sorted(used):
         if PRIMITIVES[name].py_helper:
             exec(PRIMITIVES[name].py_helper, ns)  # noqa: S102 - our own records' helper source
