@@ -1,9 +1,9 @@
 """Floor 1: one vocabulary for data.
 
 A dataset is a CSV with a snake_case header whose names carry their unit, plus a sidecar
-``NAME.meta.json`` (units, provenance, generator parameters, seed, package version); see
-``shared/design.md``. Everything that reads or writes tables goes through this module, so that
-every command validates input the same way and every write is atomic.
+``NAME.meta.json`` (units, provenance, generator parameters, seed, package version); see the
+data conventions in docs/guide.md. Everything that reads or writes tables goes through this
+module, so that every command validates input the same way and every write is atomic.
 """
 
 from __future__ import annotations

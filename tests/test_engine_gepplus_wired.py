@@ -15,8 +15,8 @@ from gepwb.engine.pareto import non_dominated_mask, read_pareto_csv, select_nsga
 
 ROOT = Path(__file__).resolve().parents[1]
 STEADY = ROOT / "datasets" / "steady_state_81.csv"
-# the real engine map in shared/ beside the checkout (absent elsewhere: that case is skipped)
-SATURN = Path(__file__).resolve().parents[2] / "shared/data/advisor/saturn_1p9l_fuel_map.csv"
+# the real engine map bundled in datasets/maps (NREL ADVISOR, see datasets/README.md)
+SATURN = ROOT / "datasets" / "maps" / "saturn_1p9l_fuel_map.csv"
 FUNCTIONS = "+,-,*,/,sqrt,exp,ln,sq"
 RIG_FEATURES = ["spark_advance_deg", "throttle_pct", "speed_rpm"]
 

@@ -223,8 +223,8 @@ def evolved():
                              random_state=seed)
             m.fit(X, ds.column(target), feature_names=feats)
             out.append((target, seed, m))
-    saturn = Path(__file__).resolve().parents[2] / "shared/data/advisor/saturn_1p9l_fuel_map.csv"
-    if saturn.is_file():  # a real map: speed and torque never negative, so |x| drops too
+    saturn = Path(__file__).resolve().parents[1] / "datasets/maps/saturn_1p9l_fuel_map.csv"
+    if saturn.is_file():  # a real map (bundled): speed and torque never negative, so |x| drops too
         ds = read_csv(saturn)
         m = GEPRegressor(functions="+,-,*,/,sqrt,exp,ln,sq", generations=300, random_state=1)
         m.fit(ds.matrix(["speed_rpm", "torque_nm"]), ds.column("fuel_g_per_s"),

@@ -135,7 +135,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--json", default=None, metavar="FILE", help="also write the result to FILE")
     t.set_defaults(func=_throughput)
     m = inner.add_parser("map", help="median test R2 over seeded 80/20 splits of an engine map "
-                         "(the splits of sklearn's train_test_split, as shared/tools uses)",
+                         "(the splits of sklearn's train_test_split, as peer scripts use)",
                          formatter_class=Formatter)
     m.add_argument("--data", required=True, help="engine map: a CSV or a bundled dataset name")
     m.add_argument("--target", required=True, help="column to model")

@@ -140,7 +140,7 @@ def throughput(rows: int = 63, population: int = 50, generations: int = 20000, j
 def sklearn_split(n_rows: int, seed: int, test_size: float = 0.2) -> tuple[np.ndarray, np.ndarray]:
     """The split of ``sklearn.model_selection.train_test_split(test_size=0.2,
     random_state=seed)`` (a ``RandomState(seed)`` permutation; the first ceil(0.2 n) rows are
-    the test set), so gepwb and the peers in ``shared/tools`` see the same rows."""
+    the test set), so gepwb and peer scripts that use scikit-learn see the same rows."""
     n_test = int(np.ceil(test_size * n_rows))
     perm = np.random.RandomState(seed).permutation(n_rows)
     return perm[n_test:], perm[:n_test]
