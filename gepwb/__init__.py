@@ -9,7 +9,7 @@ The public Python API is scikit-learn style::
 
 from __future__ import annotations
 
-__version__ = "0.1.0"
+from gepwb.version import __version__
 
 __all__ = ["GEPRegressor", "__version__", "load_run", "register_fitness", "register_primitive",
            "unregister_fitness", "unregister_primitive"]

@@ -27,9 +27,9 @@ from typing import Any
 
 import numpy as np
 
-from gepwb import __version__
 from gepwb.data import Dataset
 from gepwb.errors import GepwbError
+from gepwb.version import __version__
 from rig import signals
 from rig.calibration import SPARK_ADVANCES_DEG, SPEEDS_RPM, THROTTLES_PCT
 from rig.dynamometer import dyno_sources
