@@ -25,22 +25,25 @@ def rounded(expr: sp.Expr, digits: int | None = 4) -> sp.Expr:
     return expr.xreplace({f: sp.Float(f, digits) for f in expr.atoms(sp.Float)})
 
 
-def to_mathml(expr: sp.Basic) -> str:
+def expr_mathml(expr: sp.Basic) -> str:
+    """Presentation MathML of a SymPy expression, products with a centred dot."""
     return mathml(expr, printer="presentation", mul_symbol="dot")
 
 
-def to_latex(expr: sp.Basic) -> str:
+def expr_latex(expr: sp.Basic) -> str:
+    """LaTeX of a SymPy expression, products with a centred dot (the exports' formula.tex is
+    :func:`gepwb.export.latex_export.to_latex`, from a fitted formula)."""
     return sp.latex(expr, mul_symbol="dot")
 
 
 def _lhs_mathml(name: str) -> str:
-    return to_mathml(sp.Symbol(name))
+    return expr_mathml(sp.Symbol(name))
 
 
 def line(lhs: str, expr: sp.Basic) -> tuple[str, str]:
     """(LaTeX, MathML) of ``lhs = expr``."""
-    return (f"{to_latex(sp.Symbol(lhs))} = {to_latex(expr)}",
-            f"<mrow>{_lhs_mathml(lhs)}<mo>=</mo>{to_mathml(expr)}</mrow>")
+    return (f"{expr_latex(sp.Symbol(lhs))} = {expr_latex(expr)}",
+            f"<mrow>{_lhs_mathml(lhs)}<mo>=</mo>{expr_mathml(expr)}</mrow>")
 
 
 #: characters of SymPy's plain text of an expression that one displayed line holds
@@ -75,9 +78,9 @@ def equation(label: str, lhs: str, expr: sp.Basic, *, digits: int = 4,
         part = sp.Add(*chunk)
         first = part.as_ordered_terms()[0] if isinstance(part, sp.Add) else part
         plus = "" if first.could_extract_minus_sign() else "+"  # a minus is printed anyway
-        texs.append(rf"\quad {plus} {to_latex(part)}".replace("  ", " "))
+        texs.append(rf"\quad {plus} {expr_latex(part)}".replace("  ", " "))
         mms.append(f'<mrow><mspace width="2em"/>{"<mo>+</mo>" if plus else ""}'
-                   f"{to_mathml(part)}</mrow>")
+                   f"{expr_mathml(part)}</mrow>")
     return Equation(label=label, latex=texs, mathml=mms, note=note)
 
 
@@ -105,13 +108,13 @@ def _w_lines(w2, b2: float, digits: int, per_line: int = 5) -> tuple[list[str], 
         for k, (w, u_tex, u_mm) in enumerate(terms[start:start + per_line]):
             sign = "-" if w < 0 else ("" if start == 0 and k == 0 else "+")
             mag = sp.Float(abs(w), digits)
-            tex += rf"{sign} {to_latex(mag)} \cdot \operatorname{{logsig}}({u_tex}) "
+            tex += rf"{sign} {expr_latex(mag)} \cdot \operatorname{{logsig}}({u_tex}) "
             mm += (f"<mo>{sign}</mo>" if sign else "") + (
-                f"{to_mathml(mag)}<mo>&#xB7;</mo><mi>logsig</mi><mo>(</mo>{u_mm}<mo>)</mo>")
+                f"{expr_mathml(mag)}<mo>&#xB7;</mo><mi>logsig</mi><mo>(</mo>{u_mm}<mo>)</mo>")
         if start + per_line >= len(terms):
             sign = "-" if b2 < 0 else "+"
-            tex += f"{sign} {to_latex(sp.Float(abs(b2), digits))}"
-            mm += f"<mo>{sign}</mo>{to_mathml(sp.Float(abs(b2), digits))}"
+            tex += f"{sign} {expr_latex(sp.Float(abs(b2), digits))}"
+            mm += f"<mo>{sign}</mo>{expr_mathml(sp.Float(abs(b2), digits))}"
         texs.append(tex.strip())
         mms.append(f"<mrow>{mm}</mrow>")
     return texs, mms

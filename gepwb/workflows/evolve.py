@@ -101,7 +101,8 @@ def split_rows(n_rows: int, test_size: int | None, test_frac: float | None,
         raise
 
 
-def check_target(target: str, y: np.ndarray, where: str) -> None:
+def check_target_not_constant(target: str, y: np.ndarray, where: str) -> None:
+    """A constant target column is refused (one line naming it and where it is constant)."""
     if y.size and np.ptp(y) == 0.0:
         raise DataError(f"target column '{target}' is constant ({float(y[0])!r}) {where}")
 
@@ -180,9 +181,9 @@ def evolve_steady(
     path = resolve_data(data)
     ds = read_columns(path, [target, *features])
     X, y = ds.matrix(features), ds.column(target)
-    check_target(target, y, f"in {path}")
+    check_target_not_constant(target, y, f"in {path}")
     train_idx, test_idx = split_rows(ds.n_rows, test_size, test_frac, split_seed)
-    check_target(target, y[train_idx], "on the training rows")
+    check_target_not_constant(target, y[train_idx], "on the training rows")
     from gepwb.runfolder import check_space, run_folder_bytes
 
     # a full disk is found now, not after the fit (measured size of the folder, with a margin)
