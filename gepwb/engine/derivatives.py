@@ -94,10 +94,21 @@ def neg(t: Tree) -> Tree:
 
 
 def _pow_partials(a: Tree, b: Tree) -> tuple[Tree, Tree]:
-    """d|a|^b/da = b |a|^(b-1) sign(a); d|a|^b/db = |a|^b ln|a|."""
-    da = f("mul", f("mul", b, f("pow", a, f("sub", b, ONE))), ("f", SIGN, (a,)))
+    """d|a|^b/da = b |a|^(b-1) sign(a), written b / (sign(a) |a|^(1-b)) for a constant b < 1
+    (the same where a != 0, and its bound where a reaches 0 is then one-sided, not the whole
+    line); d|a|^b/db = |a|^b ln|a|."""
+    if _is_const(b) and b[1] < 1.0:
+        da = f("mul", b, f("inv", f("mul", ("f", SIGN, (a,)), f("pow", a, const(1.0 - b[1])))))
+    else:
+        da = f("mul", f("mul", b, f("pow", a, f("sub", b, ONE))), ("f", SIGN, (a,)))
     db = f("mul", f("pow", a, b), f("ln", a))
     return da, db
+
+
+def _sqrt_partial(x: Tree) -> tuple[Tree]:
+    """d sqrt|x|/dx = sign(x) / (2 sqrt|x|), written 0.5 / (sign(x) sqrt|x|): where x reaches 0
+    at an end of its interval the bound is one-sided ([c, inf]), not [0, inf]."""
+    return (f("mul", const(0.5), f("inv", f("mul", ("f", SIGN, (x,)), f("sqrt", x)))),)
 
 
 #: the partial derivatives of every built-in primitive, by name
@@ -110,8 +121,7 @@ BUILTIN_RULES: dict[str, Callable[..., tuple[Tree, ...]]] = {
     "exp": lambda x: (f("exp", x),),
     "ln": lambda x: (f("inv", x),),
     "log10": lambda x: (f("mul", const(1.0 / np.log(10.0)), f("inv", x)),),
-    "sqrt": lambda x: (f("mul", const(0.5), f("mul", ("f", SIGN, (x,)),
-                                                  f("inv", f("sqrt", x)))),),
+    "sqrt": _sqrt_partial,
     "sq": lambda x: (f("mul", const(2.0), x),),
     "cube": lambda x: (f("mul", const(3.0), f("sq", x)),),
     "inv": lambda x: (neg(f("sq", f("inv", x))),),
@@ -218,11 +228,15 @@ def sign_interval(x: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndar
     return (np.where(bad, -1.0, np.sign(lo)), np.where(bad, 1.0, np.sign(hi)))
 
 
-def interval_tree(t: Tree, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def interval_tree(t: Tree, lo: np.ndarray, hi: np.ndarray, extended: bool = False
+                  ) -> tuple[np.ndarray, np.ndarray]:
     """Bounds of a tree over many boxes at once: ``lo``, ``hi`` of shape (boxes, features);
     returns two arrays (boxes,), under the envelope's pole rule (unbounded where a protection
-    could trigger or a primitive has no interval function)."""
+    could trigger or a primitive has no interval function); with ``extended`` the built-ins'
+    plain forms where defined (:func:`extended_interval`: one-sided bounds at poles)."""
     from gepwb.engine.interval_pass import apply_interval
+
+    apply = extended_interval if extended else apply_interval
 
     lo, hi = np.atleast_2d(lo), np.atleast_2d(hi)
     n = lo.shape[0]
@@ -236,9 +250,238 @@ def interval_tree(t: Tree, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, 
     def node(name: str, args: list) -> tuple[np.ndarray, np.ndarray]:
         if name == SIGN:
             return sign_interval(args[0])
-        return apply_interval(name, args)
+        return apply(name, args)
 
     with np.errstate(all="ignore"):
         out_lo, out_hi = _walk(t, leaf, node)
     return np.asarray(out_lo, dtype=float) + np.zeros(n), np.asarray(out_hi, dtype=float) + \
         np.zeros(n)
+
+
+def continuous(t: Tree, lo: np.ndarray, hi: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(ok, lo, hi): ok True for the boxes (rows of ``lo``, ``hi``) over which the tree is a
+    continuous function: every node's pole-rule bound finite (no protection can trigger, no
+    pole), no sign(x) whose argument may be 0, no |a|^b whose base and non-constant exponent
+    may both be 0 (|a|^b jumps from 1 to 0 there); lo, hi the tree's pole-rule bounds
+    (:func:`interval_tree`)."""
+    from gepwb.engine.interval_pass import apply_interval
+
+    lo, hi = np.atleast_2d(lo), np.atleast_2d(hi)
+    n = lo.shape[0]
+    ok = np.ones(n, dtype=bool)
+
+    def leaf(n_: Tree) -> tuple[np.ndarray, np.ndarray]:
+        if n_[0] == "x":
+            return (np.ascontiguousarray(lo[:, n_[1]]), np.ascontiguousarray(hi[:, n_[1]]))
+        v = np.full(n, n_[1], dtype=float)
+        return v, v.copy()
+
+    def node(name: str, args: list, kids: tuple) -> tuple[np.ndarray, np.ndarray]:
+        if name == SIGN:
+            a = args[0]
+            ok[:] &= (a[0] > 0) | (a[1] < 0)
+            return sign_interval(a)
+        if name == "pow" and kids[1][0] != "c":
+            (alo, ahi), (blo, bhi) = args
+            ok[:] &= ~((alo <= 0) & (ahi >= 0) & (blo <= 0) & (bhi >= 0))
+        out = apply_interval(name, args)
+        ok[:] &= np.isfinite(out[0]) & np.isfinite(out[1])
+        return out
+
+    memo: dict[int, Any] = {}
+
+    def ev(m: Tree) -> Any:
+        key = id(m)
+        if key not in memo:
+            memo[key] = leaf(m) if m[0] != "f" else node(m[1], [ev(c) for c in m[2]], m[2])
+        return memo[key]
+
+    with np.errstate(all="ignore"):
+        out_lo, out_hi = ev(t)
+    return ok, np.asarray(out_lo, dtype=float) + np.zeros(n), np.asarray(out_hi, dtype=float) \
+        + np.zeros(n)
+
+
+# ----------------------------------------------------------------------------- extended bounds
+# The plain form's derivative where it is defined: an argument that reaches a pole (1/x at
+# x = 0, ln|x| at 0, |a|^b at a = 0 with b < 0) gives a one-sided bound (inv([0, h]) is
+# [1/h, inf]) instead of the pole rule's whole line, and 0 * inf counts as 0 (the set-based
+# product of an interval holding 0 with one that is unbounded on a side: every finite value
+# of the other factor times 0 is 0). These bounds are valid only where the function that was
+# differentiated is continuous over the box (:func:`continuous`): a derivative >= 0 wherever
+# it exists, except on finitely many points of a line, then makes that function nondecreasing
+# along the line (the shape module checks that before it uses them).
+
+_INF = np.inf
+_ULP = np.finfo(float).eps
+
+
+def _widen(lo: np.ndarray, hi: np.ndarray, ulps: float | np.ndarray = 1.0
+           ) -> tuple[np.ndarray, np.ndarray]:
+    """Outward by ``ulps`` relative units (and one subnormal step); NaN or an empty
+    interval (lo = inf or hi = -inf) becomes the whole line."""
+    with np.errstate(all="ignore"):
+        wlo = lo - np.abs(lo) * (ulps * _ULP)
+        whi = hi + np.abs(hi) * (ulps * _ULP)
+        wlo = np.nextafter(np.where(np.isnan(wlo), lo, wlo), -_INF)
+        whi = np.nextafter(np.where(np.isnan(whi), hi, whi), _INF)
+    bad = np.isnan(lo) | np.isnan(hi) | (lo == _INF) | (hi == -_INF) | (lo > hi)
+    return np.where(bad, -_INF, wlo), np.where(bad, _INF, whi)
+
+
+def _corner_set(vals: list[np.ndarray], ulps: float | np.ndarray = 1.0
+                ) -> tuple[np.ndarray, np.ndarray]:
+    stack = np.stack(vals)
+    return _widen(stack.min(axis=0), stack.max(axis=0), ulps)
+
+
+def _xmul(a: tuple, b: tuple) -> tuple[np.ndarray, np.ndarray]:
+    """The set-based product: corners, 0 * inf taken as 0."""
+    with np.errstate(all="ignore"):
+        prods = [x * y for x in a for y in b]
+    prods = [np.where(np.isnan(p), 0.0, p) for p in prods]
+    return _corner_set(prods)
+
+
+def _xinv(x: tuple) -> tuple[np.ndarray, np.ndarray]:
+    """1/x where x != 0: one-sided where x reaches 0 at an end, the whole line where x holds
+    0 inside (or is [0, 0])."""
+    lo, hi = x
+    with np.errstate(all="ignore"):
+        r_lo = np.where(hi == 0, -_INF, 1.0 / hi)
+        r_hi = np.where(lo == 0, _INF, 1.0 / lo)
+    out_lo, out_hi = _widen(r_lo, r_hi)
+    bad = ((lo < 0) & (hi > 0)) | ((lo == 0) & (hi == 0))
+    return np.where(bad, -_INF, out_lo), np.where(bad, _INF, out_hi)
+
+
+def _xabs(x: tuple) -> tuple[np.ndarray, np.ndarray]:
+    lo, hi = x
+    straddle = (lo < 0) & (hi > 0)
+    m = np.where(straddle, 0.0, np.minimum(np.abs(lo), np.abs(hi)))
+    return m, np.maximum(np.abs(lo), np.abs(hi))
+
+
+def _xlog(fn: Callable[[np.ndarray], np.ndarray], x: tuple) -> tuple[np.ndarray, np.ndarray]:
+    """log|x| where x != 0 (gepwb.portable's log: 2 ulp, widened by 4)."""
+    m, big = _xabs(x)
+    with np.errstate(all="ignore"):
+        return _widen(fn(m), fn(big), 4.0)
+
+
+def _xpow(a: tuple, b: tuple) -> tuple[np.ndarray, np.ndarray]:
+    """|a|^b where defined: b ln|a| is bilinear, so the extremes lie at the corners (the
+    limits 0^b = 0 or inf, and 1 where b holds 0); portable.power's error is 2 + 2 |b ln a|
+    ulp, widened by twice that."""
+    from gepwb import portable as pm
+
+    m, big = _xabs(a)
+    with np.errstate(all="ignore"):
+        vals = [pm.power(x, e) for x in (m, big) for e in (b[0], b[1])]
+        spread = np.nan_to_num(np.abs(np.stack([b[0], b[1]])).max(axis=0)
+                               * np.abs(np.log(np.stack([m, big]))).max(axis=0), nan=0.0,
+                               posinf=0.0)
+    holds0 = (b[0] <= 0) & (b[1] >= 0)
+    vals.append(np.where(holds0, 1.0, vals[0]))
+    lo, hi = _corner_set(vals, 4.0 + 4.0 * spread)
+    bad = np.zeros(lo.shape, dtype=bool)
+    for v in vals:
+        bad |= np.isnan(v)
+    bad |= (big == 0) & (b[0] <= 0)  # |0|^b with b <= 0 only: nothing defined to bound
+    return np.where(bad, -_INF, lo), np.where(bad, _INF, hi)
+
+
+def _xmonotone(fn: Callable[[np.ndarray], np.ndarray], x: tuple, ulps: float
+               ) -> tuple[np.ndarray, np.ndarray]:
+    with np.errstate(all="ignore"):
+        return _widen(fn(x[0]), fn(x[1]), ulps)
+
+
+def _extended_forms() -> dict[str, Callable[..., tuple[np.ndarray, np.ndarray]]]:
+    from gepwb import portable as pm
+
+    def periodic(x: tuple) -> tuple[np.ndarray, np.ndarray]:
+        return np.full(x[0].shape, -1.0), np.full(x[0].shape, 1.0)
+
+    return {
+        "add": lambda a, b: _widen(a[0] + b[0], a[1] + b[1]),
+        "sub": lambda a, b: _widen(a[0] - b[1], a[1] - b[0]),
+        "mul": _xmul,
+        "div": lambda a, b: _xmul(a, _xinv(b)),
+        "inv": _xinv,
+        "ln": lambda x: _xlog(pm.log, x),
+        "log10": lambda x: _xlog(pm.log10, x),
+        "pow": _xpow,
+        "sqrt": lambda x: _widen(*(np.sqrt(v) for v in _xabs(x))),
+        "sq": lambda x: _widen(*(v * v for v in _xabs(x))),
+        "cube": lambda x: _xmonotone(lambda v: v * v * v, x, 2.0),
+        "exp": lambda x: _xmonotone(pm.exp, x, 2.0),
+        "tanh": lambda x: _xmonotone(pm.tanh, x, 4.0),
+        "sin": periodic,
+        "cos": periodic,
+    }
+
+
+_EXTENDED: dict[str, Callable[..., tuple[np.ndarray, np.ndarray]]] = {}
+
+
+def extended_interval(name: str, args: list) -> tuple[np.ndarray, np.ndarray]:
+    """A built-in primitive's bound of its plain form where defined: the pole-rule bound
+    (:func:`gepwb.engine.interval_pass.apply_interval`) wherever that is finite, the extended
+    form (module section above) where it is not; a user's primitive keeps the pole rule."""
+    from gepwb.engine.interval_pass import apply_interval
+    from gepwb.engine.primitives import PRIMITIVES
+
+    lo, hi = apply_interval(name, args)
+    lo, hi = np.array(lo, dtype=float), np.array(hi, dtype=float)
+    prim = PRIMITIVES.get(name)
+    if prim is None or prim.interval is not _builtin_interval(name):
+        return lo, hi
+    open_ = ~(np.isfinite(lo) & np.isfinite(hi))
+    if open_.any():
+        _extend(name, args, lo, hi, open_)
+    return _signed(name, args, lo, hi)
+
+
+def _signed(name: str, args: list, lo: np.ndarray, hi: np.ndarray
+            ) -> tuple[np.ndarray, np.ndarray]:
+    """The bound met with the sign the value is known to have (outward rounding may take
+    sqrt([0, 1]) to [-5e-324, 1], whose inverse would then be unbounded): sqrt, sq, exp and
+    |a|^b are >= 0; a product of two factors of one sign is >= 0, of two of opposite signs
+    <= 0."""
+    if name in ("sqrt", "sq", "exp", "pow"):
+        return np.maximum(lo, 0.0), hi
+    if name == "mul":
+        (alo, ahi), (blo, bhi) = args
+        pos = ((alo >= 0) & (blo >= 0)) | ((ahi <= 0) & (bhi <= 0))
+        neg_ = ((alo >= 0) & (bhi <= 0)) | ((ahi <= 0) & (blo >= 0))
+        return np.where(pos, np.maximum(lo, 0.0), lo), np.where(neg_, np.minimum(hi, 0.0), hi)
+    return lo, hi
+
+
+def _extend(name: str, args: list, lo: np.ndarray, hi: np.ndarray, open_: np.ndarray) -> None:
+    """The extended forms into ``lo``, ``hi`` where ``open_`` (the pole rule gave no bound)."""
+    if not _EXTENDED:
+        _EXTENDED.update(_extended_forms())
+    sub = [(np.broadcast_to(a[0], lo.shape)[open_], np.broadcast_to(a[1], lo.shape)[open_])
+           for a in args]
+    bad = np.zeros(int(open_.sum()), dtype=bool)
+    for a in sub:
+        bad |= np.isnan(a[0]) | np.isnan(a[1]) | (a[0] > a[1])
+    with np.errstate(all="ignore"):
+        xlo, xhi = _EXTENDED[name](*sub)
+    lo[open_] = np.where(bad, -_INF, xlo)
+    hi[open_] = np.where(bad, _INF, xhi)
+
+
+def _builtin_interval(name: str) -> Any:
+    """The interval function the built-in record of ``name`` has (None for other names): a
+    user's record under a built-in name keeps the pole rule."""
+    from gepwb.engine import intervals as iv
+
+    return getattr(iv, "pow_" if name == "pow" else name, None) if name in _FORM_NAMES else None
+
+
+_FORM_NAMES = frozenset(("add", "sub", "mul", "div", "inv", "ln", "log10", "pow", "sqrt", "sq",
+                         "cube", "exp", "tanh", "sin", "cos"))

@@ -13,9 +13,14 @@ primitives' derivative rules (:mod:`gepwb.engine.derivatives`) and bounded by th
 interval forms. Verdicts (:func:`check_shape`):
 
 - ``"certified"``: the interval bound of the quantity satisfies the constraint over the whole
-  box; where the bound over the box is too loose, the box is bisected (along its relatively
-  widest side, only the undecided parts) up to :data:`MAX_DEPTH` levels and
-  :data:`MAX_BOXES` boxes, and every part is bounded again;
+  box; where the bound over the box is too loose, the box is bisected (only the undecided
+  parts, each along the feature of largest smear |dq/dx_j| width_j) up to :data:`MAX_DEPTH`
+  levels and :data:`MAX_BOXES` boxes, and every part is bounded again. A part's bound
+  (:func:`box_bounds`) is the tightest of the natural interval bound, the bound on the face
+  where q is least (greatest) along the features its gradient bound shows it monotone in, and
+  the centred (mean-value) form q(m) + sum_j dq/dx_j(box) (box_j - m_j) on that face; where
+  f is continuous, a pole on the box's face (sqrt at 0) bounds the derivative on one side
+  (:func:`gepwb.engine.derivatives.extended_interval`) instead of not at all;
 - otherwise a dense sample decides: the quantity (the derivative tree, or finite differences
   along lines of the feature when a primitive has no derivative rule) on :data:`N_DENSE_LOG2`
   scrambled Sobol' points plus the corners and centre: ``"sampled"`` when no point violates,
@@ -46,7 +51,7 @@ from gepwb.errors import GepwbError
 
 KINDS = ("increasing", "decreasing", "convex", "concave", "positive", "bounds")
 TOL_REL = 1e-9
-MAX_DEPTH = 48
+MAX_DEPTH = 64
 MAX_BOXES = 16384
 N_DENSE_LOG2 = 15  # 32,768 Sobol' points, plus corners and centre
 ROUNDING = 64 * np.finfo(float).eps  # finite differences: relative rounding allowance
@@ -165,19 +170,6 @@ class ShapeResult:
                 "points": int(self.points), "bounds": b, "method": self.method}
 
 
-def _split(blo: np.ndarray, bhi: np.ndarray, width: np.ndarray, dims: np.ndarray
-           ) -> tuple[np.ndarray, np.ndarray]:
-    """Each box halved along its relatively widest side among ``dims``: twice as many boxes."""
-    rel = (bhi - blo)[:, dims] / width[dims]
-    k = dims[np.argmax(rel, axis=1)]
-    rows = np.arange(blo.shape[0])
-    mid = 0.5 * (blo[rows, k] + bhi[rows, k])
-    left_hi, right_lo = bhi.copy(), blo.copy()
-    left_hi[rows, k] = mid
-    right_lo[rows, k] = mid
-    return np.vstack([blo, right_lo]), np.vstack([left_hi, bhi])
-
-
 def _used(t: Tree, out: set[int]) -> set[int]:
     if t[0] == "x":
         out.add(int(t[1]))
@@ -187,17 +179,148 @@ def _used(t: Tree, out: set[int]) -> set[int]:
     return out
 
 
+@dataclass(frozen=True)
+class _Quantity:
+    """What a certificate bounds: ``q`` = D^m f, its ``base`` D^(m-1) f (None for m = 0),
+    the features ``dims`` q uses and the trees of dq/dx_j (empty when a rule is missing)."""
+
+    q: Tree
+    base: Tree | None
+    dims: np.ndarray
+    grads: dict[int, Tree]
+
+
+def _quantity(q: Tree, base: Tree | None) -> _Quantity:
+    dims = sorted(_used(q, set()))
+    try:
+        grads = {j: dv.diff(q, j) for j in dims}
+    except dv.NoDerivative:
+        grads = {}
+    return _Quantity(q, base, np.array(dims, dtype=np.int64), grads)
+
+
+Bounds = tuple[np.ndarray, np.ndarray]
+
+
+def _q_bounds(qt: _Quantity, blo: np.ndarray, bhi: np.ndarray, cb: np.ndarray) -> Bounds:
+    """q over boxes: the extended bound (one-sided at poles) where the base is continuous, so
+    that q is its derivative wherever q is defined; the pole rule's elsewhere."""
+    if qt.base is None or not cb.any():
+        return dv.interval_tree(qt.q, blo, bhi)
+    xlo, xhi = dv.interval_tree(qt.q, blo, bhi, extended=True)
+    if cb.all():
+        return xlo, xhi
+    slo, shi = dv.interval_tree(qt.q, blo, bhi)
+    return np.where(cb, xlo, slo), np.where(cb, xhi, shi)
+
+
+def _reduced(blo: np.ndarray, bhi: np.ndarray, G: dict[int, Bounds], upper: bool
+             ) -> tuple[np.ndarray, np.ndarray]:
+    """The face of each box where q takes its least (``upper`` False) or greatest value along
+    every feature q is monotone in over the box (dq/dx_j of one sign): x_j fixed at that end."""
+    rlo, rhi = blo.copy(), bhi.copy()
+    for j, (glo, ghi) in G.items():
+        rising, falling = glo >= 0, (ghi <= 0) & (glo < 0)
+        to_lo, to_hi = (falling, rising) if upper else (rising, falling)
+        rhi[to_lo, j] = blo[to_lo, j]
+        rlo[to_hi, j] = bhi[to_hi, j]
+    return rlo, rhi
+
+
+def _mean_value(qt: _Quantity, rlo: np.ndarray, rhi: np.ndarray, G: dict[int, Bounds],
+                cb: np.ndarray) -> Bounds:
+    """The centred form q(box) within q(m) + sum_j dq/dx_j(box) (box_j - m_j), m the box's
+    centre (the whole line where a gradient bound is not finite)."""
+    mid = 0.5 * (rlo + rhi)
+    lo, hi = _q_bounds(qt, mid, mid, cb)
+    for j, g in G.items():
+        off = dv._widen(rlo[:, j] - mid[:, j], rhi[:, j] - mid[:, j])
+        term = dv._xmul(g, off)
+        lo, hi = dv._widen(lo + term[0], hi + term[1])
+        finite = np.isfinite(g[0]) & np.isfinite(g[1])
+        lo, hi = np.where(finite, lo, -np.inf), np.where(finite, hi, np.inf)
+    return lo, hi
+
+
+def box_bounds(qt: _Quantity, c: ShapeConstraint, blo: np.ndarray, bhi: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray, dict[int, Bounds]]:
+    """Bounds of the constrained quantity over boxes (rows of ``blo``, ``bhi``), and of its
+    gradient (where q is continuous). Each side is the tightest of the natural bound, the
+    bound on the face q is least (greatest) on (monotonicity along the features whose
+    gradient has one sign), and the centred form on that face.
+
+    Soundness: the gradient bounds and the extended bounds hold where the function they
+    differentiate is continuous over the box (:func:`gepwb.engine.derivatives.continuous`);
+    a continuous function whose derivative keeps a sign wherever it exists, but for finitely
+    many points of a line, is monotone along that line. A second derivative bounds nothing
+    where the first is not continuous (the derivative rules treat sign(x) as constant)."""
+    cq, slo, shi = dv.continuous(qt.q, blo, bhi)
+    if qt.base is None:
+        cb, q_lo, q_hi = cq, slo, shi
+    else:
+        cb = dv.continuous(qt.base, blo, bhi)[0]
+        q_lo, q_hi = _q_bounds(qt, blo, bhi, cb) if cb.any() else (slo, shi)
+    G: dict[int, Bounds] = {}
+    if qt.grads and cq.any():
+        for j, g in qt.grads.items():
+            glo, ghi = dv.interval_tree(g, blo, bhi, extended=True)
+            G[j] = (np.where(cq, glo, -np.inf), np.where(cq, ghi, np.inf))
+    for upper, want in ((False, math.isfinite(c.low)), (True, math.isfinite(c.high))):
+        if not want or not G:
+            continue
+        rlo, rhi = _reduced(blo, bhi, G, upper)
+        r = _q_bounds(qt, rlo, rhi, cb)
+        m = _mean_value(qt, rlo, rhi, G, cb)
+        if upper:
+            q_hi = np.fmin(q_hi, np.fmin(r[1], m[1]))
+        else:
+            q_lo = np.fmax(q_lo, np.fmax(r[0], m[0]))
+    if c.order >= 2:  # f'' >= 0 makes f convex only where f' is continuous (no |x| kink)
+        q_lo, q_hi = np.where(cb, q_lo, -np.inf), np.where(cb, q_hi, np.inf)
+    return q_lo, q_hi, G
+
+
+def _split_dims(blo: np.ndarray, bhi: np.ndarray, width: np.ndarray, dims: np.ndarray,
+                G: dict[int, Bounds]) -> np.ndarray:
+    """The feature to halve each box along: the largest smear |dq/dx_j| * width_j (Kearfott's
+    rule; among unbounded smears the relatively widest side), the relatively widest side
+    where no gradient bound is known."""
+    w = (bhi - blo)[:, dims]
+    rel = w / width[dims]
+    if not G:
+        return dims[np.argmax(rel, axis=1)]
+    with np.errstate(all="ignore"):
+        smear = np.stack([np.maximum(np.abs(G[j][0]), np.abs(G[j][1])) for j in dims], axis=1)
+        smear = np.where(np.isnan(smear), np.inf, smear) * w
+    smear = np.where(w > 0, np.where(np.isnan(smear), np.inf, smear), -1.0)
+    unbounded = np.isinf(smear)
+    key = np.where(unbounded.any(axis=1)[:, None], np.where(unbounded, rel, -1.0), smear)
+    return dims[np.argmax(key, axis=1)]
+
+
+def _halve(blo: np.ndarray, bhi: np.ndarray, k: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Each box halved along its feature ``k``: twice as many boxes."""
+    rows = np.arange(blo.shape[0])
+    mid = 0.5 * (blo[rows, k] + bhi[rows, k])
+    left_hi, right_lo = bhi.copy(), blo.copy()
+    left_hi[rows, k] = mid
+    right_lo[rows, k] = mid
+    return np.vstack([blo, right_lo]), np.vstack([left_hi, bhi])
+
+
 def certify(tree: Tree, c: ShapeConstraint, lo: np.ndarray, hi: np.ndarray, tol: float,
-            max_depth: int = MAX_DEPTH, max_boxes: int = MAX_BOXES
+            max_depth: int = MAX_DEPTH, max_boxes: int = MAX_BOXES, base: Tree | None = None
             ) -> tuple[str, tuple[float, float]]:
-    """Interval verdict on ``tree`` over the box by bisection: ("certified", enclosure),
-    ("violated", bounds of a part that breaks it) or ("unknown", enclosure)."""
-    dims = np.array(sorted(_used(tree, set())), dtype=np.int64)
+    """Interval verdict on the quantity ``tree`` (``base``: the tree it is the derivative of,
+    None for f itself) over the box by adaptive bisection (:func:`box_bounds`,
+    :func:`_split_dims`): ("certified", enclosure), ("violated", bounds of a part that breaks
+    it) or ("unknown", enclosure)."""
+    qt = _quantity(tree, base)
     width = np.where(hi > lo, hi - lo, 1.0)
     blo, bhi = lo[None, :].astype(float), hi[None, :].astype(float)
     done_lo, done_hi = [], []
     for depth in range(max_depth + 1):
-        q_lo, q_hi = dv.interval_tree(tree, blo, bhi)
+        q_lo, q_hi, G = box_bounds(qt, c, blo, bhi)
         bad = broken(c, q_lo, q_hi, tol)
         if bad.any():
             j = int(np.argmax(bad))
@@ -209,9 +332,11 @@ def certify(tree: Tree, c: ShapeConstraint, lo: np.ndarray, hi: np.ndarray, tol:
             return "certified", (float(np.concatenate(done_lo).min()),
                                  float(np.concatenate(done_hi).max()))
         rest = ~ok
-        if depth == max_depth or dims.size == 0 or 2 * int(rest.sum()) > max_boxes:
+        if depth == max_depth or qt.dims.size == 0 or 2 * int(rest.sum()) > max_boxes:
             break
-        blo, bhi = _split(blo[rest], bhi[rest], width, dims)
+        k = _split_dims(blo[rest], bhi[rest], width, qt.dims,
+                        {j: (g[0][rest], g[1][rest]) for j, g in G.items()})
+        blo, bhi = _halve(blo[rest], bhi[rest], k)
     all_lo, all_hi = np.concatenate([*done_lo, q_lo[~ok]]), np.concatenate([*done_hi, q_hi[~ok]])
     return "unknown", (float(np.nanmin(all_lo)), float(np.nanmax(all_hi)))
 
@@ -404,11 +529,14 @@ def check_shape(formula: Formula, c: ShapeConstraint, lo: Sequence[float],
     lo_a, hi_a = np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
     tol = tolerance(c, lo_a, hi_a, y_range)
     try:
-        tree = dv.formula_tree(formula) if c.order == 0 else quantity_tree(formula, c)
+        base = None if c.order == 0 else dv.formula_tree(formula)
+        for _ in range(c.order - 1):
+            base = dv.diff(base, int(c.feature))
+        tree = dv.formula_tree(formula) if base is None else dv.diff(base, int(c.feature))
     except dv.NoDerivative:
         tree = None
     if tree is not None:
-        verdict, bounds = certify(tree, c, lo_a, hi_a, tol)
+        verdict, bounds = certify(tree, c, lo_a, hi_a, tol, base=base)
         if verdict != "unknown":
             return ShapeResult(c.text, verdict, 0, bounds, "interval")
     return _dense_check(formula, c, tree, lo_a, hi_a, tol)
