@@ -70,9 +70,35 @@ def to_c(formula: Formula, name: str = "model", *, box: Box | None = None) -> st
         raise GepwbError(f"no C form for the function(s) {', '.join(no_c)}")
     features = code_names(list(formula.feature_names))
     prot = find_protections(formula, box) if box is not None else None
+    body, protected, used_features = _c_body(formula, features, prot)
+    result = scaled_source(formula, link_source(formula, _gene_names(formula)), c_literal)
+    used = [p for p in primitives_used(formula) if p.name in protected]
+    params = ", ".join(f"double {f}" for f in features) or "void"
+    lines = _c_header(formula, name, features, prot)
+    for p in used:
+        if p.c_helper:  # from the record
+            guard = f"GEPWB_HELPER_{p.name.upper()}"
+            lines += ["", f"#ifndef {guard}", f"#define {guard}", p.c_helper, "#endif"]
+    lines += ["", f"double {name}({params});", "", f"double {name}({params})", "{"]
+    lines += [f"    (void){features[j]};" for j in range(len(features)) if j not in used_features]
+    lines += [f"    {stmt}" for stmt in body]
+    lines += [f"    return {result};", "}"]
+    return "\n".join(lines) + "\n"
+
+
+def _gene_names(formula: Formula) -> list[str]:
+    """``_g1``, ``_g2``, ...: the names of the genes' values in the function body."""
+    return [f"_g{i + 1}" for i in range(len(formula.genes))]
+
+
+def _c_body(formula: Formula, features: Sequence[str],
+            prot: Protections | None) -> tuple[list[str], set[str], set[int]]:
+    """The function's statements (one ``const double`` per temporary and gene), the primitives
+    that kept their protected template and the features the formula reads."""
     body: list[str] = []
     counter = [0]
     protected: set[str] = set()
+    used_features: set[int] = set()
 
     def template(p: Primitive) -> str:
         protected.add(p.name)
@@ -84,9 +110,6 @@ def to_c(formula: Formula, name: str = "model", *, box: Box | None = None) -> st
         body.append(f"const double {tmp} = {src};")
         return tmp
 
-    gene_names = []
-    used_features: set[int] = set()
-
     def variable(j: int) -> str:
         used_features.add(j)
         return features[j]
@@ -96,13 +119,14 @@ def to_c(formula: Formula, name: str = "model", *, box: Box | None = None) -> st
             gene, template=template, variable=variable, constant=c_literal, bind=bind,
             plain=plain_c, idle=prot.idle if prot is not None else frozenset(), path=(i,),
         )
-        gene_names.append(f"_g{i + 1}")
         body.append(f"const double _g{i + 1} = {src};")
-    result = scaled_source(formula, link_source(formula, gene_names), c_literal)
+    return body, protected, used_features
 
-    used = [p for p in primitives_used(formula) if p.name in protected]
-    params = ", ".join(f"double {f}" for f in features) or "void"
-    lines = [
+
+def _c_header(formula: Formula, name: str, features: Sequence[str],
+              prot: Protections | None) -> list[str]:
+    """The header comment, ``#include <math.h>`` and ``GEPWB_EPS``."""
+    return [
         "/* GEP model exported by gepwb (C99).",
         f" * {name}({', '.join(features)}): the formula of the run.",
         *[f" * argument {c} is column '{n}'".replace("*/", "* /")
@@ -119,15 +143,6 @@ def to_c(formula: Formula, name: str = "model", *, box: Box | None = None) -> st
         f"#define GEPWB_EPS {EPS!r}",
         "#endif",
     ]
-    for p in used:
-        if p.c_helper:  # from the record
-            guard = f"GEPWB_HELPER_{p.name.upper()}"
-            lines += ["", f"#ifndef {guard}", f"#define {guard}", p.c_helper, "#endif"]
-    lines += ["", f"double {name}({params});", "", f"double {name}({params})", "{"]
-    lines += [f"    (void){features[j]};" for j in range(len(features)) if j not in used_features]
-    lines += [f"    {stmt}" for stmt in body]
-    lines += [f"    return {result};", "}"]
-    return "\n".join(lines) + "\n"
 
 
 def _box_comment(prot: Protections | None) -> list[str]:

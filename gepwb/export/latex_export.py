@@ -22,9 +22,9 @@ import numpy as np
 import sympy as sp
 
 from gepwb.engine.karva import Formula
-from gepwb.export.faithful import faithful_expression, round_decimal, round_floats
+from gepwb.export.faithful import FaithfulForm, faithful_expression, round_decimal, round_floats
 from gepwb.export.names import latex_name
-from gepwb.export.protections import Box, find_protections
+from gepwb.export.protections import Box, Protections, find_protections
 from gepwb.export.sympy_export import check_sympy_size, gene_exprs, link, primitives_used
 
 #: with an envelope box whose protections are all idle, ``2**BOX_LOG2`` Sobol' points of the
@@ -104,15 +104,48 @@ def to_latex(
     the box proves idle (the plain form printed is then the exact formula inside the box) and
     which can still trigger there.
     """
-    n = len(formula.genes)
-    joiner = " + " if formula.linker == "add" else " * "
-    genes = joiner.join(f"gene_{i + 1}" for i in range(n))
     if box is not None:
         check_sympy_size(formula)  # before walking a huge formula's intervals for nothing
     prot = find_protections(formula, box) if box is not None else None
+    faithful, where = _faithful_form(formula, X, y, digits=digits, tol=tol, box=box, prot=prot)
+    lines = [_structure_line(formula, simplified=faithful is not None and faithful.simplified)]
+    lines += _protection_legend(formula, prot, faithful, box)
+    used_digits = faithful.digits if faithful is not None else digits
+    if used_digits is not None:
+        lines.append(
+            f"% constants rounded to {used_digits} significant digits "
+            "(formula.txt and formula.json hold them exactly)"
+        )
+    if faithful is not None:
+        ok = "within" if faithful.error <= faithful.allowed else "NOT within"
+        lines.append(f"% printed form {ok} {tol:g} of the range ({faithful.allowed:.3g}) of "
+                     f"the formula's own values on {where} (largest difference "
+                     f"{faithful.error:.3g})")
+        rhs = faithful.latex
+    else:
+        rhs = expression_latex(formula, digits=digits, box=box)
+    lines.append(f"{name_latex(target)} = {rhs}" if target else rhs)
+    return "\n".join(lines) + "\n"
+
+
+def _structure_line(formula: Formula, *, simplified: bool) -> str:
+    """The legend's first line: ``intercept + slope * (gene_1 + gene_2)``."""
+    joiner = " + " if formula.linker == "add" else " * "
+    genes = joiner.join(f"gene_{i + 1}" for i in range(len(formula.genes)))
+    if simplified:
+        return (f"% GEP formula (gepwb): intercept + slope * ({genes}), expanded and its "
+                "numbers combined")
+    return f"% GEP formula (gepwb): intercept + slope * ({genes})"
+
+
+def _faithful_form(formula: Formula, X: np.ndarray | None, y: np.ndarray | None, *,
+                   digits: int | None, tol: float, box: Box | None,
+                   prot: Protections | None) -> tuple[FaithfulForm | None, str]:
+    """The faithful printed form on the training rows (``None`` without ``X``) and the words
+    for where it was checked; where no protection can trigger in the box, the box's Sobol'
+    points join the rows, since the printed form must then hold over all of it."""
     where = "the training rows"
     if X is not None and prot is not None and not prot.kept():
-        # no protection can trigger in the box: the printed form must hold over all of it
         from gepwb.engine.envelope import box_samples
 
         extra = box_samples(np.asarray(prot.box[0]), np.asarray(prot.box[1]), 0, BOX_LOG2)
@@ -120,11 +153,13 @@ def to_latex(
         where = f"the training rows and {extra.shape[0]} points of the box"
     faithful = None if X is None else faithful_expression(formula, X, y=y, digits=digits,
                                                           tol=tol, box=box)
-    if faithful is not None and faithful.simplified:
-        lines = [f"% GEP formula (gepwb): intercept + slope * ({genes}), expanded and its "
-                 "numbers combined"]
-    else:
-        lines = [f"% GEP formula (gepwb): intercept + slope * ({genes})"]
+    return faithful, where
+
+
+def _protection_legend(formula: Formula, prot: Protections | None,
+                       faithful: FaithfulForm | None, box: Box | None) -> list[str]:
+    """The legend's lines on the box, the protections that can trigger and ``|x|``."""
+    lines = []
     protected = [p for p in primitives_used(formula) if p.protected]
     if prot is not None:
         lines.append(f"% valid inside the box {prot.box_text()} (envelope.json)")
@@ -144,22 +179,7 @@ def to_latex(
     if any(p.name in ("sqrt", "pow") for p in primitives_used(formula)):
         lines.append("%   sqrt and pow act on |x| (shown" + (", and left out where the box "
                      "fixes the sign)" if box is not None else ")"))
-    used_digits = faithful.digits if faithful is not None else digits
-    if used_digits is not None:
-        lines.append(
-            f"% constants rounded to {used_digits} significant digits "
-            "(formula.txt and formula.json hold them exactly)"
-        )
-    if faithful is not None:
-        ok = "within" if faithful.error <= faithful.allowed else "NOT within"
-        lines.append(f"% printed form {ok} {tol:g} of the range ({faithful.allowed:.3g}) of "
-                     f"the formula's own values on {where} (largest difference "
-                     f"{faithful.error:.3g})")
-        rhs = faithful.latex
-    else:
-        rhs = expression_latex(formula, digits=digits, box=box)
-    lines.append(f"{name_latex(target)} = {rhs}" if target else rhs)
-    return "\n".join(lines) + "\n"
+    return lines
 
 
 def latex_expression_line(text: str) -> str:

@@ -131,6 +131,21 @@ def to_python(formula: Formula, name: str = "model", *, box: Box | None = None) 
     check_python_names(formula.feature_names, name)
     features = code_names(list(formula.feature_names))
     prot = find_protections(formula, box) if box is not None else None
+    body, protected = _python_body(formula, features, prot)
+    used = [p for p in primitives_used(formula) if p.name in protected]
+    helpers = [p.py_helper for p in used if p.py_helper]  # from the records
+    lines = _python_header(formula, name, features, prot)
+    lines.append("")
+    for h in helpers:
+        lines += ["", h]
+    lines += _python_function(name, features, body)
+    return "\n".join(lines) + "\n"
+
+
+def _python_body(formula: Formula, features: Sequence[str],
+                 prot: Protections | None) -> tuple[list[str], set[str]]:
+    """The model function's statements (genes, then ``_out``) and the primitives that kept
+    their protected template."""
     body: list[str] = []
     counter = [0]
     protected: set[str] = set()
@@ -162,11 +177,12 @@ def to_python(formula: Formula, name: str = "model", *, box: Box | None = None) 
     body.append(
         f"_out = {scaled_source(formula, link_source(formula, gene_names), python_literal)}"
     )
+    return body, protected
 
-    used = [p for p in primitives_used(formula) if p.name in protected]
-    helpers = [p.py_helper for p in used if p.py_helper]  # from the records
-    kwargs = ", ".join(features)
-    signature = f"def {name}(*, {kwargs}):" if features else f"def {name}():"
+
+def _python_header(formula: Formula, name: str, features: Sequence[str],
+                   prot: Protections | None) -> list[str]:
+    """The module's docstring, import, ``EPS``, ``FEATURES``, ``ARGUMENTS`` and ``BOX``."""
     lines = [
         '"""GEP model exported by gepwb (numpy only).',
         "",
@@ -189,17 +205,21 @@ def to_python(formula: Formula, name: str = "model", *, box: Box | None = None) 
                           in zip(formula.feature_names, *prot.box, strict=True))
         lines += ["#: the envelope (column -> (low, high)): the model is valid inside it only",
                   f"BOX = {{{pairs}}}"]
-    lines.append("")
-    for h in helpers:
-        lines += ["", h]
-    lines += ["", signature, f'    """The formula; features: {", ".join(features) or "none"}."""']
+    return lines
+
+
+def _python_function(name: str, features: Sequence[str], body: Sequence[str]) -> list[str]:
+    """The lines of ``def name(*, <features>)``: broadcast the arguments, run ``body``."""
+    kwargs = ", ".join(features)
+    signature = f"def {name}(*, {kwargs}):" if features else f"def {name}():"
+    lines = ["", signature, f'    """The formula; features: {", ".join(features) or "none"}."""']
     lines += [f"    {f} = np.asarray({f}, dtype=float)" for f in features]
     shapes = ", ".join(f"{f}.shape" for f in features)
     lines.append(f"    _shape = np.broadcast_shapes({shapes})")
     lines.append('    with np.errstate(all="ignore"):')
     lines += [f"        {stmt}" for stmt in body]
     lines.append("    return np.array(np.broadcast_to(_out, _shape), dtype=float)")
-    return "\n".join(lines) + "\n"
+    return lines
 
 
 def _box_docstring(prot: Protections | None) -> list[str]:
