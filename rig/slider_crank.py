@@ -379,28 +379,8 @@ def simulate(
     Raises :class:`GepwbError` for bad settings and :class:`ModelError` if the solver fails
     or ``|omega|`` passes ``omega_limit`` (rad/s): a diverging run.
     """
-    for name, value in (
-        ("duration", duration),
-        ("dt", dt),
-        ("omega0", omega0),
-        ("theta0", theta0),
-        ("rtol", rtol),
-        ("atol", atol),
-    ):
-        if not math.isfinite(value):
-            raise GepwbError(f"{name} is not finite: {value}")
-    if duration <= 0:
-        raise GepwbError(f"duration must be > 0 s, got {duration}")
-    if dt <= 0 or dt > duration:
-        raise GepwbError(f"dt must be in (0, duration], got {dt}")
-    if rtol <= 0 or atol <= 0:
-        raise GepwbError("rtol and atol must be > 0")
-    if abs(omega0) >= omega_limit:
-        raise GepwbError(f"|omega0| must be below the divergence limit {omega_limit} rad/s")
-    n = int(math.floor(duration / dt + 1e-9))
-    if n > 5_000_000:
-        raise GepwbError(f"duration / dt gives {n} samples; at most 5,000,000 are allowed")
-    t_eval = np.arange(n + 1) * dt
+    t_eval = _sample_times(duration=duration, dt=dt, omega0=omega0, theta0=theta0, rtol=rtol,
+                           atol=atol, omega_limit=omega_limit)
 
     def rhs(_t, y):
         return (y[1], float(model.acceleration(y[0], y[1])))
@@ -429,12 +409,6 @@ def simulate(
         )
     if sol.status != 0 or not np.all(np.isfinite(sol.y)):
         raise ModelError(f"slider-crank integration failed: {sol.message}")
-    theta, omega = sol.y
-    alpha = model.acceleration(theta, omega)
-    x, v, a = piston_kinematics(theta, omega, alpha, model.params, model.phases[0])
-    ke, pe = model.kinetic_energy(theta, omega), model.potential_energy(theta)
-    values = (sol.t, theta, omega, alpha, x, v, a, ke, pe, ke + pe)
-    data = {c: np.asarray(v_, dtype=float) for c, v_ in zip(COLUMNS, values, strict=True)}
     solver = {
         "method": method,
         "rtol": rtol,
@@ -445,7 +419,45 @@ def simulate(
         "wall_s": wall,
         "omega_limit": omega_limit,
     }
-    return SimulationResult(data=data, model=model, solver=solver)
+    return SimulationResult(data=_columns(model, sol.t, *sol.y), model=model, solver=solver)
+
+
+def _sample_times(*, duration: float, dt: float, omega0: float, theta0: float, rtol: float,
+                  atol: float, omega_limit: float) -> np.ndarray:
+    """The sample times ``0, dt, ..., n dt`` of :func:`simulate`, after checking its settings
+    (:class:`GepwbError` naming the first bad one)."""
+    for name, value in (
+        ("duration", duration),
+        ("dt", dt),
+        ("omega0", omega0),
+        ("theta0", theta0),
+        ("rtol", rtol),
+        ("atol", atol),
+    ):
+        if not math.isfinite(value):
+            raise GepwbError(f"{name} is not finite: {value}")
+    if duration <= 0:
+        raise GepwbError(f"duration must be > 0 s, got {duration}")
+    if dt <= 0 or dt > duration:
+        raise GepwbError(f"dt must be in (0, duration], got {dt}")
+    if rtol <= 0 or atol <= 0:
+        raise GepwbError("rtol and atol must be > 0")
+    if abs(omega0) >= omega_limit:
+        raise GepwbError(f"|omega0| must be below the divergence limit {omega_limit} rad/s")
+    n = int(math.floor(duration / dt + 1e-9))
+    if n > 5_000_000:
+        raise GepwbError(f"duration / dt gives {n} samples; at most 5,000,000 are allowed")
+    return np.arange(n + 1) * dt
+
+
+def _columns(model: SliderCrankModel, t: np.ndarray, theta: np.ndarray,
+             omega: np.ndarray) -> dict[str, np.ndarray]:
+    """The :data:`COLUMNS` of a solved trajectory (piston columns of cylinder 1)."""
+    alpha = model.acceleration(theta, omega)
+    x, v, a = piston_kinematics(theta, omega, alpha, model.params, model.phases[0])
+    ke, pe = model.kinetic_energy(theta, omega), model.potential_energy(theta)
+    values = (t, theta, omega, alpha, x, v, a, ke, pe, ke + pe)
+    return {c: np.asarray(v_, dtype=float) for c, v_ in zip(COLUMNS, values, strict=True)}
 
 
 def build_model(

@@ -16,6 +16,7 @@ from collections.abc import Callable, Mapping
 import numpy as np
 import sympy as sp
 
+from gepwb import thesis
 from gepwb.errors import GepwbError
 from rig.instruments import RigInstruments, default_instruments, thesis_eq_7_7
 
@@ -24,17 +25,13 @@ KW_DIVISOR_EXACT = 60000.0 / (2.0 * math.pi)
 KW_DIVISOR_EQ_7_8 = 9554.1401
 
 #: Table 8.1: ranges of the measured steady-state data (the operating points for Table 7.2).
-TABLE_8_1 = {
-    "torque_nm": (40.7, 92.8),
-    "speed_rpm": (1500.0, 3500.0),
-    "bsfc_g_kwh": (248.41, 458.49),
-}
+TABLE_8_1 = {"torque_nm": thesis.TABLE_8_1["torque_nm"],
+             "speed_rpm": tuple(map(float, thesis.TABLE_8_1["speed_rpm"])),
+             "bsfc_g_kwh": thesis.TABLE_8_1["bsfc_g_per_kwh"]}
 
-#: §7.5's printed numbers.
-PUBLISHED = {"torque_nm": 0.17, "power_kw": 0.53, "bsfc_g_kwh": 0.54}
-THESIS_W_V = 0.0025  # "w_T in Equation 7.5 was selected as 0.0025" (the 0.25 % FS as a fraction)
-THESIS_W_N = 0.5  # tachometer uncertainty (§7.5), read as rpm
-THESIS_W_M = 0.1  # "weighing machine with sensitivity of +-0.1 g" (§7.5)
+#: §7.5's printed numbers (Table 7.2), and the instrument uncertainties it assumes.
+PUBLISHED = thesis.TABLE_7_2
+THESIS_W_V, THESIS_W_N, THESIS_W_M = thesis.THESIS_W_V, thesis.THESIS_W_N, thesis.THESIS_W_M
 
 Function = sp.Expr | Callable[..., float]
 
@@ -220,64 +217,11 @@ def table_7_2(
     """
     ins = instruments or default_instruments()
     dt = ins.fuel_scale.default_interval_s if interval_s is None else float(interval_s)
-    w_t_tr = torque_uncertainty_nm(ins, include_daq=False)
     w_t = torque_uncertainty_nm(ins)
-    corners = table_8_1_corners()
-    p = [power_uncertainty_kw(t, n, w_torque_nm=w_t, instruments=ins) for t, n, _ in corners]
-    p_rel = [
-        100 * w / (2 * math.pi * n * t / 60000) for w, (t, n, _) in zip(p, corners, strict=True)
-    ]
-    b = [bsfc_uncertainty_g_kwh(t, n, s, interval_s=dt, instruments=ins) for t, n, s in corners]
-    b_rel = [100 * w / s for w, (_, _, s) in zip(b, corners, strict=True)]
-    half_lsb_nm = ins.daq.lsb_v / 2 * ins.load_cell.nm_per_volt
-
-    thesis_t = 50 * 1.356 * THESIS_W_V
-    thesis_p = math.hypot(PUBLISHED["torque_nm"], THESIS_W_N)
-    thesis_b = math.hypot(THESIS_W_M, PUBLISHED["power_kw"])
     table = {
-        "torque_nm": {
-            "published": PUBLISHED["torque_nm"],
-            "in_table": True,
-            "thesis_arithmetic": thesis_t,
-            "spec_based": {"min": w_t, "max": w_t},
-            "spec_transducer_only": w_t_tr,
-            "spec_relative_pct": _span([100 * w_t / t for t in TABLE_8_1["torque_nm"]]),
-            "note": (
-                f"§7.5 multiplies dT/dV = 50*1.356 Nm/V by w = 0.0025, the +-0.25 % FS accuracy "
-                f"as a bare fraction, as if it were volts; 0.25 % of the 5 V span is "
-                f"{ins.transducer.accuracy_v * 1e3:.1f} mV, i.e. +-{w_t_tr:.3f} Nm "
-                f"(+-0.625 psi = 0.625 ft.lbf), {w_t:.3f} Nm with the DAQ. (The DAQ half-LSB "
-                f"alone, {half_lsb_nm:.3f} Nm, would round to 0.17, but §7.5 does not use it.)"
-            ),
-        },
-        "power_kw": {
-            "published": PUBLISHED["power_kw"],
-            "in_table": False,
-            "thesis_arithmetic": thesis_p,
-            "spec_based": _span(p),
-            "spec_relative_pct": _span(p_rel),
-            "note": (
-                "stated in §7.5's text only. The thesis puts the absolute w_T = 0.17 Nm and "
-                "w_n = 0.5 rpm into the relative form sqrt((w_T/T)^2 + (w_n/n)^2) without "
-                "dividing by T and n, and calls the dimensionless result kW; the absolute "
-                "uncertainty n*w_T/9549 grows with speed. Eq. 7.8's 9554.1401 is 30000/3.14 "
-                f"(exact 60000/(2*pi) = {KW_DIVISOR_EXACT:.4f}, +0.05 %)."
-            ),
-        },
-        "bsfc_g_kwh": {
-            "published": PUBLISHED["bsfc_g_kwh"],
-            "in_table": True,
-            "thesis_arithmetic": thesis_b,
-            "spec_based": _span(b),
-            "spec_relative_pct": _span(b_rel),
-            "note": (
-                "the thesis puts w_m = 0.1 g (a mass, not a rate) and w_P = 0.53 into the "
-                "relative form sqrt((w_m/m_f)^2 + (w_P/P)^2) without dividing, and calls the "
-                "result g/kWh. From the specs (two 0.1 g readings over a "
-                f"{dt:g} s interval, an assumption: the thesis gives none) the relative BSFC "
-                "uncertainty is dominated by the torque term."
-            ),
-        },
+        "torque_nm": _torque_entry(ins, w_t),
+        "power_kw": _power_entry(ins, w_t),
+        "bsfc_g_kwh": _bsfc_entry(ins, dt),
     }
     for entry in table.values():
         entry["arithmetic_holds"] = _rounds_to(entry["thesis_arithmetic"], entry["published"])
@@ -286,6 +230,71 @@ def table_7_2(
             span["max"], entry["published"]
         )
     return table
+
+
+def _torque_entry(ins: RigInstruments, w_t: float) -> dict:
+    """Table 7.2's torque entry: ``w_t`` is the spec-based torque uncertainty with the DAQ."""
+    w_t_tr = torque_uncertainty_nm(ins, include_daq=False)
+    half_lsb_nm = ins.daq.lsb_v / 2 * ins.load_cell.nm_per_volt
+    return {
+        "published": PUBLISHED["torque_nm"],
+        "in_table": True,
+        "thesis_arithmetic": 50 * 1.356 * THESIS_W_V,
+        "spec_based": {"min": w_t, "max": w_t},
+        "spec_transducer_only": w_t_tr,
+        "spec_relative_pct": _span([100 * w_t / t for t in TABLE_8_1["torque_nm"]]),
+        "note": (
+            f"§7.5 multiplies dT/dV = 50*1.356 Nm/V by w = 0.0025, the +-0.25 % FS accuracy "
+            f"as a bare fraction, as if it were volts; 0.25 % of the 5 V span is "
+            f"{ins.transducer.accuracy_v * 1e3:.1f} mV, i.e. +-{w_t_tr:.3f} Nm "
+            f"(+-0.625 psi = 0.625 ft.lbf), {w_t:.3f} Nm with the DAQ. (The DAQ half-LSB "
+            f"alone, {half_lsb_nm:.3f} Nm, would round to 0.17, but §7.5 does not use it.)"
+        ),
+    }
+
+
+def _power_entry(ins: RigInstruments, w_t: float) -> dict:
+    """The power figure of §7.5's text, over the corners of Table 8.1."""
+    corners = table_8_1_corners()
+    p = [power_uncertainty_kw(t, n, w_torque_nm=w_t, instruments=ins) for t, n, _ in corners]
+    p_rel = [
+        100 * w / (2 * math.pi * n * t / 60000) for w, (t, n, _) in zip(p, corners, strict=True)
+    ]
+    return {
+        "published": PUBLISHED["power_kw"],
+        "in_table": False,
+        "thesis_arithmetic": math.hypot(PUBLISHED["torque_nm"], THESIS_W_N),
+        "spec_based": _span(p),
+        "spec_relative_pct": _span(p_rel),
+        "note": (
+            "stated in §7.5's text only. The thesis puts the absolute w_T = 0.17 Nm and "
+            "w_n = 0.5 rpm into the relative form sqrt((w_T/T)^2 + (w_n/n)^2) without "
+            "dividing by T and n, and calls the dimensionless result kW; the absolute "
+            "uncertainty n*w_T/9549 grows with speed. Eq. 7.8's 9554.1401 is 30000/3.14 "
+            f"(exact 60000/(2*pi) = {KW_DIVISOR_EXACT:.4f}, +0.05 %)."
+        ),
+    }
+
+
+def _bsfc_entry(ins: RigInstruments, dt: float) -> dict:
+    """Table 7.2's BSFC entry, two fuel-scale readings ``dt`` seconds apart."""
+    corners = table_8_1_corners()
+    b = [bsfc_uncertainty_g_kwh(t, n, s, interval_s=dt, instruments=ins) for t, n, s in corners]
+    b_rel = [100 * w / s for w, (_, _, s) in zip(b, corners, strict=True)]
+    return {
+        "published": PUBLISHED["bsfc_g_kwh"],
+        "in_table": True,
+        "thesis_arithmetic": math.hypot(THESIS_W_M, PUBLISHED["power_kw"]),
+        "spec_based": _span(b),
+        "spec_relative_pct": _span(b_rel),
+        "note": (
+            "the thesis puts w_m = 0.1 g (a mass, not a rate) and w_P = 0.53 into the "
+            "relative form sqrt((w_m/m_f)^2 + (w_P/P)^2) without dividing, and calls the "
+            "result g/kWh. From the specs (two 0.1 g readings over a "
+            f"{dt:g} s interval, an assumption: the thesis gives none) the relative BSFC "
+            "uncertainty is dominated by the torque term."
+        ),
+    }
 
 
 def uncertainty_report(
