@@ -74,6 +74,12 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="share of the generations evolved on the one-step error before the "
                    "--focus error drives the evolution: one value, or one per run (cycled); "
                    "1 = one-step throughout (default: GEP-NARX's, see its docs)")
+    g.add_argument("--method", choices=("evolve", "multigene"), default="evolve",
+                   help="evolve: one formula evolved on the --focus error; multigene: the "
+                   "genes the multigene engine evolves on the one-step table and a polynomial "
+                   "library as candidate regressors, selected by forward orthogonal least "
+                   "squares, chosen on the last quarter of the training record and refined "
+                   "on the free-run error (pareto.csv in the run folder)")
     add_engine_args(p, generations=1000, runs=3, functions="+,-,*,/,sq,tanh", genes=3, head=8,
                     linker="add", linkers=("add", "mul"))
     add_output_args(p)
@@ -112,6 +118,8 @@ def command_line(args: argparse.Namespace) -> str:
     parts += ["--focus", args.focus, "--k-steps", str(args.k_steps)]
     if args.warm_start is not None:
         parts += ["--warm-start", order_text(args.warm_start)]
+    if args.method != "evolve":
+        parts += ["--method", args.method]
     parts += [*engine_flags(args), "--out", args.out]
     return shlex.join(parts)
 
@@ -128,7 +136,7 @@ def run(args: argparse.Namespace) -> int:
                 data=args.data, validate=args.validate, input_col=args.input,
                 output_col=args.output, out=args.out,
                 orders={"na": args.na, "nb": args.nb, "nk": args.nk, "focus": args.focus,
-                        "k": args.k_steps,
+                        "k": args.k_steps, "method": args.method,
                         **({} if args.warm_start is None else {"warm_start": args.warm_start})},
                 engine=engine_kwargs(args, args.functions), scheduler=args.scheduler,
                 command=command_line(args), on_generation=bar.on_generation,

@@ -56,7 +56,17 @@ NARX_ENGINE_DEFAULTS: dict[str, Any] = {
 }
 LAG_PARAMS = ("na", "nb", "nk")
 #: GEP-NARX's own parameters besides the orders (the simulation-focused selection)
-FOCUS_PARAMS = ("focus", "k", "rescore_every", "archive_size", "refine", "warm_start")
+FOCUS_PARAMS = ("focus", "k", "rescore_every", "archive_size", "refine", "warm_start",
+                "method")
+#: how the formula is built: "evolve" (one formula evolved, chosen and refined on the focus
+#: error) or "multigene" (evolved genes and a polynomial library as candidate regressors,
+#: selected by forward orthogonal least squares and refined on the free-run error:
+#: :mod:`gepwb.engine.narx_multigene`)
+METHODS = ("evolve", "multigene")
+#: engine values of the multigene method where the user left NARX_ENGINE_DEFAULTS' own: many
+#: short genes (candidate regressors) linked by least-squares weights, fewer generations
+MULTIGENE_ENGINE: dict[str, Any] = {"linker": "weighted", "genes": 6, "head": 4,
+                                    "generations": 200, "n_runs": 2}
 OWN_PARAMS = LAG_PARAMS + FOCUS_PARAMS
 #: one-step warm start of each run (cycled over the runs), as a share of the generations: run 1
 #: driven by the focus error from the start, run 2 after half the generations, run 3 one-step
@@ -79,7 +89,7 @@ class GEPNARX(DynamicModel):
 
     def __init__(self, *, na: int = 2, nb: int = 2, nk: int = 1, focus: str = "simulation",
                  k: int = 10, rescore_every: int = 50, archive_size: int = 5, refine: int = 3,
-                 warm_start: float | tuple[float, ...] = WARM_START,
+                 warm_start: float | tuple[float, ...] = WARM_START, method: str = "evolve",
                  **engine: Any) -> None:
         self.na = na
         self.nb = nb
@@ -90,6 +100,7 @@ class GEPNARX(DynamicModel):
         self.archive_size = archive_size
         self.refine = refine
         self.warm_start = warm_start
+        self.method = method
         try:
             self.regressor = GEPRegressor(**{**NARX_ENGINE_DEFAULTS, **engine})
         except TypeError:
@@ -130,11 +141,24 @@ class GEPNARX(DynamicModel):
         if not 0.0 < float(holdout) < 1.0:
             raise GepwbError(f"holdout must be in (0, 1), got {holdout!r}")
         given = {k: params[k] for k in LAG_PARAMS if params.get(k) is not None}
-        entries = [{**dict(g), **given} for g in (nf.ORDER_GRID if grid is None else grid)]
+        if grid is None:
+            from gepwb.engine.narx_multigene import ORDER_GRID as MG_GRID
+
+            grid = MG_GRID if params.get("method") == "multigene" else nf.ORDER_GRID
+        entries = [{**dict(g), **given} for g in grid]
         entries = [dict(t) for t in dict.fromkeys(tuple(sorted(g.items())) for g in entries)]
+        if params.get("method") == "multigene":
+            from gepwb.engine.narx_multigene import select_orders as mg_select
+
+            chosen, rows = mg_select(u, y, float(holdout), tuple(entries))
+            if not np.isfinite(min(r["tail_free_run_MSE"] for r in rows)):
+                raise ModelError("no order in the grid simulates the hold-out tail of the "
+                                 "training record without diverging (sparse polynomial "
+                                 "surrogates)")
+            return chosen, rows
         chosen, rows = nf.select_orders(u, y, float(holdout), tuple(entries))
         free = [k for k in ("nb", "nk") if k not in given]
-        if free and dynamic.as_inputs(u).shape[1] > 1 and grid is None:
+        if free and dynamic.as_inputs(u).shape[1] > 1 and grid is nf.ORDER_GRID:
             chosen, more = nf.select_per_input(u, y, float(holdout), chosen, free)
             rows += more
         if not np.isfinite(min(r["tail_free_run_MSE"] for r in rows)):
@@ -151,6 +175,9 @@ class GEPNARX(DynamicModel):
     def fit(self, u: Any, y: Any) -> GEPNARX:
         """Evolve the map on the regressor table of (u, y); select it by ``focus``."""
         check_choice("focus", self.focus, nf.FOCUS_CHOICES)
+        check_choice("method", self.method, METHODS)
+        if self.method == "multigene":
+            return self._fit_multigene(u, y)
         for name in ("k", "rescore_every", "archive_size"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
@@ -219,6 +246,40 @@ class GEPNARX(DynamicModel):
         self.runs_ = runs
         self.n_evaluations_ = int(sum(r["n_evaluations"] for r in runs))
         self.n_archived_ = len(archive)
+        return self
+
+    def _multigene_engine(self) -> GEPRegressor:
+        """The steady engine that evolves the candidate genes: the user's parameters, with
+        :data:`MULTIGENE_ENGINE` where they are NARX_ENGINE_DEFAULTS' own."""
+        params = self.regressor.get_params()
+        for key, value in MULTIGENE_ENGINE.items():
+            if params.get(key) == NARX_ENGINE_DEFAULTS.get(key, params.get(key)):
+                params[key] = value
+        return GEPRegressor(**params)
+
+    def _fit_multigene(self, u: Any, y: Any) -> GEPNARX:
+        """The multigene method (:mod:`gepwb.engine.narx_multigene`)."""
+        from gepwb.engine import narx_multigene as mg
+
+        lags, U, y = self._fit_lags(u, y)
+        names = self.regressor_names(lags.n_inputs)
+        if np.ptp(y) == 0:
+            raise DataError("the output is constant: there is nothing to model")
+        engine = self._multigene_engine()
+        cut = int(round(y.size * (1.0 - mg.CARVE)))
+        phi, target = regressors(U[:cut], y[:cut], lags)
+        genes, runs = ([], []) if int(engine.generations) == 0 else mg.evolved_genes(
+            engine, phi, target, names, int(self.rescore_every), int(self.archive_size))
+        fit = mg.fit_terms(U, y, lags, genes, carve=mg.CARVE)
+        self._set_record_state(lags, y)
+        self.feature_names_in_ = names
+        self.formula_ = fit.model.formula(fit.theta, names)
+        self.training_error_ = float(fit.training_error)
+        self.best_loss_ = float(fit.training_error)
+        self.runs_ = runs
+        self.n_evaluations_ = int(sum(r["n_evaluations"] for r in runs))
+        self.n_archived_ = len(genes)
+        self.pareto_ = mg.archive_rows(fit, names)
         return self
 
     def _warm_starts(self) -> tuple[float, ...]:

@@ -8,6 +8,8 @@ write the dynamic run folder. It prints nothing.
 
 from __future__ import annotations
 
+import csv
+import io
 import os
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -188,10 +190,25 @@ def narx_files(model: Any, inputs: list[str], output: str) -> dict[str, str]:
     c_src = to_c(f)
     if "#include <math.h>" not in c_src:
         c_src = "#include <math.h>\n" + c_src
-    return {"formula.json": formula_to_json(f), "formula.txt": to_sympy_string(f) + "\n",
-            "formula.tex": difference_equation_tex(model, inputs, output),
-            "formula.py": to_python(f) + simulate_source(model, inputs),
-            "formula.c": c_src + simulate_c_source(model, inputs)}
+    files = {"formula.json": formula_to_json(f), "formula.txt": to_sympy_string(f) + "\n",
+             "formula.tex": difference_equation_tex(model, inputs, output),
+             "formula.py": to_python(f) + simulate_source(model, inputs),
+             "formula.c": c_src + simulate_c_source(model, inputs)}
+    if getattr(model, "pareto_", None) is not None:
+        files["pareto.csv"] = pareto_text(model.pareto_)
+    return files
+
+
+def pareto_text(rows: Sequence[Mapping[str, Any]]) -> str:
+    """``pareto.csv`` of a multigene GEP-NARX run: every scored model's size and free-run
+    errors (:data:`gepwb.engine.narx_multigene.ARCHIVE_COLUMNS`), the chosen one marked."""
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    columns = list(rows[0]) if rows else []
+    w.writerow(columns)
+    for r in rows:
+        w.writerow([repr(r[c]) if isinstance(r[c], float) else r[c] for c in columns])
+    return buf.getvalue()
 
 
 def read_record(data: str | os.PathLike[str], u_col: str | Sequence[str], y_col: str
