@@ -176,3 +176,27 @@ def test_whatever_is_certified_keeps_its_shape_on_dense_lines(n: int, seed: int)
         h = float(HI[k] - LO[k]) / 256
         assert not sh.line_violations(c, V, h, sh.tolerance(c, LO, HI, 10.0))[0], (c.text, F)
     assert certified >= n // 8
+
+
+def test_summary_prints_one_line_per_constraint(tmp_path, capsys) -> None:
+    """`gepwb evolve` with three constraints: three `shape:` lines, in the order given, each
+    naming its verdict, and envelope.json's `shape` list in the same order."""
+    import json
+
+    from gepwb.cli.main import main
+
+    shapes = ["increasing:throttle_pct", "positive", "bounds:-50,400"]
+    rc = main(["evolve", "--data", "steady_state_81", "--target", "torque_nm",
+               "--features", "spark_advance_deg,throttle_pct,speed_rpm", "--seed", "3",
+               "--generations", "15", "--population", "20", "--compact-runs", "0",
+               *[a for s in shapes for a in ("--shape", s)], "--out", str(tmp_path / "r"),
+               "--no-progress"])
+    assert rc == 0
+    lines = [ln.strip() for ln in capsys.readouterr().out.splitlines()
+             if ln.strip().startswith("shape")]
+    assert len(lines) == 3, lines
+    for ln, s in zip(lines, shapes, strict=True):
+        assert s.split(",")[0] in ln and any(v in ln for v in ("certified", "sampled"))
+    record = json.loads((tmp_path / "r" / "envelope.json").read_text())["shape"]
+    assert [r["constraint"] for r in record] == ["increasing:throttle_pct", "positive",
+                                                 "bounds:-50,400"]

@@ -56,7 +56,8 @@ def _run(args: argparse.Namespace) -> int:
         out = write_report(args.out, steady_csv=steady, train_csv=train,
                            validation_csv=validate, seed=args.seed,
                            generations=args.generations, n_runs=args.runs,
-                           quick=args.quick, jobs=args.jobs, command=_command(args), **bench)
+                           quick=args.quick, jobs=args.jobs, command=_command(args),
+                           shape=args.shape or (), **bench)
     print(f"gepwb report: wrote {out}/report.html, report.md, report.json "
           f"in {time.perf_counter() - t0:.0f} s")
     return 0
@@ -92,6 +93,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--jobs", type=positive_int, default=1,
                    help="worker processes for the fits (each fit is seeded, so the numbers do "
                    "not depend on the number of workers)")
+    p.add_argument("--shape", action="append", default=None, metavar="CONSTRAINT",
+                   help="shape constraint on the torque model, repeatable (as gepwb evolve's, "
+                   "e.g. increasing:throttle_pct): the default GEP torque fit is repeated "
+                   "under the constraints and a section sets the two models side by side, "
+                   "with their partial-dependence curves")
     level = p.add_mutually_exclusive_group()
     level.add_argument("--quiet", "-q", action="store_true", help="no stage lines or notes")
     level.add_argument("--verbose", "-v", action="store_true",

@@ -244,3 +244,28 @@ def pareto(panels: Sequence[dict]) -> str:
         ax.legend(fontsize=7)
     fig.tight_layout()
     return to_svg(fig)
+
+
+def partial_dependence_figure(panels: Sequence[dict], ylabel: str):
+    """The matplotlib figure of :func:`partial_dependence` (for a PNG, say)."""
+    n = len(panels)
+    fig = _figure(3.4 * n, 3.0)
+    styles = {0: ("tab:blue", "--"), 1: ("tab:purple", "-")}
+    for k, p in enumerate(panels):
+        ax = fig.add_subplot(1, n, k + 1)
+        for j, (label, y) in enumerate(p["curves"].items()):
+            colour, ls = styles.get(j, (None, "-"))
+            ax.plot(p["x"], y, ls, color=colour, lw=1.6, label=label)
+        ax.set_title(p["title"], fontsize=9)
+        ax.set_xlabel(p.get("xlabel", ""))
+        if k == 0:
+            ax.set_ylabel(ylabel)
+            ax.legend(fontsize=7, loc="best")
+    fig.tight_layout()
+    return fig
+
+
+def partial_dependence(panels: Sequence[dict], ylabel: str) -> str:
+    """Partial-dependence curves, one panel per feature, one curve per model (the report's
+    shape section). A panel: title, xlabel, x (the grid), curves {label: mean prediction}."""
+    return to_svg(partial_dependence_figure(panels, ylabel))

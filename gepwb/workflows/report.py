@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import os
 import time
+from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -27,7 +28,7 @@ import numpy as np
 from gepwb.data import atomic_write_text, file_sha256, read_csv, write_json
 from gepwb.errors import GepwbError
 from gepwb.runfolder import staged_dir, versions, write_manifest
-from gepwb.workflows import report_audit, report_dynamic, report_steady
+from gepwb.workflows import report_audit, report_dynamic, report_shape, report_steady
 from gepwb.workflows.report_budget import DEFAULT, QUICK, Budget
 from gepwb.workflows.report_content import build_document, json_results
 
@@ -54,7 +55,7 @@ def display_path(path: str | os.PathLike[str]) -> str:
 
 
 def _tasks(paths: dict[str, str], budget: Budget, seed: int, test_size: int,
-           dynamic: bool, bench: bool) -> list[tuple[str, tuple]]:
+           dynamic: bool, bench: bool, shape: Sequence[str] = ()) -> list[tuple[str, tuple]]:
     """(result key, (function, kwargs)) for every fit, the slow ones first."""
     fs, fd, sw = report_steady.fit_steady, report_dynamic.fit_dynamic, report_dynamic.sweep_entry
     out: list[tuple[str, tuple]] = []
@@ -91,6 +92,10 @@ def _tasks(paths: dict[str, str], budget: Budget, seed: int, test_size: int,
                 "kind": "ffnn", "params": honest, "train_csv": paths["bench_train"],
                 "val_csv": paths["bench_validation"], "samples": budget.samples,
                 "seed": seed})))
+    if shape:  # the shape section's constrained torque fit
+        out.append((f"shape/{report_shape.TARGET}/GEP", (report_shape.fit_shaped, {
+            "csv": paths["steady"], "params": budget.gep, "seed": seed, "test_size": test_size,
+            "shape": list(shape)})))
     for target in report_steady.TARGETS:
         kinds = {"GEP-thesis": budget.gep_thesis, "GEP": budget.gep, "ANN": budget.ann}
         for kind, params in kinds.items():
@@ -120,14 +125,17 @@ def _nest(keys: list[str], values: list[Any]) -> dict[str, Any]:
 
 
 def compute(paths: dict[str, str], *, budget: Budget, seed: int, test_size: int,
-            dynamic: bool, bench: bool, jobs: int) -> dict[str, Any]:
+            dynamic: bool, bench: bool, jobs: int, shape: Sequence[str] = ()
+            ) -> dict[str, Any]:
     """Every number of the report (fitted models included, for the formulas and figures)."""
     from baselines.ann_export import thesis_printed_bsfc
     from gepwb.errors import ModelError
     from gepwb.workflows.compare import thesis_eq_8_1, thesis_eq_8_2
 
-    keyed = _tasks(paths, budget, seed, test_size, dynamic, bench)
+    keyed = _tasks(paths, budget, seed, test_size, dynamic, bench, shape)
     R = _nest([k for k, _ in keyed], _run_tasks([t for _, t in keyed], jobs))
+    if shape:
+        R["shape_constraints"] = list(shape)
     ds = read_csv(paths["steady"], require=[*report_steady.FEATURES, *report_steady.TARGETS])
     R["y_steady"] = {t: ds.column(t) for t in report_steady.TARGETS}
     sa, tp, n = (ds.column(c) for c in report_steady.FEATURES)
@@ -184,8 +192,12 @@ def write_report(out_dir: str | os.PathLike[str], *, steady_csv: str,
                  bench_validation_csv: str | None = None, seed: int = 0,
                  generations: int | None = None, n_runs: int | None = None,
                  test_size: int = 18, quick: bool = False, jobs: int = 1,
-                 command: str = "gepwb report") -> Path:
-    """Compute everything and write the report folder; returns its path."""
+                 command: str = "gepwb report", shape: Sequence[str] = ()) -> Path:
+    """Compute everything and write the report folder; returns its path. ``shape``: shape
+    constraints on the torque model (column names or the report's symbols SA, TP, n): the
+    default GEP torque fit is repeated under them, and a section sets the two side by side
+    (:mod:`gepwb.workflows.report_shape`)."""
+    shape = report_shape.symbol_constraints(shape)
     t0 = time.perf_counter()
     budget = QUICK if quick else DEFAULT
     if generations is not None or n_runs is not None:
@@ -206,7 +218,7 @@ def write_report(out_dir: str | os.PathLike[str], *, steady_csv: str,
     n_rows = read_csv(steady_csv).n_rows
     tr, te = report_steady.split(n_rows, test_size, seed)
     R = compute(paths, budget=budget, seed=seed, test_size=test_size, dynamic=dynamic,
-                bench=bench, jobs=jobs)
+                bench=bench, jobs=jobs, shape=shape)
     seconds = time.perf_counter() - t0
     prov = {"versions": versions(), "seconds": seconds, "jobs": jobs, "quick": budget.quick,
             "data": {k: (display_path(p), file_sha256(p)) for k, p in paths.items()}}
@@ -219,6 +231,7 @@ def write_report(out_dir: str | os.PathLike[str], *, steady_csv: str,
     with staged_dir(out_dir) as stage:
         write_manifest(stage, command=command, parameters={
             "seed": seed, "test_size": test_size, "quick": budget.quick, "jobs": jobs,
+            **({"shape": list(shape)} if shape else {}),
             **{k: display_path(p) for k, p in paths.items()}}, data_file=display_path(steady_csv))
         for fig in doc.figures():  # beside report.md: a run folder holds no sub-folders
             atomic_write_text(stage / f"figure_{fig.name}.svg", fig.svg + "\n")

@@ -11,6 +11,7 @@ from gepwb.workflows import (
     report_sections_audit,
     report_sections_dynamic,
     report_sections_steady,
+    report_shape,
 )
 
 FORMAT = "gepwb.report/1"
@@ -29,6 +30,8 @@ def build_document(title: str, ctx: dict[str, Any], R: dict[str, Any], prov: dic
                  "read the absolute figures with the Honest data section in mind."),
             Para(f"Command: `{ctx['command']}`; seed {ctx['seed']}; {run}."))
     doc.add(*report_sections_steady.section(ctx, R))
+    if "shape" in R:
+        doc.add(*report_shape.section(ctx, R))
     if dynamic:
         doc.add(*report_sections_dynamic.section(ctx, R))
     doc.add(*report_sections_audit.audit_section(ctx, R, dynamic=dynamic))
@@ -153,4 +156,6 @@ def json_results(ctx: dict[str, Any], R: dict[str, Any], prov: dict[str, Any],
            "fits": {**steady, **dyn}, "sweeps": R.get("sweeps", {}),
            "ranges": R["ranges"], "audit": audit, "envelopes": R.get("envelopes", {}),
            "formula_sizes": R.get("json_extra", {}).get("formula_sizes", {})}
+    if "shape" in R:
+        out["shape"] = report_shape.json_part(R)
     return _clean(out)
