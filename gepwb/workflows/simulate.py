@@ -23,8 +23,12 @@ from typing import Any
 
 import numpy as np
 
-from gepwb.data import atomic_write_bytes, read_csv, write_csv
+from gepwb.data import atomic_write_bytes, file_sha256, read_csv, write_csv
 from gepwb.errors import GepwbError
+from gepwb.runfolder import staged_dir, write_manifest
+from gepwb.version import __version__
+from gepwb.workflows.slider_crank_plots import plot_slider_crank
+from rig import slider_crank as sc
 
 COLUMNS = ["time_s", "throttle_pct", "servo_throttle_pct", "manifold_pressure_kpa",
            "throttle_air_g_per_s", "cylinder_air_g_per_s", "fuel_metered_g_per_s",
@@ -61,8 +65,6 @@ def throttle_samples(opts: Any, times: np.ndarray) -> np.ndarray:
 def simulate_mvem(out: str | os.PathLike[str], options: Mapping[str, Any]) -> dict[str, Any]:
     """Run the MVEM on its brake with ``options`` (the ``simulate mvem`` option names) and write
     the run folder ``out``; returns ``{"csv": path, "samples": n}``."""
-    from gepwb import __version__
-    from gepwb.runfolder import staged_dir, write_manifest
     from gepwb.workflows.mvem_plots import mvem_figures
     from rig.emulator import RigConfig, run_rig
     from rig.mvem import param_sources
@@ -100,17 +102,15 @@ def simulate_mvem(out: str | os.PathLike[str], options: Mapping[str, Any]) -> di
     return {"csv": Path(out) / "mvem.csv", "samples": n}
 
 
+#: the ``simulate slider-crank`` options recorded as the run's parameters, in order
+SLIDER_CRANK_PARAMETERS = ("cylinders", "duration", "dt", "omega0", "theta0", "torque", "free",
+                           "gas", "rtol")
+
+
 def simulate_slider_crank(out: str | os.PathLike[str], options: Mapping[str, Any]
                           ) -> dict[str, Any]:
     """Integrate the slider crank with ``options`` (the ``simulate slider-crank`` option names)
     and write the folder ``out``; returns the CSV path, rows, energy change and solver time."""
-    from gepwb import __version__
-    from gepwb.data import file_sha256, write_csv
-    from gepwb.errors import GepwbError
-    from gepwb.runfolder import staged_dir, write_manifest
-    from gepwb.workflows.slider_crank_plots import plot_slider_crank
-    from rig import slider_crank as sc
-
     opts = SimpleNamespace(**options)
     if opts.free and (opts.gas or opts.torque != 0.0):
         raise GepwbError("--free excludes --gas and a non-zero --torque")
@@ -126,38 +126,8 @@ def simulate_slider_crank(out: str | os.PathLike[str], options: Mapping[str, Any
         rtol=opts.rtol,
         atol=opts.rtol,
     )
-    parameters = {
-        k: getattr(opts, k)
-        for k in (
-            "cylinders",
-            "duration",
-            "dt",
-            "omega0",
-            "theta0",
-            "torque",
-            "free",
-            "gas",
-            "rtol",
-        )
-    }
-    meta = {
-        "generator": "gepwb simulate slider-crank",
-        "version": __version__,
-        "source": "thesis Chapter 3: Eqs. 3.1-3.34, Table 3.1; Lagrange equation derived with "
-        "SymPy (rig.slider_crank_symbolic), Eq. 3.27's omega^2 term corrected",
-        "units": UNITS,
-        "piston_columns": "cylinder 1",
-        "parameters": parameters,
-        "mechanism": asdict(model.params),
-        "friction": None if model.friction is None else asdict(model.friction),
-        "gas": None if model.gas is None else asdict(model.gas),
-        "crank_phases_rad": list(model.phases),
-        "firing_phases_rad": list(sc.FIRING_PHASES[model.n_cylinders]),
-        "parameter_sources": sc.PARAMETER_SOURCES,
-        "solver": result.solver,
-        "energy_change_relative": result.energy_drift,
-        "energy_change_note": "max |E(t) - E(0)| / |E(0)|; a conservation error only with --free",
-    }
+    parameters = {k: getattr(opts, k) for k in SLIDER_CRANK_PARAMETERS}
+    meta = _slider_crank_meta(model, result, parameters)
     out = Path(out)
     with staged_dir(out) as stage:
         write_csv(stage / "slider_crank.csv", sc.COLUMNS, result.matrix(), meta=meta)
@@ -176,3 +146,26 @@ def simulate_slider_crank(out: str | os.PathLike[str], options: Mapping[str, Any
         )
     return {"csv": out / "slider_crank.csv", "rows": len(result.data["time_s"]),
             "energy_drift": result.energy_drift, "solver_seconds": result.solver["wall_s"]}
+
+
+def _slider_crank_meta(model: sc.SliderCrankModel, result: sc.SimulationResult,
+                       parameters: Mapping[str, Any]) -> dict[str, Any]:
+    """``slider_crank.meta.json``: sources, units, mechanism, solver and energy change."""
+    return {
+        "generator": "gepwb simulate slider-crank",
+        "version": __version__,
+        "source": "thesis Chapter 3: Eqs. 3.1-3.34, Table 3.1; Lagrange equation derived with "
+        "SymPy (rig.slider_crank_symbolic), Eq. 3.27's omega^2 term corrected",
+        "units": UNITS,
+        "piston_columns": "cylinder 1",
+        "parameters": parameters,
+        "mechanism": asdict(model.params),
+        "friction": None if model.friction is None else asdict(model.friction),
+        "gas": None if model.gas is None else asdict(model.gas),
+        "crank_phases_rad": list(model.phases),
+        "firing_phases_rad": list(sc.FIRING_PHASES[model.n_cylinders]),
+        "parameter_sources": sc.PARAMETER_SOURCES,
+        "solver": result.solver,
+        "energy_change_relative": result.energy_drift,
+        "energy_change_note": "max |E(t) - E(0)| / |E(0)|; a conservation error only with --free",
+    }
