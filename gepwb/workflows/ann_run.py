@@ -20,6 +20,8 @@ from typing import Any
 
 import numpy as np
 
+from baselines import ann_export
+from baselines.ann import SteadyANN
 from gepwb.bundled import resolve_data
 from gepwb.errors import GepwbError, ModelError
 from gepwb.workflows.evolve import read_columns, split_rows
@@ -62,17 +64,8 @@ def fit_ann(*, data: str | os.PathLike[str], target: str, features: Sequence[str
             stage: Callable[[str], contextlib.AbstractContextManager] | None = None
             ) -> AnnResult:
     """Fit the steady-state ANN of ``target`` on ``features`` and write its run folder."""
-    from baselines import ann_export
-    from baselines.ann import SteadyANN
-
     features = list(features)
-    if target in features:
-        raise GepwbError(f"target '{target}' is also listed as a feature; drop it from --features")
-    if len(set(features)) != len(features):
-        raise GepwbError(f"duplicate features in {features}")
-    bad = [f for f in features if not f.isidentifier() or keyword.iskeyword(f)]
-    if bad:
-        raise GepwbError(f"feature names must be Python identifiers for the formula: {bad}")
+    check_ann_features(target, features)
     path = resolve_data(data)
     ds = read_columns(path, [*features, target])
     X, y = ds.matrix(features), ds.column(target)
@@ -82,24 +75,12 @@ def fit_ann(*, data: str | os.PathLike[str], target: str, features: Sequence[str
     model = SteadyANN(hidden=hidden if hidden is not None else default_hidden(target),
                       normalisation=normalisation, n_restarts=restarts, max_nfev=max_nfev,
                       hidden_trial=hidden_trial, weight_decay=weight_decay, random_state=seed)
-    t0 = time.perf_counter()
-    try:
-        with (stage or (lambda _: contextlib.nullcontext()))(
-                "training the network (Levenberg-Marquardt)"):
-            model.fit(X[train], y[train])
-    except ModelError as exc:
-        hint = ("; try --normalisation minmax" if "normalis" in str(exc)
-                and normalisation != "minmax" else "")
-        raise ModelError(f"{exc}{hint}") from None
-    seconds = time.perf_counter() - t0
+    seconds = _train(model, X[train], y[train], normalisation, stage)
     y_pred = model.predict(X)
     if not np.all(np.isfinite(y_pred)):
         raise ModelError("the fitted network gives non-finite predictions; try more --restarts "
                          "or --normalisation minmax")
-    source = ann_export.to_python(model, features, target=target)
-    check = ann_export.load_python(source)(**{f: X[:, i] for i, f in enumerate(features)})
-    if not np.allclose(check, y_pred, rtol=1e-9, atol=0.0):
-        raise ModelError("exported formula does not reproduce the network's predictions")
+    source = _checked_source(model, features, target, X, y_pred)
     params = {
         "model": "SteadyANN",
         **{k: v for k, v in model.get_params().items() if k != "hidden_trial"},
@@ -121,3 +102,42 @@ def fit_ann(*, data: str | os.PathLike[str], target: str, features: Sequence[str
     return AnnResult(model=model, title=title, metrics=split_scores(y, y_pred, train, test),
                      seconds=seconds, folder=Path(folder), n_train=int(train.size),
                      n_test=int(test.size))
+
+
+def check_ann_features(target: str, features: Sequence[str]) -> None:
+    """The features must be distinct Python identifiers (they name the formula's arguments)
+    and exclude the target."""
+    if target in features:
+        raise GepwbError(f"target '{target}' is also listed as a feature; drop it from --features")
+    if len(set(features)) != len(features):
+        raise GepwbError(f"duplicate features in {features}")
+    bad = [f for f in features if not f.isidentifier() or keyword.iskeyword(f)]
+    if bad:
+        raise GepwbError(f"feature names must be Python identifiers for the formula: {bad}")
+
+
+def _train(model: SteadyANN, X: np.ndarray, y: np.ndarray, normalisation: str,
+           stage: Callable[[str], contextlib.AbstractContextManager] | None) -> float:
+    """Fit the network on the training rows; the seconds it took. A failed fit's
+    :class:`ModelError` hints at ``--normalisation minmax`` where the normalisation failed."""
+    t0 = time.perf_counter()
+    try:
+        with (stage or (lambda _: contextlib.nullcontext()))(
+                "training the network (Levenberg-Marquardt)"):
+            model.fit(X, y)
+    except ModelError as exc:
+        hint = ("; try --normalisation minmax" if "normalis" in str(exc)
+                and normalisation != "minmax" else "")
+        raise ModelError(f"{exc}{hint}") from None
+    return time.perf_counter() - t0
+
+
+def _checked_source(model: SteadyANN, features: list[str], target: str, X: np.ndarray,
+                    y_pred: np.ndarray) -> str:
+    """The network's closed form as Python source (§8.2.1.3), checked to reproduce its
+    predictions ``y_pred`` on ``X``."""
+    source = ann_export.to_python(model, features, target=target)
+    check = ann_export.load_python(source)(**{f: X[:, i] for i, f in enumerate(features)})
+    if not np.allclose(check, y_pred, rtol=1e-9, atol=0.0):
+        raise ModelError("exported formula does not reproduce the network's predictions")
+    return source
