@@ -39,6 +39,18 @@ def _dynamic_items(R: dict[str, Any]) -> list[str]:
 
 def audit_section(ctx: dict[str, Any], R: dict[str, Any], *, dynamic: bool = True
                   ) -> list[Any]:
+    """The thesis audit: the faults found in the thesis, Table 7.2 recomputed, the aliasing
+    of Eq. 8.1 and the printed formulas against our rows."""
+    notes = [f"{k}: {e['note']}" for k, e in R["unit_slips"].items() if not e["reproduced"]]
+    return [Heading(2, "Thesis audit"),
+            Para("Each fault below was verified in this run; the numbers are computed here."),
+            Bullets(_audit_items(R, dynamic=dynamic)), _slips_table(ctx, R), Bullets(notes),
+            _aliasing_figure(R["aliasing"]), _thesis_formulas_figure(R)]
+
+
+def _audit_items(R: dict[str, Any], *, dynamic: bool) -> list[str]:
+    """The audit's bullets: the ANN closed forms, aliasing, Eq. 3.27 (and, with ``dynamic``,
+    the Table 8.6 model and the two-level PRBS)."""
     tf, al, eq = R["thesis_formulas"], R["aliasing"], R["eq_3_27"]
     rng = {r["column"]: r for r in R["ranges"]}["torque_nm"]
     periods = "; ".join(f"{k}: period {v:.3g} rpm, phase step {al['phase_step_per_250rpm'][k]:.3g}"
@@ -70,25 +82,37 @@ def audit_section(ctx: dict[str, Any], R: dict[str, Any], *, dynamic: bool = Tru
     ]
     if dynamic:
         items[3:3] = _dynamic_items(R)
+    return items
+
+
+def _slips_table(ctx: dict[str, Any], R: dict[str, Any]) -> Table:
+    """Table 7.2's uncertainties: published, the thesis's arithmetic, from the specs."""
     rows = []
     for name, e in R["unit_slips"].items():
         s, r = e["spec_based"], e["spec_relative_pct"]
         rows.append([name, e["published"], e["thesis_arithmetic"], e["arithmetic_holds"],
                      f"{s['min']:.3f}-{s['max']:.3f}", f"{r['min']:.2f}-{r['max']:.2f}",
                      e["reproduced"]])
-    slips = Table("§7.5 / Table 7.2 — uncertainties: published, the thesis's own arithmetic, "
-                  "and from the instrument specifications", ["quantity", "published",
-                                                             "thesis arithmetic", "holds",
-                                                             "from specs", "relative %",
-                                                             "reproduced"], rows, digits=4,
-                  source=f"`{ctx['command']}`: `rig.uncertainty.table_7_2()` (no seed)",
-                  key="table_7_2")
-    notes = [f"{k}: {e['note']}" for k, e in R["unit_slips"].items() if not e["reproduced"]]
-    fig = Figure("aliasing", f"Eq. 8.1 (T) along speed at SA = {al['sa']:g}, TP = {al['tp']:g}: "
-                 "it oscillates with a 2.1 rpm period (left); 250 rpm is close to a whole number "
-                 "of periods, so the test grid sees only a slow alias of it (right, dots) while "
-                 "the formula sweeps the whole band between any two test speeds.",
-                 figures.aliasing(al))
+    return Table("§7.5 / Table 7.2 — uncertainties: published, the thesis's own arithmetic, "
+                 "and from the instrument specifications", ["quantity", "published",
+                                                            "thesis arithmetic", "holds",
+                                                            "from specs", "relative %",
+                                                            "reproduced"], rows, digits=4,
+                 source=f"`{ctx['command']}`: `rig.uncertainty.table_7_2()` (no seed)",
+                 key="table_7_2")
+
+
+def _aliasing_figure(al: dict[str, Any]) -> Figure:
+    """Eq. 8.1 along speed: its few-rpm period and the 250 rpm grid's alias of it."""
+    return Figure("aliasing", f"Eq. 8.1 (T) along speed at SA = {al['sa']:g}, TP = {al['tp']:g}: "
+                  "it oscillates with a 2.1 rpm period (left); 250 rpm is close to a whole number "
+                  "of periods, so the test grid sees only a slow alias of it (right, dots) while "
+                  "the formula sweeps the whole band between any two test speeds.",
+                  figures.aliasing(al))
+
+
+def _thesis_formulas_figure(R: dict[str, Any]) -> Figure:
+    """Parity of Eqs. 8.1, 8.2 and the §8.2.1.3 ANN, as printed, on our 81 rows."""
     y = R["y_steady"]
     idx = np.arange(y["torque_nm"].size)
     panels = [{"title": "Eq. 8.1 as printed", "unit": "Nm", "y": y["torque_nm"],
@@ -98,11 +122,8 @@ def audit_section(ctx: dict[str, Any], R: dict[str, Any], *, dynamic: bool = Tru
               {"title": "§8.2.1.3 ANN T as printed", "unit": "Nm", "y": y["torque_nm"],
                "pred": R["thesis_preds"]["ann_torque"], "train": idx,
                "train_label": "all 81 rows"}]
-    fig2 = Figure("thesis_formulas", "The thesis's printed formulas against our measured rows.",
+    return Figure("thesis_formulas", "The thesis's printed formulas against our measured rows.",
                   figures.parity(panels))
-    return [Heading(2, "Thesis audit"),
-            Para("Each fault below was verified in this run; the numbers are computed here."),
-            Bullets(items), slips, Bullets(notes), fig, fig2]
 
 
 def honest_section(ctx: dict[str, Any], R: dict[str, Any], *, dynamic: bool = True
