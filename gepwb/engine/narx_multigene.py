@@ -64,6 +64,8 @@ FLOOR = 1e-22
 TIE = 1e-3
 #: simulated outputs are clipped to mean +- CLIP standard deviations; reaching it is divergence
 CLIP = 20.0
+#: a term contributing less than this share of the largest term is dropped at the end
+NEGLIGIBLE = 1e-12
 #: the share of the training record at its end that chooses the model (the carve-out)
 CARVE = 0.25
 #: multiple-shooting plan of the free-run refinement: windows per stage (1: the whole record)
@@ -319,6 +321,21 @@ def choose(cands: Sequence[Candidate]) -> Candidate | None:
     return min(near, key=lambda c: (c.size, c.carve))
 
 
+def prune(model: TermModel, theta: np.ndarray, phi: np.ndarray
+          ) -> tuple[TermModel, np.ndarray] | None:
+    """The model without its terms whose contribution (|w_j| times the RMS of T_j on the
+    regressor rows) is below :data:`NEGLIGIBLE` of the largest one's; None when none is."""
+    w, a, trees = model.split(theta)
+    cols = model.columns(phi, theta)
+    size = np.abs(w) * np.sqrt(seq_sum(cols.T * cols.T) / max(cols.shape[0], 1))
+    keep = size >= NEGLIGIBLE * (float(np.max(size)) if size.size else 0.0)
+    if keep.all() or not keep.any():
+        return None
+    small = TermModel(tuple(t for t, k in zip(trees, keep, strict=True) if k), model.intercept,
+                      model.n_regressors, model.na)
+    return small, small.initial_theta(w[keep], a)
+
+
 @dataclass
 class MultigeneFit:
     """The result: the chosen model, its theta and the archive rows."""
@@ -363,6 +380,10 @@ def fit_terms(U: np.ndarray, y: np.ndarray, lags: Lags, extra: Sequence[Tree], *
     if not final.whole < chosen.whole:
         final = chosen
     else:
+        archive.append(final)
+    pruned = prune(final.model, final.theta, phi)
+    if pruned is not None:
+        final = score(*pruned, rec, cut, final.stage + ", negligible terms dropped")
         archive.append(final)
     return MultigeneFit(final.model, final.theta, final.whole * rec.std ** 2, archive, final,
                         len(path.order))

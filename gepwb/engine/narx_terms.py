@@ -27,6 +27,7 @@ import numpy as np
 
 from gepwb.engine import derivatives as dv
 from gepwb.engine.karva import Formula, Tree
+from gepwb.engine.narx_fitness import _constants as tree_constants
 from gepwb.engine.primitives import PRIMITIVES
 
 
@@ -46,15 +47,6 @@ def _product(idx: tuple[int, ...]) -> Tree:
     for i in idx[1:]:
         tree = ("f", "mul", (tree, ("x", i)))
     return tree
-
-
-def tree_constants(tree: Tree) -> list[float]:
-    """The constants of a tree, depth first (the order of theta's constant part)."""
-    if tree[0] == "c":
-        return [float(tree[1])]
-    if tree[0] == "x":
-        return []
-    return [v for child in tree[2] for v in tree_constants(child)]
 
 
 def lift_constants(tree: Tree, first: int) -> tuple[Tree, int]:
