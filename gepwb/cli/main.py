@@ -92,26 +92,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     sys.setrecursionlimit(max(sys.getrecursionlimit(), 20000))
     _terminate_cleanly()
     try:
-        parser = build_parser()
-        args = parser.parse_args(args_list)
-        if not getattr(args, "func", None):
-            parser.print_help()
-            return 2
-        from gepwb.cli.common import output_reservation
-        from gepwb.cli.console import Console
-        from gepwb.cli.preflight import preflight
-        from gepwb.data import csv_separator
-
-        # library warnings of any command: caught, then said once per source in our words
-        with csv_separator(getattr(args, "sep", None)), output_reservation(args), \
-                Console.from_args(args).warnings():
-            preflight(args)  # checkpoints, --jobs: checked before any computation
-            return int(args.func(args) or 0)
-    except GepwbError as exc:
-        if debug:
-            raise
-        _error(str(exc))
-        return 2
+        return _run(args_list)
     except KeyboardInterrupt:
         print("gepwb: interrupted", file=sys.stderr)
         return 130
@@ -119,29 +100,51 @@ def main(argv: Sequence[str] | None = None) -> int:
         with contextlib.suppress(OSError, ValueError):
             os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 141
-    except OSError as exc:
+    except Exception as exc:  # no traceback reaches the user
         if debug:
             raise
+        return _failure(exc)
+
+
+def _run(args_list: list[str]) -> int:
+    """Parse ``args_list`` and run its command (the parser's help and 2 without one)."""
+    parser = build_parser()
+    args = parser.parse_args(args_list)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 2
+    from gepwb.cli.common import output_reservation
+    from gepwb.cli.console import Console
+    from gepwb.cli.preflight import preflight
+    from gepwb.data import csv_separator
+
+    # library warnings of any command: caught, then said once per source in our words
+    with csv_separator(getattr(args, "sep", None)), output_reservation(args), \
+            Console.from_args(args).warnings():
+        preflight(args)  # checkpoints, --jobs: checked before any computation
+        return int(args.func(args) or 0)
+
+
+def _failure(exc: Exception) -> int:
+    """Say a failed command's exception on one line of stderr; its exit status: 2 for what the
+    user can fix (bad input, a refused output), 1 for internal errors."""
+    if isinstance(exc, GepwbError):
+        _error(str(exc))
+        return 2
+    if isinstance(exc, OSError):
         from gepwb.runfolder import describe_oserror
 
         _error(describe_oserror(exc))
         return 2
-    except RecursionError:
-        if debug:
-            raise
+    if isinstance(exc, RecursionError):
         _error("the formula is nested too deeply to process (RecursionError)")
         return 1
-    except MemoryError:
-        if debug:
-            raise
+    if isinstance(exc, MemoryError):
         _error("out of memory")
         return 1
-    except Exception as exc:  # no traceback reaches the user
-        if debug:
-            raise
-        _error(f"internal error ({type(exc).__name__}: {exc}); set GEPWB_DEBUG=1 for the "
-               "traceback")
-        return 1
+    _error(f"internal error ({type(exc).__name__}: {exc}); set GEPWB_DEBUG=1 for the "
+           "traceback")
+    return 1
 
 
 if __name__ == "__main__":  # pragma: no cover
