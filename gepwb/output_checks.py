@@ -160,23 +160,7 @@ def check_target(
     _check_ancestors(path)
     exists = os.path.lexists(path)
     if kind == "run":
-        if path.is_symlink():
-            raise OutputError(f"refusing to replace {text}: it is a symbolic link")
-        if exists and not path.is_dir():
-            raise OutputError(f"refusing to replace {text}: it exists and is not a gepwb run "
-                              "folder (not a folder)")
-        if exists:
-            if not is_run_folder(path):
-                raise OutputError(f"refusing to replace {text}: it exists and is not a gepwb run "
-                                  f"folder (no gepwb {MANIFEST}); choose a new folder")
-            if not overwrite:
-                raise OutputError(f"{text} holds an earlier gepwb run; pass --overwrite to "
-                                  "replace it")
-            extra = foreign_entries(path)
-            if extra:
-                raise OutputError(f"refusing to replace {text}: it holds files gepwb did not "
-                                  f"write ({', '.join(extra[:3])}); move them or choose a new "
-                                  "folder")
+        _check_run_folder(path, text, exists=exists, overwrite=overwrite)
     elif kind == "files":
         if exists and not path.is_dir():
             raise OutputError(f"cannot write into {text}: it exists and is not a folder")
@@ -187,6 +171,28 @@ def check_target(
             raise OutputError(f"refusing to write {text}: it is a folder")
         _check_named_file(path, overwrite, input_paths, text)
     return path
+
+
+def _check_run_folder(path: Path, text: str, *, exists: bool, overwrite: bool) -> None:
+    """Refuse to replace ``path`` (shown as ``text``) unless it is an earlier gepwb run folder
+    holding only gepwb's files and ``overwrite`` is given."""
+    if path.is_symlink():
+        raise OutputError(f"refusing to replace {text}: it is a symbolic link")
+    if exists and not path.is_dir():
+        raise OutputError(f"refusing to replace {text}: it exists and is not a gepwb run "
+                          "folder (not a folder)")
+    if exists:
+        if not is_run_folder(path):
+            raise OutputError(f"refusing to replace {text}: it exists and is not a gepwb run "
+                              f"folder (no gepwb {MANIFEST}); choose a new folder")
+        if not overwrite:
+            raise OutputError(f"{text} holds an earlier gepwb run; pass --overwrite to "
+                              "replace it")
+        extra = foreign_entries(path)
+        if extra:
+            raise OutputError(f"refusing to replace {text}: it holds files gepwb did not "
+                              f"write ({', '.join(extra[:3])}); move them or choose a new "
+                              "folder")
 
 
 def _check_named_file(path: Path, overwrite: bool, inputs: Sequence[Path],
