@@ -162,20 +162,26 @@ def unique_gene_outputs(
     it is large enough (:func:`gepwb.engine.kernel_numba.eval_genes`): the outputs are then a
     view of it, valid until the caller's next call.
     """
-    lead = genes.shape[:-1]
-    flat = genes.reshape(-1, spec.gene_length)
-    cflat = consts.reshape(flat.shape[0], spec.n_constants)
-    compiled = resolve_backend(backend, spec) == "numba"
-    if compiled:
-        first, inverse = _nb.dedupe(_nb.gene_keys(spec, genes, consts))
-    else:
-        first, inverse = unique_rows(gene_keys(spec, genes, consts))
-    ug, uc = flat[first], cflat[first]
-    if compiled:
+    ug, uc, index = distinct_genes(spec, genes, consts, backend)
+    if resolve_backend(backend, spec) == "numba":
         out = _nb.eval_genes(spec, ug, uc, XT, threads, scratch)
     else:
         out = eval_genes_numpy(spec, ug, uc, XT)
-    return out, inverse.reshape(lead)
+    return out, index
+
+
+def distinct_genes(spec: GenomeSpec, genes: np.ndarray, consts: np.ndarray,
+                   backend: str = "auto") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The distinct genes (n_unique, L), their constants (n_unique, C) and for every input
+    gene the row of its distinct gene, shaped like ``genes.shape[:-1]`` (the first steps of
+    :func:`unique_gene_outputs`, which evaluates them)."""
+    flat = genes.reshape(-1, spec.gene_length)
+    cflat = consts.reshape(flat.shape[0], spec.n_constants)
+    if resolve_backend(backend, spec) == "numba":
+        first, inverse = _nb.dedupe(_nb.gene_keys(spec, genes, consts))
+    else:
+        first, inverse = unique_rows(gene_keys(spec, genes, consts))
+    return flat[first], cflat[first], inverse.reshape(genes.shape[:-1])
 
 
 def link_parts(parts: np.ndarray, linker: str) -> np.ndarray:

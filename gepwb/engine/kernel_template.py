@@ -130,10 +130,9 @@ def _eval_link_into(ug, uc, XT, r0, r1, arity, opcode, n_func, n_feat, const_sym
         _link_rows(gene_out, index, mul, out, b0, b1)
 
 
-@njit(cache=CACHE, error_model="numpy", nogil=True)
-def _score(outputs, y, i0, i1, kind, linear, M, precision, fit, loss, a_out, b_out):
-    """Scores of individuals [i0, i1); kind: the measure's index in the fitness registry."""
-    n = outputs.shape[1]
+@njit(cache=CACHE, inline="always", nogil=True)
+def _target_moments(y, n):
+    """The mean of the first n targets and their sum of squared deviations, in row order."""
     ym = 0.0
     for r in range(n):
         ym += y[r]
@@ -142,6 +141,14 @@ def _score(outputs, y, i0, i1, kind, linear, M, precision, fit, loss, a_out, b_o
     for r in range(n):
         d = y[r] - ym
         ss_tot += d * d
+    return ym, ss_tot
+
+
+@njit(cache=CACHE, error_model="numpy", nogil=True)
+def _score(outputs, y, i0, i1, kind, linear, M, precision, fit, loss, a_out, b_out):
+    """Scores of individuals [i0, i1); kind: the measure's index in the fitness registry."""
+    n = outputs.shape[1]
+    ym, ss_tot = _target_moments(y, n)
     for i in range(i0, i1):
         finite = True
         fm = 0.0
@@ -520,3 +527,123 @@ def _population_weighted_bounds(genes, consts, lo, hi, intercept, weights, arity
                 tlo, thi = _pole_free(mul_op, -1, w, w, glo[k], ghi[k], True)
                 olo, ohi = _pole_free(add_op, -1, olo, ohi, tlo, thi, True)
         plo[i], phi[i] = _pole_free(add_op, -1, intercept[i], intercept[i], olo, ohi, True)
+
+
+# ----------------------------------------------------------------------------- large data
+# The weighted linker's fit and scores by row blocks (:mod:`gepwb.engine.rowblocks`): the same
+# sums as ``_weighted_moments_of``, ``_weighted_normal_of`` and ``_weighted_score_range``, each
+# carried from block to block in row order, so the same bits, without a (genes, rows) or
+# (individuals, rows) array.
+
+#: rows of unit columns that the pair sums take at once (the working set stays in L2)
+PAIR_BLOCK = 256
+
+
+@njit(cache=CACHE, error_model="numpy", nogil=True)
+def _eval_rows(ug, uc, XT, r0, r1, arity, opcode, n_func, n_feat, const_sym, coding_len,
+               values, first_child, out):
+    """Genes (n, L) on the rows [r0, r1) of XT into out[:, :r1 - r0], BLOCK rows at a time."""
+    for s0 in range(r0, r1, BLOCK):
+        s1 = min(s0 + BLOCK, r1)
+        _eval_block(ug, uc, XT, s0, s1, arity, opcode, n_func, n_feat, const_sym, coding_len,
+                    values, first_child, out, s0 - r0)
+
+
+@njit(cache=CACHE, error_model="numpy", nogil=True)
+def _gene_phase(code, src, c0, m, u0, u1, mean, scale, on, acc, finite, units):
+    """Genes [u0, u1) on the block's m rows ``src[u, c0:c0 + m]``: code 0 adds the values to
+    ``acc[u]`` (and clears ``finite[u]`` at a non-finite one), code 1 adds the squares of
+    their deviations from ``mean[u]``, code 2 writes the unit columns
+    ``(x - mean[u]) / scale[u]`` of the genes ``on`` into ``units[u, :m]``."""
+    for u in range(u0, u1):
+        if code == 0:
+            s = acc[u]
+            ok = finite[u]
+            for k in range(m):
+                v = src[u, c0 + k]
+                if not np.isfinite(v):
+                    ok = False
+                s += v
+            acc[u], finite[u] = s, ok
+        elif code == 1:
+            f = mean[u]
+            q = acc[u]
+            for k in range(m):
+                d = src[u, c0 + k] - f
+                q += d * d
+            acc[u] = q
+        elif code == 2 and on[u]:
+            f, sc = mean[u], scale[u]
+            for k in range(m):
+                units[u, k] = (src[u, c0 + k] - f) / sc
+
+
+@njit(cache=CACHE, error_model="numpy", nogil=True)
+def _pair_phase(units, m, pa, pb, p0, p1, acc):
+    """``acc[p] += sum_k units[pa[p], k] * units[pb[p], k]`` over the block's m rows for the
+    pairs [p0, p1): each sum in row order, PAIR_BLOCK rows at a time, four pairs at once (four
+    chains hide the addition's latency, as in ``_weighted_normal_of``)."""
+    for k0 in range(0, m, PAIR_BLOCK):
+        k1 = min(k0 + PAIR_BLOCK, m)
+        p = p0
+        while p + 4 <= p1:
+            a0, a1, a2, a3 = pa[p], pa[p + 1], pa[p + 2], pa[p + 3]
+            b0, b1, b2, b3 = pb[p], pb[p + 1], pb[p + 2], pb[p + 3]
+            s0, s1, s2, s3 = acc[p], acc[p + 1], acc[p + 2], acc[p + 3]
+            for k in range(k0, k1):
+                s0 += units[a0, k] * units[b0, k]
+                s1 += units[a1, k] * units[b1, k]
+                s2 += units[a2, k] * units[b2, k]
+                s3 += units[a3, k] * units[b3, k]
+            acc[p], acc[p + 1], acc[p + 2], acc[p + 3] = s0, s1, s2, s3
+            p += 4
+        while p < p1:
+            s0 = acc[p]
+            a0, b0 = pa[p], pb[p]
+            for k in range(k0, k1):
+                s0 += units[a0, k] * units[b0, k]
+            acc[p] = s0
+            p += 1
+
+
+@njit(cache=CACHE, error_model="numpy", nogil=True)
+def _score_phase(src, c0, m, y, r0, index, i0, i1, a, w, kind, M, precision, bad, acc):
+    """Individuals [i0, i1) on the block's m rows (data rows r0...): the prediction of
+    ``_weighted_predict_of`` and the term of ``_score`` (unscaled) added to ``acc[i]`` in row
+    order; ``bad[i]`` set at the first non-finite prediction or error (``_score`` then gives
+    fitness 0 and loss inf whichever it was)."""
+    G = index.shape[1]
+    for i in range(i0, i1):
+        if bad[i]:
+            continue
+        s = acc[i]
+        for k in range(m):
+            o = w[i, 0] * src[index[i, 0], c0 + k] if w[i, 0] != 0.0 else 0.0
+            for g in range(1, G):
+                o = o + (w[i, g] * src[index[i, g], c0 + k] if w[i, g] != 0.0 else 0.0)
+            v = a[i] + o
+            if not math.isfinite(v):
+                bad[i] = True
+                break
+            e = v - y[r0 + k]
+            if not math.isfinite(e):
+                bad[i] = True
+                break
+            s += _term(kind, e, M, precision)
+        acc[i] = s
+
+
+@njit(cache=CACHE, error_model="numpy", nogil=True)
+def _score_finish(y, kind, M, bad, acc, fit, loss):
+    """Fitness and loss from ``_score_phase``'s sums (``_score``'s last lines, its target
+    mean and spread summed as there)."""
+    n = y.shape[0]
+    ss_tot = _target_moments(y, n)[1]
+    for i in range(bad.shape[0]):
+        lo = math.inf if bad[i] else _loss(kind, acc[i], n, ss_tot, M)
+        if not math.isfinite(lo):
+            fit[i], loss[i] = 0.0, math.inf
+            continue
+        f = _select(kind, lo, n, M)
+        fit[i] = f if (math.isfinite(f) and f > 0) else 0.0
+        loss[i] = lo

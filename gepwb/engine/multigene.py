@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 
 from gepwb import portable as pm
-from gepwb.engine.evaluate import unique_gene_outputs
+from gepwb.engine.evaluate import distinct_genes, unique_gene_outputs
 from gepwb.engine.fitness import FitnessSpec, losses, selection_fitness, seq_sum
 from gepwb.engine.genome import GenomeSpec
 from gepwb.engine.jit import HAVE_NUMBA
@@ -71,11 +71,14 @@ def fit_indexed(uout: np.ndarray, index: np.ndarray, y: np.ndarray, compiled: bo
                 threads: int = 1) -> tuple[np.ndarray, np.ndarray]:
     """:func:`fit_weights` of the chromosomes whose gene g is row ``index[i, g]`` of the
     distinct gene outputs ``uout`` (what :func:`gepwb.engine.evaluate.unique_gene_outputs`
-    returns), without building the (P, G, rows) array."""
+    returns), without building the (P, G, rows) array. Compiled, from :data:`PAIR_ROWS` rows
+    on, the sums are taken once per distinct gene and per distinct pair of genes
+    (:func:`_fit_blocks`: the same sums, so the same bits)."""
     P, G = index.shape
     n = uout.shape[1]
-    ym = float(seq_sum(y)) / n
-    yc = np.ascontiguousarray(y - ym, dtype=float)
+    ym, yc = _centred(y)
+    if compiled and HAVE_NUMBA and n >= PAIR_ROWS:
+        return _fit_blocks(_Blocks(uout.shape[0], n, threads, uout=uout), index, ym, yc)
     kernel = _Kernel(threads) if compiled and HAVE_NUMBA else None
     with np.errstate(all="ignore"):
         if kernel is not None:
@@ -87,9 +90,7 @@ def fit_indexed(uout: np.ndarray, index: np.ndarray, y: np.ndarray, compiled: bo
             fm = seq_sum(f) / n  # (P, G)
             fc = f - fm[..., None]
             norm2 = seq_sum(fc * fc)  # (P, G)
-        big = np.max(norm2, axis=1, keepdims=True)
-        live = finite[:, None] & np.isfinite(norm2) & (norm2 > 1e-300) & (norm2 > FLAT**2 * big)
-        scale = np.where(live, np.sqrt(np.where(live, norm2, 1.0)), 1.0)
+        live, scale = _live_scale(finite, norm2)
         if kernel is not None:
             gram, rhs = kernel.normal_equations(uout, index, fm, scale, live, yc)
         else:
@@ -100,6 +101,31 @@ def fit_indexed(uout: np.ndarray, index: np.ndarray, y: np.ndarray, compiled: bo
                 ui = u[i0:i0 + step]
                 gram[i0:i0 + step] = seq_sum(ui[:, :, None, :] * ui[:, None, :, :])
             rhs = seq_sum(u * yc)  # (P, G)
+    return _solve_weights(gram, rhs, live, scale, fm, finite, ym)
+
+
+def _centred(y: np.ndarray) -> tuple[float, np.ndarray]:
+    """The target's mean (summed in order) and the centred target."""
+    ym = float(seq_sum(y)) / y.size
+    return ym, np.ascontiguousarray(y - ym, dtype=float)
+
+
+def _live_scale(finite: np.ndarray, norm2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Which genes get a weight (finite chromosome, a centred norm that is finite, not tiny
+    and not below :data:`FLAT` of the chromosome's largest) and their column scales."""
+    with np.errstate(all="ignore"):
+        big = np.max(norm2, axis=1, keepdims=True)
+        live = finite[:, None] & np.isfinite(norm2) & (norm2 > 1e-300) & (norm2 > FLAT**2 * big)
+        scale = np.where(live, np.sqrt(np.where(live, norm2, 1.0)), 1.0)
+    return live, scale
+
+
+def _solve_weights(gram: np.ndarray, rhs: np.ndarray, live: np.ndarray, scale: np.ndarray,
+                   fm: np.ndarray, finite: np.ndarray, ym: float
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """The intercept and weights from the unit-column normal equations (the last steps of
+    :func:`fit_indexed`)."""
+    G = gram.shape[1]
     ok = np.all(np.isfinite(gram), axis=(1, 2)) & np.all(np.isfinite(rhs), axis=1)
     gram[~ok] = np.eye(G)
     rhs[~ok] = 0.0
@@ -230,6 +256,167 @@ class _Kernel:
         return out
 
 
+#: from this many rows on, the compiled weighted fit takes its sums once per distinct gene and
+#: once per distinct pair of genes (:func:`_fit_blocks`) instead of once per chromosome, and
+#: scores a block of rows at a time (:func:`_score_blocks`): the same sums in the same order,
+#: so the same bits, with fewer sums (a Levenberg-Marquardt Jacobian's trial chromosomes
+#: share all but one gene) and no (chromosomes, rows) array
+PAIR_ROWS = 4096
+#: rows held at once by the large-data passes (their gene outputs and unit columns)
+BLOCK_ROWS = 16384
+#: :func:`evaluator` evaluates the distinct genes a block of rows at a time (never holding
+#: their outputs over all rows) when those outputs and the predictions would take more bytes
+LARGE_BYTES = 256 * 2**20
+
+
+class _Blocks:
+    """The distinct genes' outputs a block of :data:`BLOCK_ROWS` rows at a time, for the
+    passes of :func:`_fit_blocks` and :func:`_score_blocks`: columns of ``uout`` (all rows'
+    outputs, when given), else the genes ``source = (spec, ug, uc, XT)`` evaluated on each
+    block again (four passes: sums, squares, unit columns, scores). Each pass shares its genes,
+    pairs or chromosomes out in fixed chunks to ``threads`` threads (the kernels release the
+    GIL); every sum stays on one thread, in row order."""
+
+    def __init__(self, n_genes: int, rows: int, threads: int, uout: np.ndarray | None = None,
+                 source: tuple | None = None) -> None:
+        from gepwb.engine import kernel_numba
+
+        self.kn, self.module = kernel_numba, kernel_numba.build()[0]
+        self.n_genes, self.rows, self.uout = n_genes, rows, uout
+        self.n = max(1, min(threads, n_genes))
+        self.block = min(BLOCK_ROWS, rows)
+        self.chunks = kernel_numba._chunks(n_genes, self.n) or [(0, 0)]
+        self.units = np.empty((n_genes + 1, self.block))
+        self.gout = self.eval_args = None
+        if uout is None:
+            spec, ug, uc, XT = source
+            L = spec.coding_length
+            c = uc if uc.shape[1] else np.zeros((ug.shape[0], 1))
+            self.gout = np.empty((n_genes, self.block))
+            self.eval_args = (np.ascontiguousarray(ug, dtype=np.int64),
+                              np.ascontiguousarray(c, dtype=np.float64),
+                              np.ascontiguousarray(XT, dtype=np.float64),
+                              spec.arity_table(), kernel_numba.op_codes(spec),
+                              spec.n_functions, spec.n_features, spec.const_symbol, L)
+            self.scratch = [(np.empty((L, self.module.BLOCK)), np.empty(L, dtype=np.int64))
+                            for _ in self.chunks]
+
+    def _genes(self, code: int, b0: int, m: int, j: int, stats: tuple) -> None:
+        u0, u1 = self.chunks[j]
+        if self.uout is not None:
+            src, c0 = self.uout, b0
+        else:
+            ug, uc, XT, *fixed = self.eval_args
+            self.module._eval_rows(ug[u0:u1], uc[u0:u1], XT, b0, b0 + m, *fixed,
+                                   *self.scratch[j], self.gout[u0:u1])
+            src, c0 = self.gout, 0
+        if code < 3:
+            self.module._gene_phase(code, src, c0, m, u0, u1, *stats, self.units)
+
+    def run(self, code: int, stats: tuple, after: Callable[[int, int], None] | None = None
+            ) -> None:
+        """One pass over the rows: per block, the genes' phase ``code`` (0 sums, 1 squares,
+        2 unit columns, 3 evaluation only) on the threads, then ``after(b0, m)``."""
+        for b0 in range(0, self.rows, self.block):
+            m = min(self.block, self.rows - b0)
+            if code < 3 or self.uout is None:
+                self.kn._on_threads(self.n, [(self._genes, (code, b0, m, j, stats))
+                                             for j in range(len(self.chunks))])
+            if after is not None:
+                after(b0, m)
+
+    def source(self, b0: int) -> tuple[np.ndarray, int]:
+        """The gene outputs of the block at row b0 (after its pass's evaluation), offset."""
+        return (self.uout, b0) if self.uout is not None else (self.gout, 0)
+
+    def split(self, count: int) -> list[tuple[int, int]]:
+        return self.kn._chunks(count, self.n)
+
+
+def _moments_blocks(blocks: _Blocks, index: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Finite chromosomes (P,), gene means and centred sums of squares per chromosome (P, G)
+    (``_weighted_moments_of``'s sums, once per distinct gene) and per distinct gene (U,)."""
+    U, n = blocks.n_genes, blocks.rows
+    sums, fin, dummy = np.zeros(U), np.ones(U, dtype=np.bool_), np.zeros(U)
+    blocks.run(0, (dummy, dummy, fin, sums, fin))
+    mean = (sums + 0.0) / n
+    q = np.zeros(U)
+    blocks.run(1, (mean, dummy, fin, q, fin))
+    norm2_u = q + 0.0
+    finite = np.all(fin[index], axis=1)
+    fm = np.where(finite[:, None], mean[index], 0.0)
+    norm2 = np.where(finite[:, None], norm2_u[index], 0.0)
+    return finite, fm, norm2, mean
+
+
+def _fit_blocks(blocks: _Blocks, index: np.ndarray, ym: float, yc: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`fit_indexed`'s intercept and weights with each sum of ``_weighted_normal_of``
+    taken once per distinct pair of live genes (an entry of a gene without weight is 0
+    there: its unit column is 0): the same products summed in the same row order."""
+    P, G = index.shape
+    U = blocks.n_genes
+    finite, fm, norm2, mean = _moments_blocks(blocks, index)
+    live, scale = _live_scale(finite, norm2)
+    on = np.zeros(U, dtype=np.bool_)
+    on[index[live]] = True
+    scale_u = np.ones(U)
+    scale_u[index[live]] = scale[live]
+    gi, gj = np.triu_indices(G)
+    both = live[:, gi] & live[:, gj]
+    ua, ub = index[:, gi][both], index[:, gj][both]
+    keys = np.concatenate([np.minimum(ua, ub) * (U + 1) + np.maximum(ua, ub),
+                           index[live] * (U + 1) + U])  # (gene, U): the gene with yc
+    uniq, inv = np.unique(keys, return_inverse=True)
+    pa, pb = uniq // (U + 1), uniq % (U + 1)
+    acc = np.zeros(uniq.size)
+    chunks = blocks.split(uniq.size)
+
+    def pairs(b0: int, m: int) -> None:
+        blocks.units[U, :m] = yc[b0:b0 + m]
+        if chunks:
+            blocks.kn._on_threads(blocks.n, [(blocks.module._pair_phase,
+                                              (blocks.units, m, pa, pb, p0, p1, acc))
+                                             for p0, p1 in chunks])
+
+    with np.errstate(all="ignore"):
+        blocks.run(2, (mean, scale_u, on, acc, on), pairs)
+    vals = acc + 0.0
+    tri = np.zeros((P, gi.size))
+    tri[both] = vals[inv[:ua.size]]
+    gram = np.zeros((P, G, G))
+    gram[:, gi, gj] = tri
+    gram[:, gj, gi] = tri
+    rhs = np.zeros((P, G))
+    rhs[live] = vals[inv[ua.size:]]
+    return _solve_weights(gram, rhs, live, scale, fm, finite, ym)
+
+
+def _score_blocks(blocks: _Blocks, index: np.ndarray, a: np.ndarray, w: np.ndarray,
+                  y: np.ndarray, kind: int, fz: FitnessSpec) -> tuple[np.ndarray, np.ndarray]:
+    """(fitness, loss) of the weighted predictions a block of rows at a time (the sums of
+    ``_weighted_score_range``, carried from block to block in row order)."""
+    P = index.shape[0]
+    bad, acc = np.zeros(P, dtype=np.bool_), np.zeros(P)
+    a, w = np.ascontiguousarray(a, dtype=float), np.ascontiguousarray(w, dtype=float)
+    y = np.ascontiguousarray(y, dtype=float)
+    M, prec = float(fz.selection_range), float(fz.precision)
+    chunks = blocks.split(P)
+
+    def score(b0: int, m: int) -> None:
+        src, c0 = blocks.source(b0)
+        blocks.kn._on_threads(blocks.n, [(blocks.module._score_phase,
+                                          (src, c0, m, y, b0, index, i0, i1, a, w, kind, M,
+                                           prec, bad, acc)) for i0, i1 in chunks])
+
+    dummy = np.zeros(1)
+    blocks.run(3, (dummy, dummy, bad, dummy, bad), score)
+    fit, loss = np.empty(P), np.empty(P)
+    blocks.module._score_finish(y, kind, M, bad, acc, fit, loss)
+    return fit, loss
+
+
 def predict_indexed(uout: np.ndarray, index: np.ndarray, a: np.ndarray, w: np.ndarray,
                     compiled: bool = True, threads: int = 1) -> np.ndarray:
     """:func:`combine` from the distinct gene outputs and the (P, G) index (the same bits)."""
@@ -257,6 +444,10 @@ def score_indexed(fz: FitnessSpec, uout: np.ndarray, index: np.ndarray, y: np.nd
     ``uout`` and the (P, G) index of each chromosome's genes among them."""
     a, w = fit_indexed(uout, index, y, compiled, threads)
     kind = _compiled_measure(fz) if compiled and HAVE_NUMBA else None
+    if kind is not None and uout.shape[1] >= PAIR_ROWS:  # a block of predictions at a time
+        fit, loss = _score_blocks(_Blocks(uout.shape[0], uout.shape[1], threads, uout=uout),
+                                  index, a, w, y, kind, fz)
+        return fit, loss, a, w
     if kind is not None:  # the predictions scored where they are made, on the same threads
         fit, loss = _Kernel(threads).scores(uout, index, a, w,
                                             np.ascontiguousarray(y, dtype=float), kind, fz)
@@ -292,12 +483,34 @@ def evaluator(spec: GenomeSpec, fz: FitnessSpec, XT: np.ndarray, y: np.ndarray,
         return buf
 
     def evaluate(genes: np.ndarray, consts: np.ndarray) -> tuple:
+        P, G = genes.shape[:2]
+        if compiled and (P * G + P) * XT.shape[1] * 8 > LARGE_BYTES:
+            scored = score_large(spec, fz, genes, consts, XT, y, n)
+            if scored is not None:
+                return scored
         uout, index = unique_gene_outputs(spec, genes, consts, XT, backend, n,
                                           scratch(genes.shape[0] * genes.shape[1]))
         return score_indexed(fz, np.ascontiguousarray(uout), np.ascontiguousarray(index),
                              y, compiled, n)
 
     return evaluate
+
+
+def score_large(spec: GenomeSpec, fz: FitnessSpec, genes: np.ndarray, consts: np.ndarray,
+                XT: np.ndarray, y: np.ndarray, threads: int = 1) -> tuple | None:
+    """(fitness, loss, intercept, weights) of weighted chromosomes, compiled, the distinct
+    genes evaluated a block of :data:`BLOCK_ROWS` rows at a time in each pass (memory: a
+    block's outputs, not the rows'); the bits of :func:`score_indexed`. None when the fitness
+    has no compiled form."""
+    kind = _compiled_measure(fz) if HAVE_NUMBA else None
+    if kind is None:
+        return None
+    ug, uc, index = distinct_genes(spec, genes, consts, "numba")
+    index = np.ascontiguousarray(index, dtype=np.int64)
+    blocks = _Blocks(ug.shape[0], XT.shape[1], threads, source=(spec, ug, uc, XT))
+    a, w = _fit_blocks(blocks, index, *_centred(y))
+    fit, loss = _score_blocks(blocks, index, a, w, y, kind, fz)
+    return fit, loss, a, w
 
 
 def scaled_outputs(spec: GenomeSpec, genes: np.ndarray, consts: np.ndarray, XT: np.ndarray,
