@@ -71,6 +71,16 @@ def add_engine_args(p: argparse.ArgumentParser, *, generations: int | None = Non
     linker = DEFAULTS["linker"] if linker is None else linker
     linkers = ("add", "mul", "weighted") if linkers is None else linkers
     g = p.add_argument_group("GEP engine (thesis Table 8.4)")
+    _add_genome_args(g, generations=generations, head=head, genes=genes, linker=linker,
+                     linkers=linkers, functions=functions)
+    _add_run_args(g, runs=runs)
+    _add_finer_args(p)
+
+
+def _add_genome_args(g: argparse._ArgumentGroup, *, generations: int, head: int, genes: int,
+                     linker: str, linkers: tuple[str, ...], functions: str) -> None:
+    """The seed, the budget, the chromosome, the function set, the fitness and the
+    selection."""
     g.add_argument("--seed", type=int, default=0,
                    help="seed of the evolution (and of the split unless --split-seed is given)")
     g.add_argument("--generations", type=positive_int, default=generations,
@@ -96,6 +106,10 @@ def add_engine_args(p: argparse.ArgumentParser, *, generations: int | None = Non
     g.add_argument("--no-linear-scaling", action="store_true",
                    help="fit the raw formula, without the least-squares intercept + slope * "
                    "formula map")
+
+
+def _add_run_args(g: argparse._ArgumentGroup, *, runs: int) -> None:
+    """The independent runs, their workers and evaluator, and the checkpoint."""
     g.add_argument("--runs", type=positive_int, default=runs,
                    help="independent runs (seeds spawned from --seed); the best is kept")
     g.add_argument("--compact-runs", type=nonneg_int, default=None,
@@ -123,6 +137,10 @@ def add_engine_args(p: argparse.ArgumentParser, *, generations: int | None = Non
                    help="checkpoint file, written during the run and resumed from when present; "
                    "with several --runs one file per run, FILE.run0, FILE.run1, ... "
                    "(default: none)")
+
+
+def _add_finer_args(p: argparse.ArgumentParser) -> None:
+    """The finer settings, in their own group (each defaults to the engine's)."""
     a = p.add_argument_group("GEP engine, finer settings (default: the engine's, thesis "
                              "Table 8.4)")
     a.add_argument("--tournament-size", type=positive_int, default=None,
