@@ -101,6 +101,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("bench", help="benchmarks (Ferreira's symbolic regression, throughput)",
                        formatter_class=Formatter)
     inner = p.add_subparsers(dest="bench", metavar="BENCH", required=True)
+    _register_ferreira(inner)
+    _register_throughput(inner)
+    _register_map(inner)
+    _register_srbench(inner)
+
+
+def _register_ferreira(inner: argparse._SubParsersAction) -> None:
+    """``bench ferreira``: Ferreira's (2001) symbolic regression benchmark."""
     f = inner.add_parser("ferreira", help="Ferreira (2001) symbolic regression a^4+a^3+a^2+a",
                          formatter_class=Formatter)
     f.add_argument("--runs", type=positive_int, default=100, help="independent runs")
@@ -111,6 +119,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     f.add_argument("--simplify", action="store_true",
                    help="simplify each formula with SymPy (slow on some formulas)")
     f.set_defaults(func=_ferreira)
+
+
+def _register_throughput(inner: argparse._SubParsersAction) -> None:
+    """``bench throughput``: one long run, P x G individual-generations."""
     t = inner.add_parser("throughput", help="one long run: P x G individual-generations",
                          formatter_class=Formatter)
     t.add_argument("--rows", type=positive_int, default=63, help="fitness cases")
@@ -134,6 +146,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="input columns (with --data)")
     t.add_argument("--json", default=None, metavar="FILE", help="also write the result to FILE")
     t.set_defaults(func=_throughput)
+
+
+def _register_map(inner: argparse._SubParsersAction) -> None:
+    """``bench map``: median test R2 over seeded splits of an engine map."""
     m = inner.add_parser("map", help="median test R2 over seeded 80/20 splits of an engine map "
                          "(the splits of sklearn's train_test_split, as peer scripts use)",
                          formatter_class=Formatter)
@@ -168,6 +184,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="workers for the independent runs (parallelises across --runs)")
     m.add_argument("--json", default=None, metavar="FILE", help="also write the result to FILE")
     m.set_defaults(func=_map)
+
+
+def _register_srbench(inner: argparse._SubParsersAction) -> None:
+    """``bench srbench``: the Nguyen or Keijzer suite."""
     s = inner.add_parser("srbench", help="Nguyen or Keijzer suite: solution rate (test R2 > "
                          "0.999), exact symbolic recovery, time per problem",
                          formatter_class=Formatter)
