@@ -148,9 +148,11 @@ class _Problem:
         uout, index = np.ascontiguousarray(uout), np.ascontiguousarray(index, dtype=np.int64)
         self.n_evaluations += index.shape[0]
         a, w = fit_indexed(uout, index, self.y)
+        r = predict_indexed(uout, index, a, w)
         with np.errstate(all="ignore"):
-            r = predict_indexed(uout, index, a, w) - self.y
-        return np.where(np.isfinite(r), r, 1e150), a, w
+            r -= self.y  # in place: on a million rows each (trials, rows) copy is tens of MB
+        r[~np.isfinite(r)] = 1e150
+        return r, a, w
 
     def residuals_many(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Residuals (m, rows) and scaling (a, b) for parameter vectors (m, n)."""
