@@ -379,9 +379,10 @@ def _xpow(a: tuple, b: tuple) -> tuple[np.ndarray, np.ndarray]:
     m, big = _xabs(a)
     with np.errstate(all="ignore"):
         vals = [pm.power(x, e) for x in (m, big) for e in (b[0], b[1])]
-        spread = np.nan_to_num(np.abs(np.stack([b[0], b[1]])).max(axis=0)
-                               * np.abs(np.log(np.stack([m, big]))).max(axis=0), nan=0.0,
-                               posinf=0.0)
+        logs = np.abs(np.log(np.stack([m, big])))  # |ln 0| = inf: that corner is exact
+        logs = np.where(np.isfinite(logs), logs, 0.0).max(axis=0)
+        spread = np.nan_to_num(np.abs(np.stack([b[0], b[1]])).max(axis=0) * logs, nan=0.0,
+                               posinf=1e300)
     holds0 = (b[0] <= 0) & (b[1] >= 0)
     vals.append(np.where(holds0, 1.0, vals[0]))
     lo, hi = _corner_set(vals, 4.0 + 4.0 * spread)
