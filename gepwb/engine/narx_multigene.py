@@ -52,7 +52,7 @@ from gepwb.engine.narx_terms import TermModel, compile_simulator, monomials
 from gepwb.errors import ModelError
 from gepwb.export import to_sympy_string
 from gepwb.levmar import levenberg_marquardt
-from gepwb.portable import seq_sum
+from gepwb.portable import lstsq, matmul, seq_sum
 
 #: the intercept's candidate index in a selection path
 CONSTANT = -1
@@ -68,6 +68,8 @@ CLIP = 20.0
 NEGLIGIBLE = 1e-12
 #: the share of the training record at its end that chooses the model (the carve-out)
 CARVE = 0.25
+#: candidates tried at each step of the simulation-error selection
+SHORTLIST = 8
 #: multiple-shooting plan of the free-run refinement: windows per stage (1: the whole record)
 PLAN = (20, 5, 1)
 
@@ -208,18 +210,21 @@ def diverged(out: np.ndarray, rec: Record) -> bool:
 
 
 def free_run_errors(sims: Simulators, theta: np.ndarray, rec: Record, cut: int
-                    ) -> tuple[float, float, float]:
+                    ) -> tuple[float, float, float, float]:
     """Free-run MSE / var(y) of the whole record's simulation on samples max_lag .. cut-1,
-    cut .. end and all of them (inf where it diverges)."""
+    cut .. end and all of them (inf where it diverges), and the standard error of the second
+    (the standard deviation of the squared errors over the root of their number)."""
     out, _, target = simulate(sims, theta, rec, 1, jacobian=False)
     if diverged(out, rec):
-        return math.inf, math.inf, math.inf
+        return math.inf, math.inf, math.inf, math.inf
     m = rec.lags.max_lag
     r = (out[0] - target[0]) / rec.std
     head, tail = r[:cut - m], r[cut - m:]
-    return (float(seq_sum(head * head) / max(head.size, 1)),
-            float(seq_sum(tail * tail) / max(tail.size, 1)) if tail.size else math.inf,
-            float(seq_sum(r * r) / r.size))
+    carve = float(seq_sum(tail * tail) / tail.size) if tail.size else math.inf
+    spread = float(np.sqrt(seq_sum((tail * tail - carve) ** 2) / tail.size)) if tail.size \
+        else math.inf
+    return (float(seq_sum(head * head) / max(head.size, 1)), carve,
+            float(seq_sum(r * r) / r.size), spread / math.sqrt(max(tail.size, 1)))
 
 
 def refine(sims: Simulators, theta0: np.ndarray, rec: Record, *, plan: Sequence[int] = PLAN,
@@ -278,13 +283,55 @@ def prefix_model(path: Path, terms: Sequence[Tree], k: int, lags: Lags
                  ) -> tuple[TermModel, np.ndarray]:
     """The model of the first ``k`` chosen candidates (index 0 the intercept, i > 0 term
     i - 1) and its least-squares theta."""
-    w = path.weights(k)
-    chosen = [(i, float(wi)) for i, wi in zip(path.order[:k], w, strict=True)]
+    return build_model(path.order[:k], path.weights(k), terms, lags)
+
+
+def build_model(indices: Sequence[int], weights: Sequence[float], terms: Sequence[Tree],
+                lags: Lags) -> tuple[TermModel, np.ndarray]:
+    """The model of candidate ``indices`` (0 the intercept, i > 0 term i - 1) with
+    ``weights``, and its theta."""
+    chosen = [(i, float(wi)) for i, wi in zip(indices, weights, strict=True)]
     a = sum(wi for i, wi in chosen if i == 0)
     picked = [(terms[i - 1], wi) for i, wi in chosen if i != 0]
     tm = TermModel(tuple(t for t, _ in picked), any(i == 0 for i, _ in chosen),
                    lags.n_regressors, int(lags.na))
     return tm, tm.initial_theta([wi for _, wi in picked], a)
+
+
+def semp_candidates(pool: Sequence[Tree], phi: np.ndarray, target: np.ndarray, rec: Record,
+                    cut: int, label: str, max_terms: int) -> list[Candidate]:
+    """Forward selection by the free-run error (the simulation error minimisation of Piroddi
+    and Spinelli 2003): at each step the :data:`SHORTLIST` candidates that best explain the
+    current one-step residual are added in turn, the weights fitted by least squares on the
+    estimation rows and the model simulated over the estimation part; the one with the
+    lowest free-run error stays, until no addition lowers it by :data:`TIE`. Each prefix is
+    scored on the carve-out like FROLS's."""
+    m = rec.lags.max_lag
+    terms, cols = candidate_columns(pool, phi)
+    P = np.column_stack([np.ones(phi.shape[0]), cols])[:cut - m]
+    t = np.asarray(target[:cut - m], dtype=float)
+    est = Record(rec.U[:cut], rec.y[:cut], rec.lags)
+    norms = seq_sum(P.T * P.T)
+    chosen: list[int] = []
+    best, resid, out = math.inf, t, []
+    for _ in range(min(int(max_terms), P.shape[1])):
+        fit = seq_sum(P.T * resid) ** 2 / np.where(norms > 0.0, norms, np.inf)
+        fit[chosen] = -1.0
+        trials = []
+        for j in np.argsort(-fit, kind="stable")[:SHORTLIST]:
+            idx = [*chosen, int(j)]
+            w = lstsq(P[:, idx], t)
+            model, theta = build_model(idx, w, terms, rec.lags)
+            err = free_run_errors(Simulators(model, m), theta, est, est.y.size)[2]
+            trials.append((err, len(trials), idx, w))
+        err, _, idx, w = min(trials, key=lambda e: (e[0], e[1]))
+        if not err < best * (1.0 - TIE):
+            break
+        best, chosen = err, idx
+        resid = t - matmul(P[:, idx], w)
+        model, theta = build_model(idx, w, terms, rec.lags)
+        out.append(score(model, theta, rec, cut, f"least squares, {label}"))
+    return out
 
 
 @dataclass
@@ -298,6 +345,7 @@ class Candidate:
     carve: float
     whole: float
     size: int = 0
+    carve_se: float = 0.0
     sims: Any = None
 
 
@@ -305,19 +353,22 @@ def score(model: TermModel, theta: np.ndarray, rec: Record, cut: int, stage: str
           sims: Simulators | None = None) -> Candidate:
     """A candidate scored by its free-run errors before and after ``cut``."""
     sims = sims or Simulators(model, rec.lags.max_lag)
-    est, carve, whole = free_run_errors(sims, theta, rec, cut)
+    est, carve, whole, se = free_run_errors(sims, theta, rec, cut)
     size = sum(nodes(g) for g in model.formula(theta, ["x"] * model.n_regressors).genes)
-    return Candidate(model, theta, stage, est, carve, whole, size + int(model.intercept), sims)
+    return Candidate(model, theta, stage, est, carve, whole, size + int(model.intercept), se,
+                     sims)
 
 
 def choose(cands: Sequence[Candidate]) -> Candidate | None:
-    """The candidate with the lowest carve-out error; within :data:`TIE` of it the smallest
-    (then the first). None when every candidate diverges."""
+    """The smallest candidate (then the first) whose carve-out error is within one standard
+    error of the lowest (the one-standard-error rule of Breiman et al. 1984), and within
+    :data:`TIE` of it at least. None when every candidate diverges on the training record."""
     ok = [c for c in cands if math.isfinite(c.carve) and math.isfinite(c.estimation)]
     if not ok:
         return None
-    best = min(c.carve for c in ok)
-    near = [c for c in ok if c.carve <= best * (1.0 + TIE) + 1e-24]
+    top = min(ok, key=lambda c: (c.carve, c.size))
+    limit = top.carve + max(top.carve_se, TIE * top.carve) + 1e-24
+    near = [c for c in ok if c.carve <= limit]
     return min(near, key=lambda c: (c.size, c.carve))
 
 
@@ -345,7 +396,20 @@ class MultigeneFit:
     training_error: float
     archive: list[Candidate]
     chosen: Candidate
-    path_size: int
+    n_scored: int
+
+
+def path_candidates(pool: Sequence[Tree], phi: np.ndarray, target: np.ndarray, rec: Record,
+                    cut: int, label: str, max_terms: int, criterion: str) -> list[Candidate]:
+    """The prefixes of the FROLS path over ``pool`` (and the intercept) on the rows before
+    ``cut``, up to the criterion's best size, with their least-squares weights, scored."""
+    lags, m = rec.lags, rec.lags.max_lag
+    terms, cols = candidate_columns(pool, phi)
+    P = np.column_stack([np.ones(phi.shape[0]), cols])
+    path = frols(P[:cut - m], target[:cut - m], max_terms, criterion)
+    top = min(max(path.best_size(), 1), len(path.order))
+    return [score(*prefix_model(path, terms, k, lags), rec, cut, f"least squares, {label}")
+            for k in range(1, top + 1)]
 
 
 def fit_terms(U: np.ndarray, y: np.ndarray, lags: Lags, extra: Sequence[Tree], *,
@@ -353,18 +417,22 @@ def fit_terms(U: np.ndarray, y: np.ndarray, lags: Lags, extra: Sequence[Tree], *
               criterion: str = "bic", refine_top: int = 3, max_nfev: int = 40
               ) -> MultigeneFit:
     """Select, choose and refine a term model on (U, y) (see the module); ``extra`` are the
-    evolved genes (trees over the regressors). Raises ModelError when every candidate
-    diverges in free run on the training record."""
+    evolved genes (trees over the regressors). Three selection paths are scored: the linear
+    terms, the polynomial library, the library with the evolved genes. Raises ModelError
+    when every candidate diverges in free run on the training record."""
     rec = Record(U, y, lags)
     m, n = lags.max_lag, y.size
     cut = max(m + 2 * lags.n_regressors + 2, int(round(n * (1.0 - float(carve)))))
     phi, target = dynamic.regressors(U, y, lags)
-    terms, cols = candidate_columns([*library(lags.n_regressors, degree), *extra], phi)
-    P = np.column_stack([np.ones(phi.shape[0]), cols])
-    path = frols(P[:cut - m], target[:cut - m], max_terms, criterion)
-    top = max(path.best_size(), 1)
-    archive = [score(*prefix_model(path, terms, k, lags), rec, cut, "least squares")
-               for k in range(1, min(top, len(path.order)) + 1)]
+    lib = library(lags.n_regressors, degree)
+    pools = {"linear": library(lags.n_regressors, 1), "polynomial": lib}
+    if extra:
+        pools["polynomial and evolved genes"] = [*lib, *extra]
+    archive = [c for label, pool in pools.items()
+               for c in path_candidates(pool, phi, target, rec, cut, label, max_terms,
+                                        criterion)]
+    archive += semp_candidates(pools[list(pools)[-1]], phi, target, rec, cut,
+                               "simulation-error selection", max_terms)
     est = Record(U[:cut], y[:cut], lags)
     ranked = sorted((c for c in archive if math.isfinite(c.estimation)),
                     key=lambda c: (c.carve, c.size))[:int(refine_top)]
@@ -375,6 +443,15 @@ def fit_terms(U: np.ndarray, y: np.ndarray, lags: Lags, extra: Sequence[Tree], *
     if chosen is None:
         raise ModelError("every GEP-NARX term model diverges in free run on the training "
                          "record")
+    final = finish(chosen, rec, cut, phi, max_nfev, archive)
+    return MultigeneFit(final.model, final.theta, final.whole * rec.std ** 2, archive, final,
+                        len(archive))
+
+
+def finish(chosen: Candidate, rec: Record, cut: int, phi: np.ndarray, max_nfev: int,
+           archive: list[Candidate]) -> Candidate:
+    """The chosen structure refined on the free-run error of the whole training record (kept
+    where that error falls), without its negligible terms; the new rows go to ``archive``."""
     theta = refine(chosen.sims, chosen.theta, rec, max_nfev=max_nfev)
     final = score(chosen.model, theta, rec, cut, "refined on the training record", chosen.sims)
     if not final.whole < chosen.whole:
@@ -385,8 +462,7 @@ def fit_terms(U: np.ndarray, y: np.ndarray, lags: Lags, extra: Sequence[Tree], *
     if pruned is not None:
         final = score(*pruned, rec, cut, final.stage + ", negligible terms dropped")
         archive.append(final)
-    return MultigeneFit(final.model, final.theta, final.whole * rec.std ** 2, archive, final,
-                        len(path.order))
+    return final
 
 
 # ------------------------------------------------------------------------ evolution and orders
