@@ -105,6 +105,22 @@ def test_defect1_a_full_disk_is_refused_before_the_fit(work: Path, tmpfs) -> Non
     assert not any((work / "small").iterdir())
 
 
+@pytest.mark.parametrize("command", [
+    ["baseline", "ann", "--data", "data.csv", "--target", "y", "--features", "x1,x2"],
+    ["evolve-narx", "--data", "data.csv", "--input", "x1", "--output", "y"],
+    ["report"],
+])
+def test_defect1_every_run_folder_command_checks_the_free_space_first(
+        work: Path, tmpfs, command: list[str]) -> None:
+    """Defect 1 beyond evolve: every command that writes a run folder is refused before it
+    computes anything when the disk cannot hold the folder (preflight's space check)."""
+    tmpfs("small", "40k")
+    line = refused(work, [*command, "--out", "small/run"],
+                   "not enough free space for the output folder small/run", seconds=20)
+    assert "needed" in line and "free" in line
+    assert not any((work / "small").iterdir())
+
+
 def test_defect1_a_disk_that_fills_during_the_fit_keeps_formula_and_metrics(
         work: Path, tmpfs) -> None:
     """Defect 1: the disk fills while the fit runs; formula.json and metrics.json are kept in

@@ -10,7 +10,10 @@ probed and locked there), so a bad place is refused within seconds of the start:
 - ``--jobs``: capped at the number of runs (compact runs included) and of the cores this
   process may use, with a note (``--jobs 1000`` on two runs starts two workers, not 1000);
 - a checkpoint that will be resumed is said so (``resumed from checkpoint CK (generation N)``);
-- a population too large for the memory, a simulation of astronomic length: refused at once.
+- a population too large for the memory, a simulation of astronomic length: refused at once;
+- the free space a run folder will need (:func:`gepwb.runfolder.run_folder_bytes` for the rows
+  of the command's input files and its generations): every command that writes one is refused
+  at once on a filesystem that has less (``gepwb evolve`` checks again once its data is read).
 """
 
 from __future__ import annotations
@@ -20,8 +23,9 @@ import os
 import tempfile
 from pathlib import Path
 
+from gepwb.cli.common import OUTPUT_SPEC
 from gepwb.cli.console import Console
-from gepwb.runfolder import OutputError
+from gepwb.runfolder import OutputError, check_space, run_folder_bytes
 
 
 def usable_cores() -> int:
@@ -172,10 +176,37 @@ def check_memory(args: argparse.Namespace) -> None:
                      "them smaller")
 
 
+def count_lines(path: str, chunk: int = 1 << 20) -> int:
+    """Lines of a regular file (its rows, header included), read a MB at a time."""
+    lines = 0
+    with open(path, "rb") as fh:
+        while block := fh.read(chunk):
+            lines += block.count(b"\n")
+    return lines
+
+
+def check_run_space(args: argparse.Namespace) -> None:
+    """A command that writes a run folder is refused before any computation when the folder's
+    filesystem has less free space than the folder will take (its measured size for the most
+    rows among the command's input files and for its generations, with a margin)."""
+    spec = getattr(args, OUTPUT_SPEC, None)
+    target = getattr(args, spec[1], None) if spec else None
+    if not spec or spec[0] != "run" or not isinstance(target, (str, os.PathLike)):
+        return
+    dest = spec[1]
+    files = [v for k, v in vars(args).items()
+             if k != dest and isinstance(v, str) and v and os.path.isfile(v)]
+    rows = max((count_lines(f) for f in files), default=0)
+    generations = getattr(args, "generations", 0)
+    generations = generations if isinstance(generations, int) and generations > 0 else 0
+    check_space(target, run_folder_bytes(rows, generations))
+
+
 def preflight(args: argparse.Namespace) -> None:
     """Every check of this module, in order (see the module docstring)."""
     console = Console.from_args(args)
     check_samples(args)
     check_memory(args)
+    check_run_space(args)
     check_checkpoints(args, console)
     cap_jobs(args, console)
