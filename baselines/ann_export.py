@@ -23,6 +23,16 @@ import numpy as np
 import sympy
 
 from gepwb.errors import GepwbError, ModelError, check_is_fitted
+from gepwb.thesis import (  # the printed weights, §8.2.1.3
+    THESIS_BSFC_B2,
+    THESIS_BSFC_SCALE,
+    THESIS_BSFC_U,
+    THESIS_BSFC_W2,
+    THESIS_TORQUE_B2,
+    THESIS_TORQUE_SCALE,
+    THESIS_TORQUE_U,
+    THESIS_TORQUE_W2,
+)
 
 
 def _check_names(model, feature_names: Sequence[str]) -> list[str]:
@@ -160,49 +170,7 @@ def load_python(source: str):
 
 
 # ----------------------------------------------------------------------------- thesis §8.2.1.3
-# Coefficients as printed: hidden-to-output weights, output bias, and rows
-# (a_SA, a_TP, a_N, c) of U_j = a_SA*SA + a_TP*TP + a_N*N + c on raw SA (deg), TP (%), N (rpm).
-
-THESIS_TORQUE_SCALE = 30.0
-THESIS_TORQUE_W2 = (0.7479, 0.6726, 3.0776, 0.7687, 0.6354, -1.5951, -0.3399, 0.5024, -0.2028,
-                    1.9807, -3.1996, -0.1289, 0.1742)  # fmt: skip
-THESIS_TORQUE_B2 = -0.3153
-THESIS_TORQUE_U = (
-    (-1.2725, 0.1925, -0.0034, 11.8911),
-    (-1.741, -0.1166, -0.00064, 27.5182),
-    (0.0061, -0.0932, 0.0023, 3.597),
-    (1.64, -0.0867, 0.001, -4.9378),
-    (-0.343, 0.2451, 0.002, -15.8767),
-    (0.0533, -0.1257, 0.002, -0.4814),
-    (-0.8738, 0.4051, -0.0049, -5.5608),
-    (2.4591, -0.1951, 0.0032, 5.0804),
-    (-0.6457, 0.2505, 0.0032, -28.016),
-    (-0.0365, -0.2125, -0.0033, 30.006),
-    (0.013, -0.1984, 0.0015, 12.8857),
-    (0.7099, -0.1447, -0.0069, 24.1371),
-    (0.1032, 0.0824, -0.0052, 9.4364),
-)
-
-THESIS_BSFC_SCALE = 500.0
-THESIS_BSFC_W2 = (-0.0417, -0.0597, 0.0831, -0.1335, 0.1716, -0.1525, 0.0784, 0.0279, 0.0659,
-                  0.1134, -0.0224, -0.1295, -0.3636, 0.2162, 0.3334)  # fmt: skip
-THESIS_BSFC_B2 = 0.7102
-THESIS_BSFC_U = {  # U_12 is missing from the thesis
-    1: (0.1653, 0.1768, -0.005, -9.222),
-    2: (-0.3659, 0.1835, 0.0057, -18.5103),
-    3: (-0.7941, 0.2073, 0.0018, -13.0825),
-    4: (-0.2102, 0.0125, 0.0063, -11.3466),
-    5: (-1.4948, 0.0218, 0.005, -2.7369),
-    6: (-0.857, 0.0686, 0.0049, -12.0769),
-    7: (1.1732, -0.1451, 0.003, -5.6508),
-    8: (0.6916, 0.0152, 0.0053, -19.3996),
-    9: (0.9153, 0.144, 0.0042, -24.4002),
-    10: (1.3535, 0.1177, 0.0027, -13.664),
-    11: (-0.2564, 0.071, -0.0053, 10.0671),
-    13: (0.7501, 0.0331, 0.0041, -13.0804),
-    14: (1.1861, -0.1221, -0.0012, 12.5888),
-    15: (-0.8518, 0.0531, 0.0041, -15.8735),
-}
+# The printed coefficients (THESIS_TORQUE_*, THESIS_BSFC_*) live in gepwb.thesis.
 
 
 def _sig(u: np.ndarray) -> np.ndarray:

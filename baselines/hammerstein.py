@@ -45,13 +45,7 @@ from baselines.simulation_fit import fit_for_simulation
 from gepwb.dynamic import Lags, divergence_bound, regressors
 from gepwb.dynamic_model import DynamicModel, check_focus
 from gepwb.errors import ModelError
-
-#: Table 8.6 of the thesis (n = 2, na = 4, nb = 3 with b_0..b_3).
-TABLE_8_6 = {
-    "a": [-1.1935, 0.1138, 0.0635, -0.0791],
-    "b": [0.0708, 0.0707, 0.0707, 0.0708],
-    "gamma_2": -12.4e-3,
-}
+from gepwb.thesis import TABLE_8_6
 
 
 def count_levels(u: np.ndarray, rel_tol: float = 1e-9) -> int:

@@ -24,10 +24,14 @@ from typing import Any
 
 import numpy as np
 
+from gepwb import thesis
 from rig import mvem
 
-TABLE_8_1 = {"torque_min_nm": 40.7, "torque_max_nm": 92.8,
-             "bsfc_min_g_per_kwh": 248.41, "bsfc_max_g_per_kwh": 458.49}
+#: the targets of the calibration: Table 8.1's torque and BSFC ranges (gepwb.thesis)
+TABLE_8_1 = {"torque_min_nm": thesis.TABLE_8_1["torque_nm"][0],
+             "torque_max_nm": thesis.TABLE_8_1["torque_nm"][1],
+             "bsfc_min_g_per_kwh": thesis.TABLE_8_1["bsfc_g_per_kwh"][0],
+             "bsfc_max_g_per_kwh": thesis.TABLE_8_1["bsfc_g_per_kwh"][1]}
 FREE = ("cd", "eta_i_max", "k_sa", "friction_scale")
 LOWER = (0.2, 0.30, 0.0, 0.5)
 UPPER = (0.9, 0.42, 8e-4, 1.5)

@@ -16,6 +16,7 @@ from collections.abc import Callable, Mapping
 import numpy as np
 import sympy as sp
 
+from gepwb import thesis
 from gepwb.errors import GepwbError
 from rig.instruments import RigInstruments, default_instruments, thesis_eq_7_7
 
@@ -24,17 +25,13 @@ KW_DIVISOR_EXACT = 60000.0 / (2.0 * math.pi)
 KW_DIVISOR_EQ_7_8 = 9554.1401
 
 #: Table 8.1: ranges of the measured steady-state data (the operating points for Table 7.2).
-TABLE_8_1 = {
-    "torque_nm": (40.7, 92.8),
-    "speed_rpm": (1500.0, 3500.0),
-    "bsfc_g_kwh": (248.41, 458.49),
-}
+TABLE_8_1 = {"torque_nm": thesis.TABLE_8_1["torque_nm"],
+             "speed_rpm": tuple(map(float, thesis.TABLE_8_1["speed_rpm"])),
+             "bsfc_g_kwh": thesis.TABLE_8_1["bsfc_g_per_kwh"]}
 
-#: §7.5's printed numbers.
-PUBLISHED = {"torque_nm": 0.17, "power_kw": 0.53, "bsfc_g_kwh": 0.54}
-THESIS_W_V = 0.0025  # "w_T in Equation 7.5 was selected as 0.0025" (the 0.25 % FS as a fraction)
-THESIS_W_N = 0.5  # tachometer uncertainty (§7.5), read as rpm
-THESIS_W_M = 0.1  # "weighing machine with sensitivity of +-0.1 g" (§7.5)
+#: §7.5's printed numbers (Table 7.2), and the instrument uncertainties it assumes.
+PUBLISHED = thesis.TABLE_7_2
+THESIS_W_V, THESIS_W_N, THESIS_W_M = thesis.THESIS_W_V, thesis.THESIS_W_N, thesis.THESIS_W_M
 
 Function = sp.Expr | Callable[..., float]
 

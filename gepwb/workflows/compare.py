@@ -16,20 +16,21 @@ from typing import Any
 
 import numpy as np
 
-from gepwb import metrics
+from gepwb import metrics, thesis
 from gepwb.data import read_csv, split_indices
 
-#: Tables 8.2 and 8.5 (test set): R, MSE and MAPE as printed (None where not printed)
+#: Tables 8.2 and 8.5 (test set): R, MSE and MAPE as printed (None where not printed; the
+#: ANN's MSE is on normalised data, so not comparable)
 PUBLISHED_STEADY = {
-    ("ANN", "torque_nm"): {"R": 0.99505, "MSE": None, "MAPE": 1.74},
-    ("ANN", "bsfc_g_per_kwh"): {"R": 0.98331, "MSE": None, "MAPE": 2.7588},
-    ("GEP", "torque_nm"): {"R": 0.9869, "MSE": 4.1878, "MAPE": None},
-    ("GEP", "bsfc_g_per_kwh"): {"R": 0.9855, "MSE": 167.985, "MAPE": None},
+    (model, target): {"R": pub["R"], "MSE": pub["MSE"] if model == "GEP" else None,
+                      "MAPE": pub.get("MAPE")}
+    for (model, target, split), pub in thesis.PUBLISHED_STEADY.items() if split == "test"
 }
 
 #: Table 8.13 (validation): test R and MAPE of the neural NARX models
-PUBLISHED_DYNAMIC = {"ffnn": (0.97317, 2.2111), "rbf": (0.97727, 2.4624),
-                     "elman": (0.97812, 1.9483)}
+PUBLISHED_DYNAMIC = {kind: (thesis.TABLE_8_13[(kind, "test")]["R"],
+                            thesis.TABLE_8_13[(kind, "test")]["MAPE"])
+                     for kind in ("ffnn", "rbf", "elman")}
 
 STEADY_FEATURES = ("spark_advance_deg", "throttle_pct", "speed_rpm")
 

@@ -12,11 +12,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
-#: Table 8.4's function set: + - * / power exp ln log sqrt X^2 X^3 1/X
-THESIS_FUNCTIONS = "+,-,*,/,pow,exp,ln,log10,sqrt,sq,cube,inv"
-#: Table 8.4's operator rates
-THESIS_RATES = {"mutation": 0.044, "inversion": 0.1, "one_point": 0.3, "two_point": 0.3,
-                "gene_recombination": 0.1, "gene_transposition": 0.1}
+from gepwb.thesis import THESIS_FUNCTIONS, THESIS_RATES
 
 
 @dataclass(frozen=True)

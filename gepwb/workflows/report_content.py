@@ -7,6 +7,7 @@ from typing import Any
 import numpy as np
 
 from gepwb.report.doc import Document, Heading, Para
+from gepwb.thesis import TABLE_8_13
 from gepwb.workflows import (
     report_sections_audit,
     report_sections_dynamic,
@@ -76,7 +77,6 @@ def _formula(res: dict[str, Any]) -> dict[str, Any]:
 def flat_rows(R: dict[str, Any]) -> tuple[list[dict], list[dict]]:
     """One flat row per steady (model, target) and per dynamic model, as `gepwb compare`
     gives them: ``{split}_{score}`` and ``{split}_{one_step|free_run}_{score}``."""
-    from gepwb.workflows.report_dynamic import TABLE_8_13
     from gepwb.workflows.report_steady import published
 
     steady = []

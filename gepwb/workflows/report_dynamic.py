@@ -15,30 +15,9 @@ from typing import Any
 import numpy as np
 
 from gepwb.data import read_csv
+from gepwb.thesis import TABLE_8_6, TABLE_8_11, TABLE_8_12
 
 INPUT, OUTPUT = "throttle_pct", "torque_nm"
-#: Table 8.7 (na = nb = 1..7, n = 2) and Table 8.8 (polynomial order 2..4, na = 4): MSE
-TABLE_8_7 = (151.312, 129.072, 31.28, 17.782, 20.127, 22.939, 23.124)
-TABLE_8_8 = {2: {"MSE": 17.782, "gamma": [-0.0124]},
-             3: {"MSE": 5.891e3, "gamma": [-0.0853, 0.0014]},
-             4: {"MSE": 6.908e15, "gamma": [22.6186, -1.664, 0.0269]}}
-#: Table 8.10 (sigmoidnet NARX, order 1..7): MSE
-TABLE_8_10 = (42.596, 39.362, 38.513, 37.008, 36.644, 48.513, 81.156)
-#: Tables 8.11 (FFNN) and 8.12 (Elman): R by (nu = ny, hidden units)
-_GRID = [(m, h) for m in (2, 3, 4) for h in (7, 8, 9, 10)]
-TABLE_8_11 = dict(zip(_GRID, (0.98403, 0.98418, 0.9841, 0.98481, 0.9851, 0.9855, 0.9856,
-                              0.9865, 0.9854, 0.9861, 0.9868, 0.9871), strict=True))
-TABLE_8_12 = dict(zip(_GRID, (0.98777, 0.98843, 0.98852, 0.98942, 0.98936, 0.98958, 0.98962,
-                              0.98981, 0.99085, 0.99143, 0.99158, 0.99172), strict=True))
-#: Table 8.13: (model, split) -> {R, MSE, MAPE} as printed (MSE on normalised data)
-TABLE_8_13 = {
-    ("ffnn", "train"): {"R": 0.98742, "MSE": 0.00019, "MAPE": 1.6708},
-    ("ffnn", "test"): {"R": 0.97317, "MSE": 0.00049, "MAPE": 2.2111},
-    ("rbf", "train"): {"R": 0.97846, "MSE": 0.00036, "MAPE": 2.3236},
-    ("rbf", "test"): {"R": 0.97727, "MSE": 0.00042, "MAPE": 2.4624},
-    ("elman", "train"): {"R": 0.99172, "MSE": 0.00013, "MAPE": 1.3457},
-    ("elman", "test"): {"R": 0.97812, "MSE": 0.00040, "MAPE": 1.9483},
-}
 LABELS = {"hammerstein": "Hammerstein (polynomial + ARX, RLS)", "narx": "NARX sigmoidnet",
           "ffnn": "FFNN NARX (LM)", "rbf": "RBF NARX (OLS)", "elman": "Elman NARX",
           "gep": "GEP NARX"}
@@ -153,7 +132,7 @@ def hammerstein_attempt(train_csv: str, order: int = 2, **params: Any) -> dict[s
 def published_hammerstein(val_csv: str, samples: int | None = None) -> dict[str, Any]:
     """Table 8.6's model under both sign readings: roots of A, stability, and its free run on
     our validation input (NaN from the sample where it diverges)."""
-    from baselines.hammerstein import TABLE_8_6, from_published_table_8_6
+    from baselines.hammerstein import from_published_table_8_6
 
     rec = records(val_csv, val_csv, samples)
     out: dict[str, Any] = {"table": TABLE_8_6}

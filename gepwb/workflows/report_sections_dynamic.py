@@ -15,17 +15,9 @@ import sympy as sp
 from gepwb.report import figures
 from gepwb.report.doc import Figure, Heading, Para, Table
 from gepwb.report.equations import equation
+from gepwb.thesis import TABLE_8_7, TABLE_8_8, TABLE_8_10, TABLE_8_13
 from gepwb.workflows.compare import orders_text
-from gepwb.workflows.report_dynamic import (
-    FOCUS_KINDS,
-    LABELS,
-    TABLE_8_7,
-    TABLE_8_8,
-    TABLE_8_10,
-    TABLE_8_13,
-    focus_label,
-    thesis_r,
-)
+from gepwb.workflows.report_dynamic import FOCUS_KINDS, LABELS, focus_label, thesis_r
 
 
 def _src(ctx: dict[str, Any], what: str) -> str:

@@ -15,27 +15,15 @@ import numpy as np
 
 from gepwb import metrics
 from gepwb.data import read_csv, split_indices
+from gepwb.thesis import PUBLISHED_STEADY, TABLE_8_1
 
 FEATURES = ("spark_advance_deg", "throttle_pct", "speed_rpm")
 #: the thesis's names for the features, used in the formulas (Eqs. 8.1-8.2)
 SYMBOLS = ("SA", "TP", "n")
 #: target column -> (symbol, unit, ANN hidden units of §8.2.1.2, GEP linker of the thesis)
 TARGETS = {"torque_nm": ("T", "Nm", 13, "add"), "bsfc_g_per_kwh": ("BSFC", "g/kWh", 15, "mul")}
-#: Table 8.1 as printed: (min, max)
-TABLE_8_1 = {"spark_advance_deg": (0, 10), "throttle_pct": (50, 100),
-             "speed_rpm": (1500, 3500), "torque_nm": (40.7, 92.8),
-             "bsfc_g_per_kwh": (248.41, 458.49)}
-#: Tables 8.2 and 8.5 as printed: (model, target, split) -> {score: value}
-PUBLISHED = {
-    ("ANN", "torque_nm", "test"): {"R": 0.99505, "MSE": 0.002, "MAPE": 1.74},
-    ("ANN", "torque_nm", "train"): {"R": 0.9997, "MSE": 0.0001, "MAPE": 0.2912},
-    ("ANN", "bsfc_g_per_kwh", "test"): {"R": 0.98331, "MSE": 0.0005, "MAPE": 2.7588},
-    ("ANN", "bsfc_g_per_kwh", "train"): {"R": 0.9971, "MSE": 0.0001, "MAPE": 1.0186},
-    ("GEP", "torque_nm", "train"): {"R": 0.9878, "MSE": 3.5719, "MAE": 1.5749},
-    ("GEP", "torque_nm", "test"): {"R": 0.9869, "MSE": 4.1878, "MAE": 1.6592},
-    ("GEP", "bsfc_g_per_kwh", "train"): {"R": 0.9744, "MSE": 148.441, "MAE": 9.6672},
-    ("GEP", "bsfc_g_per_kwh", "test"): {"R": 0.9855, "MSE": 167.985, "MAE": 10.838},
-}
+#: Tables 8.1, 8.2 and 8.5 as printed (gepwb.thesis)
+PUBLISHED = PUBLISHED_STEADY
 SCORES = ("R", "MSE", "MAE", "MAPE")
 
 
