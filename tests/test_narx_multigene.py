@@ -189,3 +189,22 @@ def test_daisy_first_500_last_500_beats_frols(name, cols, peer):
     m = GEPNARX(**orders, method="multigene").fit(u[:500], y[:500])
     sim = m.simulate(u[-500:], y[-500:])
     assert math.sqrt(float(np.mean((sim[m.max_lag_:] - y[-500:][m.max_lag_:]) ** 2))) < peer
+
+
+def test_same_formula_for_any_number_of_workers():
+    u, y = simulate_system("two_lags", 400, 4, noise=0.05)
+    fits = [GEPNARX(na=2, nb=1, nk=1, method="multigene", generations=10, n_jobs=j).fit(u, y)
+            for j in (1, 2)]
+    assert fits[0].formula_ == fits[1].formula_
+
+
+def test_stability_certificate_bounds_the_lag_derivatives():
+    """y(t) = 0.5 y1 - 0.2 y2 + 0.8 u1 + 0.1 y1 u1 - 0.3 u1^2: |df/dy1| + |df/dy2| is
+    0.5 + 0.1 u1 + 0.2 at most, 0.7 + 0.1 max(u1) over the box (below 1: a contraction)."""
+    u, y = simulate_system("two_lags", 600, 0)
+    m = GEPNARX(na=2, nb=1, nk=1, method="multigene", generations=10).fit(u, y)
+    st = m.stability_
+    assert st["certified"] is True
+    lo, hi = st["box"]["u_lag1"]
+    assert hi == pytest.approx(float(np.max(u[:-1])))
+    assert st["bound_sum_abs_df_dy"] == pytest.approx(0.7 + 0.1 * hi, rel=1e-6)

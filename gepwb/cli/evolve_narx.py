@@ -125,11 +125,15 @@ def command_line(args: argparse.Namespace) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    from gepwb.engine.narx import multigene_engine_values
     from gepwb.workflows.evolve_narx import evolve_narx
 
     console = Console.from_args(args)
     started = time.perf_counter()
-    bar = console.run_bar(args.runs, args.generations)
+    shown = {"n_runs": args.runs, "generations": args.generations}
+    if args.method == "multigene":  # the engine that evolves the candidate genes
+        shown = multigene_engine_values(shown)
+    bar = console.run_bar(shown["n_runs"], shown["generations"])
     try:
         with console.warnings():
             result = evolve_narx(
@@ -174,7 +178,13 @@ def run(args: argparse.Namespace) -> int:
         lines.append(("protected", "; ".join(protected) + " (the formula shows the plain form)"))
     lines += dynamic_lines(result.metrics)
     chosen = getattr(model, "training_error_", None)
-    if args.focus == "prediction" or chosen is None:
+    if args.method == "multigene":
+        chosen_row = next((r for r in getattr(model, "pareto_", []) if r["chosen"]), None)
+        runs_text = (f"{len(losses)} evolving the candidate genes; {len(model.pareto_)} models "
+                     f"scored (pareto.csv), chosen on the carve-out (last quarter of the "
+                     f"training record): free-run NMSE "
+                     f"{num(chosen_row['carve_free_run_nmse']) if chosen_row else '-'}")
+    elif args.focus == "prediction" or chosen is None:
         runs_text = (f"best of {len(losses)}: run {best} (loss {num(losses[best])})"
                      if len(losses) > 1 else f"1 run (loss {num(losses[0] if losses else None)})")
     else:  # the runs' own losses mix one-step and free-run errors: say what chose

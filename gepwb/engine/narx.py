@@ -77,6 +77,17 @@ WARM_START = (0.0, 0.5, 1.0)
 SCREEN, SCREEN_K = 24, 20
 
 
+def multigene_engine_values(params: dict[str, Any]) -> dict[str, Any]:
+    """Engine parameters of the multigene method: ``params`` with :data:`MULTIGENE_ENGINE`'s
+    value wherever ``params`` holds NARX_ENGINE_DEFAULTS' own (or GEPRegressor's, for a key
+    GEP-NARX does not set)."""
+    out = dict(params)
+    for key, value in MULTIGENE_ENGINE.items():
+        if key not in NARX_ENGINE_DEFAULTS or out.get(key) == NARX_ENGINE_DEFAULTS[key]:
+            out[key] = value
+    return out
+
+
 class GEPNARX(DynamicModel):
     """A NARX model whose nonlinearity is an evolved GEP formula.
 
@@ -251,11 +262,7 @@ class GEPNARX(DynamicModel):
     def _multigene_engine(self) -> GEPRegressor:
         """The steady engine that evolves the candidate genes: the user's parameters, with
         :data:`MULTIGENE_ENGINE` where they are NARX_ENGINE_DEFAULTS' own."""
-        params = self.regressor.get_params()
-        for key, value in MULTIGENE_ENGINE.items():
-            if params.get(key) == NARX_ENGINE_DEFAULTS.get(key, params.get(key)):
-                params[key] = value
-        return GEPRegressor(**params)
+        return GEPRegressor(**multigene_engine_values(self.regressor.get_params()))
 
     def _fit_multigene(self, u: Any, y: Any) -> GEPNARX:
         """The multigene method (:mod:`gepwb.engine.narx_multigene`)."""
@@ -280,6 +287,10 @@ class GEPNARX(DynamicModel):
         self.n_evaluations_ = int(sum(r["n_evaluations"] for r in runs))
         self.n_archived_ = len(genes)
         self.pareto_ = mg.archive_rows(fit, names)
+        full, _ = regressors(U, y, lags)
+        self.stability_ = {**mg.stability(self.formula_, lags, full, names),
+                           "training_free_run_diverged": False,
+                           "training_free_run_nmse": float(fit.chosen.whole)}
         return self
 
     def _warm_starts(self) -> tuple[float, ...]:

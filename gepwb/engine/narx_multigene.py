@@ -46,8 +46,14 @@ from baselines.simulation_fit import window_starts
 from gepwb import dynamic
 from gepwb.dynamic import Lags
 from gepwb.engine import narx_fitness as nf
-from gepwb.engine.derivatives import evaluate_tree
-from gepwb.engine.karva import Tree
+from gepwb.engine.derivatives import (
+    NoDerivative,
+    diff,
+    evaluate_tree,
+    formula_tree,
+    interval_tree,
+)
+from gepwb.engine.karva import Formula, Tree
 from gepwb.engine.narx_terms import TermModel, compile_simulator, monomials
 from gepwb.errors import ModelError
 from gepwb.export import to_sympy_string
@@ -68,6 +74,8 @@ CLIP = 20.0
 NEGLIGIBLE = 1e-12
 #: the share of the training record at its end that chooses the model (the carve-out)
 CARVE = 0.25
+#: evolved genes must stay bounded over the training box widened by this share of its width
+MARGIN = 0.1
 #: candidates tried at each step of the simulation-error selection
 SHORTLIST = 8
 #: multiple-shooting plan of the free-run refinement: windows per stage (1: the whole record)
@@ -269,6 +277,24 @@ def candidate_columns(terms: Sequence[Tree], phi: np.ndarray) -> tuple[list[Tree
     return kept, (np.column_stack(cols) if cols else np.zeros((phi.shape[0], 0)))
 
 
+def bounded_genes(genes: Sequence[Tree], phi: np.ndarray, margin: float = MARGIN
+                  ) -> list[Tree]:
+    """The genes whose interval bound (:func:`gepwb.engine.derivatives.interval_tree`, under
+    the envelope's pole rule) is finite over the training regressors' box widened by
+    ``margin`` of its width on each side: a gene with a pole near the data (a division by a
+    signal that can reach 0, a logarithm of one) is no candidate, so no chosen formula blows
+    up just outside the training record."""
+    lo, hi = np.min(phi, axis=0), np.max(phi, axis=0)
+    pad = margin * (hi - lo)
+    lo, hi = (lo - pad)[None, :], (hi + pad)[None, :]
+    out = []
+    for g in genes:
+        glo, ghi = interval_tree(g, lo, hi)
+        if np.isfinite(glo[0]) and np.isfinite(ghi[0]):
+            out.append(g)
+    return out
+
+
 def library(n_regressors: int, degree: int) -> list[Tree]:
     """The polynomial library of the given degree (:func:`gepwb.engine.narx_terms.monomials`)."""
     return monomials(n_regressors, degree)
@@ -426,6 +452,7 @@ def fit_terms(U: np.ndarray, y: np.ndarray, lags: Lags, extra: Sequence[Tree], *
     phi, target = dynamic.regressors(U, y, lags)
     lib = library(lags.n_regressors, degree)
     pools = {"linear": library(lags.n_regressors, 1), "polynomial": lib}
+    extra = bounded_genes(extra, phi)
     if extra:
         pools["polynomial and evolved genes"] = [*lib, *extra]
     archive = [c for label, pool in pools.items()
@@ -552,3 +579,37 @@ def select_orders(u: Any, y: Any, holdout: float, grid: Sequence[dict[str, Any]]
         rows.append({**g, "tail_free_run_MSE": err * float(np.var(y))})
     best = min(range(len(rows)), key=lambda i: (rows[i]["tail_free_run_MSE"], i))
     return dict(grid[best]), rows
+
+
+def stability(formula: Formula, lags: Lags, phi: np.ndarray, names: Sequence[str],
+              max_boxes: int = 1024) -> dict[str, Any]:
+    """The contraction certificate of a fitted map over the training regressors' box: an
+    interval bound (:func:`gepwb.engine.derivatives.interval_tree`) of
+    ``sum_k |df/dy(t-k)|`` on every cell of the box halved along each regressor (one cell when
+    that makes more than ``max_boxes``); below 1 on every cell, the map is a contraction in the
+    past outputs there (a free run that stays in the box forgets its initial outputs).
+    Otherwise "not certified", with the bound found."""
+    lo, hi = np.min(phi, axis=0), np.max(phi, axis=0)
+    R = lo.size
+    cells = np.array(np.meshgrid(*[[0, 1]] * R, indexing="ij")).reshape(R, -1).T \
+        if 2 ** R <= max_boxes else np.zeros((1, R), dtype=int)
+    split = 2 if cells.shape[0] > 1 else 1
+    width = (hi - lo) / split
+    blo, bhi = lo + cells * width, lo + (cells + 1) * width
+    tree = formula_tree(formula)
+    try:
+        total = np.zeros(cells.shape[0])
+        for k in range(int(lags.na)):
+            dlo, dhi = interval_tree(diff(tree, k), blo, bhi)
+            total = total + np.maximum(np.abs(dlo), np.abs(dhi))
+        bound = float(np.max(total)) if total.size else 0.0
+    except NoDerivative:
+        bound = math.inf
+    certified = bool(np.isfinite(bound) and bound < 1.0)
+    return {"certified": certified, "bound_sum_abs_df_dy": bound if math.isfinite(bound)
+            else None, "cells": int(cells.shape[0]),
+            "box": {n: [float(a), float(b)] for n, a, b in zip(names, lo, hi, strict=True)},
+            "statement": ("contraction: sum over k of |df/dy(t-k)| < 1 on the training box"
+                          if certified else "not certified: the interval bound of sum over k "
+                          "of |df/dy(t-k)| on the training box is not below 1; the free run "
+                          "of the training record was checked (it does not diverge)")}

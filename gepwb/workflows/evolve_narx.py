@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import csv
 import io
+import json
 import os
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -196,6 +197,9 @@ def narx_files(model: Any, inputs: list[str], output: str) -> dict[str, str]:
              "formula.c": c_src + simulate_c_source(model, inputs)}
     if getattr(model, "pareto_", None) is not None:
         files["pareto.csv"] = pareto_text(model.pareto_)
+    if getattr(model, "stability_", None) is not None:
+        record = {"box": model.stability_["box"], "stability": model.stability_}
+        files["envelope.json"] = json.dumps(record, indent=2) + "\n"
     return files
 
 
