@@ -43,16 +43,16 @@ def read(path: Path, u_col: str, y_col: str) -> tuple[np.ndarray, np.ndarray]:
 def check(folder: Path, name: str, method: str) -> str:
     u_col, y_col, n_fit, val, peer = RECORDS[name]
     u, y = read(folder / f"{name}.csv", u_col, y_col)
-    t0 = time.process_time()
+    t0, w0 = time.process_time(), time.perf_counter()
     orders, _ = GEPNARX.select_orders(u[:n_fit], y[:n_fit], method=method)
     model = GEPNARX(**orders, method=method).fit(u[:n_fit], y[:n_fit])
-    seconds = time.process_time() - t0
+    seconds, wall = time.process_time() - t0, time.perf_counter() - w0
     uv, yv = u[val], y[val]
     sim = model.simulate(uv, yv)
     m = model.max_lag_
     rmse = math.sqrt(float(np.mean((sim[m:] - yv[m:]) ** 2)))
     return (f"{name}: orders {orders}, free-run validation RMSE {rmse:.4f} (std {np.std(yv):.4f}),"
-            f" {seconds:.1f} s CPU; SysIdentPy FROLS {peer}")
+            f" {seconds:.1f} s CPU, {wall:.1f} s wall; SysIdentPy FROLS {peer}")
 
 
 def main(argv: list[str] | None = None) -> int:

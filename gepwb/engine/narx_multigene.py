@@ -76,6 +76,9 @@ NEGLIGIBLE = 1e-12
 CARVE = 0.25
 #: evolved genes must stay bounded over the training box widened by this share of its width
 MARGIN = 0.1
+#: the free-run refinement simulates at most this many samples per evaluation (a longer
+#: record: stretches spread over it), which bounds its time on long records
+REFINE_SAMPLES = 8000
 #: candidates tried at each step of the simulation-error selection
 SHORTLIST = 8
 #: multiple-shooting plan of the free-run refinement: windows per stage (1: the whole record)
@@ -198,12 +201,27 @@ class Simulators:
         return self._jac
 
 
+def stretches(n: int, m: int, windows: int, budget: int | None = None
+              ) -> tuple[np.ndarray, int]:
+    """Start samples and length of ``windows`` stretches of samples m .. n-1: consecutive and
+    covering them (``baselines.simulation_fit.window_starts``), or, when ``budget`` is given
+    and smaller than n - m, stretches of ``budget // windows`` samples spread evenly over the
+    record (from its first sample to its last)."""
+    if budget is None or n - m <= budget:
+        return window_starts(n, m, windows)
+    windows = max(1, min(int(windows), int(budget) // 2))
+    length = int(budget) // windows
+    room = n - m - length
+    return m + (room * np.arange(windows)) // max(windows - 1, 1), length
+
+
 def simulate(sims: Simulators, theta: np.ndarray, rec: Record, windows: int = 1,
-             jacobian: bool = True) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
-    """Free runs of ``windows`` stretches of the record and (with ``jacobian``) their
-    Jacobians: outputs (windows, length), d outputs / d theta (windows, length, P), targets
-    (windows, length)."""
-    starts, length = window_starts(rec.y.size, rec.lags.max_lag, windows)
+             jacobian: bool = True, budget: int | None = None
+             ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
+    """Free runs of ``windows`` stretches of the record (:func:`stretches`) and (with
+    ``jacobian``) their Jacobians: outputs (windows, length), d outputs / d theta (windows,
+    length, P), targets (windows, length)."""
+    starts, length = stretches(rec.y.size, rec.lags.max_lag, windows, budget)
     run = sims.jacobian if jacobian else sims.values
     out, jac = run(np.asarray(theta, dtype=float), rec.u_part, rec.y, starts, length,
                    *rec.clip)
@@ -236,9 +254,10 @@ def free_run_errors(sims: Simulators, theta: np.ndarray, rec: Record, cut: int
 
 
 def refine(sims: Simulators, theta0: np.ndarray, rec: Record, *, plan: Sequence[int] = PLAN,
-           max_nfev: int = 40) -> np.ndarray:
+           max_nfev: int = 40, budget: int | None = REFINE_SAMPLES) -> np.ndarray:
     """theta minimising the free-run error of ``rec`` from ``theta0``: our LM on each stage of
-    ``plan`` (multiple-shooting windows), each stage kept only where it lowers its cost."""
+    ``plan`` (multiple-shooting windows; on a record longer than ``budget`` samples, stretches
+    totalling ``budget`` spread over it), each stage kept only where it lowers its cost."""
     theta = np.asarray(theta0, dtype=float)
     for windows in plan:
         cache: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
@@ -248,7 +267,7 @@ def refine(sims: Simulators, theta0: np.ndarray, rec: Record, *, plan: Sequence[
             key = th.tobytes()
             if key not in cache:
                 cache.clear()
-                out, jac, target = simulate(sims, th, rec, windows)
+                out, jac, target = simulate(sims, th, rec, windows, budget=budget)
                 cache[key] = ((out - target).ravel() / rec.std,
                               jac.reshape(-1, th.size) / rec.std)
             return cache[key]

@@ -28,6 +28,7 @@ import numpy as np
 from gepwb.engine import derivatives as dv
 from gepwb.engine.karva import Formula, Tree
 from gepwb.engine.narx_fitness import _constants as tree_constants
+from gepwb.engine.narx_fitness import with_theta
 from gepwb.engine.primitives import PRIMITIVES
 
 
@@ -66,17 +67,10 @@ def lift_constants(tree: Tree, first: int) -> tuple[Tree, int]:
 
 
 def set_constants(tree: Tree, values: Sequence[float]) -> Tree:
-    """The tree with its constants replaced, depth first, by ``values``."""
-    it = iter(float(v) for v in values)
-
-    def walk(t: Tree) -> Tree:
-        if t[0] == "c":
-            return ("c", next(it))
-        if t[0] == "x":
-            return t
-        return ("f", t[1], tuple(walk(c) for c in t[2]))
-
-    return walk(tree)
+    """The tree with its constants replaced, depth first, by ``values``
+    (:func:`gepwb.engine.narx_fitness.with_theta`'s walk)."""
+    one = Formula((tree,), "add", (), 0.0, 1.0)
+    return with_theta(one, np.array([*map(float, values), 0.0, 1.0])).genes[0]
 
 
 @dataclass(frozen=True)
