@@ -21,6 +21,7 @@ from gepwb.dynamic import Lags
 from gepwb.engine import narx_multigene as mg
 from gepwb.engine.narx import GEPNARX
 from gepwb.engine.narx_terms import TermModel
+from gepwb.errors import GepwbError
 from gepwb.export import to_sympy
 
 Y1, Y2, U1, U2 = sp.symbols("y_lag1 y_lag2 u_lag1 u_lag2")
@@ -208,3 +209,11 @@ def test_stability_certificate_bounds_the_lag_derivatives():
     lo, hi = st["box"]["u_lag1"]
     assert hi == pytest.approx(float(np.max(u[:-1])))
     assert st["bound_sum_abs_df_dy"] == pytest.approx(0.7 + 0.1 * hi, rel=1e-6)
+
+
+def test_multigene_refuses_the_one_step_focus():
+    u, y = simulate_system("two_lags", 100, 0)
+    with pytest.raises(GepwbError, match="fits for simulation"):
+        GEPNARX(na=2, nb=1, method="multigene", focus="prediction").fit(u, y)
+    with pytest.raises(GepwbError, match="method"):
+        GEPNARX(na=2, nb=1, method="frols").fit(u, y)

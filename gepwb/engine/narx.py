@@ -188,6 +188,9 @@ class GEPNARX(DynamicModel):
         check_choice("focus", self.focus, nf.FOCUS_CHOICES)
         check_choice("method", self.method, METHODS)
         if self.method == "multigene":
+            if self.focus != "simulation":
+                raise GepwbError(f"method 'multigene' fits for simulation (focus "
+                                 f"'simulation'); focus {self.focus!r} needs method 'evolve'")
             return self._fit_multigene(u, y)
         for name in ("k", "rescore_every", "archive_size"):
             v = getattr(self, name)
