@@ -500,13 +500,46 @@ def staged_dir(
     """
     path = Path(os.path.abspath(target))
     res = _RESERVED.get(path)
-    created: list[Path] = []
     if res is not None and res.stage is not None and res.stage.exists():
-        stage, kind, overwrite, inputs = res.stage, res.kind, res.overwrite, res.inputs
-    else:
-        check_target(path, kind="run", overwrite=True)
-        _make_dirs(path.parent, created)
-        stage, kind, overwrite, inputs = _make_stage(path.parent, path.name), "run", True, ()
+        yield from _staged(target, path, res, res.stage, [], keep, expected, rescue)
+        return
+    check_target(path, kind="run", overwrite=True)
+    created: list[Path] = []
+    _make_dirs(path.parent, created)
+    # the Python API's lock (a command line's reservation holds one already): a second
+    # writer to this folder, in any process, is refused at once, naming this one's PID
+    lock = None
+    if res is None:
+        try:
+            lock = TargetLock.acquire(lock_path(path, "run"), os.fspath(target))
+            check_target(path, kind="run", overwrite=True)  # now locked
+        except BaseException:
+            if lock is not None:
+                lock.release()
+            _remove_dirs(created)
+            raise
+    try:
+        stage = _make_stage(path.parent, path.name)
+        yield from _staged(target, path, None, stage, created, keep, expected, rescue)
+    finally:
+        if lock is not None:
+            lock.release()
+            _remove_dirs(created)  # the folders made for it, when left empty (the lock's)
+
+
+def _remove_dirs(created: list[Path]) -> None:
+    for d in reversed(created):
+        with contextlib.suppress(OSError):
+            d.rmdir()
+
+
+def _staged(target: str | os.PathLike[str], path: Path, res: Reservation | None, stage: Path,
+            created: list[Path], keep: Sequence[str], expected: Sequence[str],
+            rescue: Mapping[str, str] | None) -> Iterator[Path]:
+    """:func:`staged_dir`'s body: yield ``stage``, then commit it to ``path`` (the
+    reservation's kind and overwrite, else a run folder replaced)."""
+    kind, overwrite, inputs = (res.kind, res.overwrite, res.inputs) if res is not None \
+        else ("run", True, ())
     try:
         yield stage
     except BaseException as exc:
@@ -514,9 +547,7 @@ def staged_dir(
                             dict(rescue or {}))
         if error is None:
             shutil.rmtree(stage, ignore_errors=True)
-            for d in reversed(created):
-                with contextlib.suppress(OSError):
-                    d.rmdir()
+            _remove_dirs(created)
             raise
         raise error from None
     try:

@@ -221,6 +221,22 @@ def test_defect3_a_formula_nested_100000_levels_is_refused(work: Path, run_folde
     _load_run_refuses(run_folder, "beyond the limit")
 
 
+def test_defect2_a_formula_of_2000_levels_is_refused_by_the_sympy_formats(
+        work: Path, run_folder: Path) -> None:
+    """Defect 2's slow export: a formula nested 1,990 levels (within load's limit) made the
+    SymPy-based formats run for minutes (SymPy simplifies each function over its whole
+    argument); latex and sympy now refuse it at once naming the limit and the formats that
+    render it."""
+    obj = _formula(run_folder)
+    obj["genes"] = ["@"]
+    text = json.dumps(obj).replace('"@"', '["f", "sin", [' * 1990 + '["x", 0]' + "]]" * 1990)
+    (run_folder / "formula.json").write_text(text)
+    for fmt in ("latex", "sympy"):
+        line = refused(work, ["export", "run", "--format", fmt], "beyond the limit of 500",
+                       seconds=20)
+        assert "--format python or c" in line
+
+
 def _load_run_refuses(folder: Path, needle: str) -> None:
     code = ("import sys, gepwb\nfrom gepwb.errors import GepwbError\n"
             f"try:\n    gepwb.load_run({str(folder)!r})\n"
@@ -553,3 +569,29 @@ def test_adversarial_sockets_sidecars_and_foreign_lock_files(work: Path) -> None
     refused(work, big, "GB of memory")
     refused(work, ["simulate", "mvem", "--duration", "1e50", "--sample-time", "1e-50", "--out",
                    "sim"], "more than the limit of 10,000,000")
+
+
+def test_the_python_apis_run_folder_writer_takes_the_lock(tmp_path: Path) -> None:
+    """Two runs at once through the Python API (no command line, so no reservation): the
+    staged writer locks the folder as the CLI does; a second writer, here another process
+    holding it, is refused at once naming that process, and the lock goes with the commit."""
+    from gepwb.runfolder import OutputError, lock_path, staged_dir
+
+    target = tmp_path / "run"
+    holder = subprocess.Popen(
+        [sys.executable, "-c", "import sys, time; from pathlib import Path; "
+         "from gepwb.runfolder import staged_dir\n"
+         f"with staged_dir({str(target)!r}) as st:\n"
+         "    (st / 'a.txt').write_text('x'); print('in', flush=True); time.sleep(30)"],
+        stdout=subprocess.PIPE, text=True, env=ENV)
+    try:
+        assert holder.stdout.readline().strip() == "in"
+        with pytest.raises(OutputError, match=f"PID {holder.pid}"), staged_dir(target):
+            pass
+    finally:
+        holder.kill()
+        holder.wait()
+    with staged_dir(target) as stage:
+        (stage / "b.txt").write_text("y")
+    assert (target / "b.txt").read_text() == "y"
+    assert not lock_path(target.resolve(), "run").exists()

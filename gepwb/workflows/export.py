@@ -25,6 +25,35 @@ from gepwb.errors import GepwbError
 from gepwb.load import MAX_JSON_BYTES
 
 FORMATS = ("latex", "python", "sympy", "c")
+#: the deepest formula the SymPy-based formats (latex, sympy) render: SymPy's automatic
+#: simplification walks the whole argument of each function it builds, so its time grows
+#: with the square of the depth (measured: 400 nested levels 4.5 s, 2,000 levels over 120 s);
+#: the python and c formats render any formula gepwb loads
+SYMPY_MAX_DEPTH = 500
+
+
+def formula_depth(formula: Any) -> int:
+    """The nesting depth of a formula's deepest gene tree (walked without recursion)."""
+    stack = [(tree, 1) for tree in formula.genes]
+    deepest = 0
+    while stack:
+        node, depth = stack.pop()
+        deepest = max(deepest, depth)
+        if node[0] == "f":
+            stack.extend((child, depth + 1) for child in node[2])
+    return deepest
+
+
+def check_sympy_depth(formula: Any, fmt: str) -> None:
+    """Refuse a formula deeper than :data:`SYMPY_MAX_DEPTH` for the latex and sympy formats,
+    in one line naming the limit and the formats that render it."""
+    if fmt not in ("latex", "sympy"):
+        return
+    depth = formula_depth(formula)
+    if depth > SYMPY_MAX_DEPTH:
+        raise GepwbError(f"the formula is nested {depth:,} levels deep, beyond the limit of "
+                         f"{SYMPY_MAX_DEPTH} for --format {fmt} (SymPy's time grows with the "
+                         "square of the depth); --format python or c renders it")
 
 
 def model_box(model: Any) -> tuple[tuple[float, ...], tuple[float, ...]] | None:
@@ -93,6 +122,7 @@ def render_with_note(folder: str | Path, fmt: str, name: str = "model",
     if not os.path.lexists(path):
         raise GepwbError(f"no formula.json in {folder} (not a gepwb evolve run folder?)")
     formula = read_formula(path)
+    check_sympy_depth(formula, fmt)
     box = None if exact else read_box(folder, list(formula.feature_names))
     note = "" if box is None else find_protections(formula, box).note() + \
         " (valid inside the envelope box only; --exact keeps every protection)"
