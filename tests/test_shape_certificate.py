@@ -98,9 +98,12 @@ NEAR_POLES = [
     ("concave:u", _formula(_f("pow", _f("sub", _x(0), _c(3.0)), _c(1.0)))),
     # sqrt(v) - 0.001 is -0.001 on the face v = 0
     ("positive", _formula(_f("sqrt", _x(1)), intercept=-0.001)),
-    # ln|v| + 3 v^2 ... rises from -inf at v = 0? no: ln falls to -inf there, f keeps rising;
-    # its decreasing twin is what breaks
+    # ln|v| - 0.1 v rises from -inf at v = 0 (up to v = 10): not decreasing
     ("decreasing:v", _formula(_f("ln", _x(1)), _f("mul", _c(-0.1), _x(1)))),
+    # cos(|0|^-1.5) + u: NaN everywhere, though its derivatives are 1 and 0 (found by the
+    # random-formula check below)
+    ("concave:v", _formula(_f("cos", _f("pow", _c(0.0), _c(-1.5))), _x(0))),
+    ("increasing:u", _formula(_f("cos", _f("pow", _c(0.0), _c(-1.5))), _x(0))),
 ]
 
 

@@ -188,15 +188,18 @@ class _Quantity:
     base: Tree | None
     dims: np.ndarray
     grads: dict[int, Tree]
+    f: Tree | None = None
 
 
-def _quantity(q: Tree, base: Tree | None) -> _Quantity:
-    dims = sorted(_used(q, set()))
+def _quantity(q: Tree, base: Tree | None, f: Tree | None = None) -> _Quantity:
+    """The trees of :class:`_Quantity`; ``f`` the formula (None when q is f itself)."""
+    used = sorted(_used(q, set()))
     try:
-        grads = {j: dv.diff(q, j) for j in dims}
+        grads = {j: dv.diff(q, j) for j in used}
     except dv.NoDerivative:
         grads = {}
-    return _Quantity(q, base, np.array(dims, dtype=np.int64), grads)
+    dims = sorted(_used(f, set(used))) if f is not None else used
+    return _Quantity(q, base, np.array(dims, dtype=np.int64), grads, f)
 
 
 Bounds = tuple[np.ndarray, np.ndarray]
@@ -258,7 +261,7 @@ def box_bounds(qt: _Quantity, c: ShapeConstraint, blo: np.ndarray, bhi: np.ndarr
     if qt.base is None:
         cb, q_lo, q_hi = cq, slo, shi
     else:
-        cb = dv.continuous(qt.base, blo, bhi)[0]
+        cb, base_lo, base_hi = dv.continuous(qt.base, blo, bhi)
         q_lo, q_hi = _q_bounds(qt, blo, bhi, cb) if cb.any() else (slo, shi)
     G: dict[int, Bounds] = {}
     if qt.grads and cq.any():
@@ -277,7 +280,22 @@ def box_bounds(qt: _Quantity, c: ShapeConstraint, blo: np.ndarray, bhi: np.ndarr
             q_lo = np.fmax(q_lo, np.fmax(r[0], m[0]))
     if c.order >= 2:  # f'' >= 0 makes f convex only where f' is continuous (no |x| kink)
         q_lo, q_hi = np.where(cb, q_lo, -np.inf), np.where(cb, q_hi, np.inf)
+    if qt.f is not None and _bounded(qt.f):  # a shape of f only where f is finite (its
+        # bound is; unknown for a user's primitive without an interval form: not asked)
+        flo, fhi = (dv.interval_tree(qt.f, blo, bhi) if qt.f is not qt.base
+                    else (base_lo, base_hi))
+        fin = np.isfinite(flo) & np.isfinite(fhi)
+        q_lo, q_hi = np.where(fin, q_lo, -np.inf), np.where(fin, q_hi, np.inf)
     return q_lo, q_hi, G
+
+
+def _bounded(t: Tree) -> bool:
+    """True when every primitive of the tree has an interval form (its bound means something)."""
+    from gepwb.engine.interval_pass import interval_function
+
+    if t[0] != "f":
+        return True
+    return interval_function(t[1]) is not None and all(_bounded(ch) for ch in t[2])
 
 
 def _split_dims(blo: np.ndarray, bhi: np.ndarray, width: np.ndarray, dims: np.ndarray,
@@ -287,7 +305,7 @@ def _split_dims(blo: np.ndarray, bhi: np.ndarray, width: np.ndarray, dims: np.nd
     where no gradient bound is known."""
     w = (bhi - blo)[:, dims]
     rel = w / width[dims]
-    if not G:
+    if not G or any(int(j) not in G for j in dims):
         return dims[np.argmax(rel, axis=1)]
     with np.errstate(all="ignore"):
         smear = np.stack([np.maximum(np.abs(G[j][0]), np.abs(G[j][1])) for j in dims], axis=1)
@@ -309,13 +327,13 @@ def _halve(blo: np.ndarray, bhi: np.ndarray, k: np.ndarray) -> tuple[np.ndarray,
 
 
 def certify(tree: Tree, c: ShapeConstraint, lo: np.ndarray, hi: np.ndarray, tol: float,
-            max_depth: int = MAX_DEPTH, max_boxes: int = MAX_BOXES, base: Tree | None = None
-            ) -> tuple[str, tuple[float, float]]:
+            max_depth: int = MAX_DEPTH, max_boxes: int = MAX_BOXES, base: Tree | None = None,
+            f: Tree | None = None) -> tuple[str, tuple[float, float]]:
     """Interval verdict on the quantity ``tree`` (``base``: the tree it is the derivative of,
     None for f itself) over the box by adaptive bisection (:func:`box_bounds`,
     :func:`_split_dims`): ("certified", enclosure), ("violated", bounds of a part that breaks
     it) or ("unknown", enclosure)."""
-    qt = _quantity(tree, base)
+    qt = _quantity(tree, base, f)
     width = np.where(hi > lo, hi - lo, 1.0)
     blo, bhi = lo[None, :].astype(float), hi[None, :].astype(float)
     done_lo, done_hi = [], []
@@ -516,7 +534,8 @@ def _dense_check(formula: Formula, c: ShapeConstraint, tree: Tree | None, lo: np
         pts = box_samples(lo, hi, seed=0, log2_n=N_DENSE_LOG2)
         with np.errstate(all="ignore"):
             q = formula.evaluate(pts) if c.order == 0 else dv.evaluate_tree(tree, pts)
-        bad = bool((~np.isfinite(q) | ~satisfied(c, q, q, tol)).any())
+            f_ok = np.isfinite(formula.evaluate(pts)) if c.order else True
+        bad = bool((~np.isfinite(q) | ~f_ok | ~satisfied(c, q, q, tol)).any())
         method = "sampling"
     fin = q[np.isfinite(q)]
     bounds = (float(fin.min()), float(fin.max())) if fin.size else (math.nan, math.nan)
@@ -528,15 +547,17 @@ def check_shape(formula: Formula, c: ShapeConstraint, lo: Sequence[float],
     """The verdict of one constraint on one formula over the box ``[lo, hi]`` (module doc)."""
     lo_a, hi_a = np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
     tol = tolerance(c, lo_a, hi_a, y_range)
+    ftree = dv.formula_tree(formula)
     try:
-        base = None if c.order == 0 else dv.formula_tree(formula)
+        base = None if c.order == 0 else ftree
         for _ in range(c.order - 1):
             base = dv.diff(base, int(c.feature))
-        tree = dv.formula_tree(formula) if base is None else dv.diff(base, int(c.feature))
+        tree = ftree if base is None else dv.diff(base, int(c.feature))
     except dv.NoDerivative:
         tree = None
     if tree is not None:
-        verdict, bounds = certify(tree, c, lo_a, hi_a, tol, base=base)
+        verdict, bounds = certify(tree, c, lo_a, hi_a, tol, base=base,
+                                  f=None if c.order == 0 else ftree)
         if verdict != "unknown":
             return ShapeResult(c.text, verdict, 0, bounds, "interval")
     return _dense_check(formula, c, tree, lo_a, hi_a, tol)
