@@ -52,7 +52,7 @@ from gepwb.errors import GepwbError
 KINDS = ("increasing", "decreasing", "convex", "concave", "positive", "bounds")
 TOL_REL = 1e-9
 MAX_DEPTH = 64
-MAX_BOXES = 16384
+MAX_BOXES = 4096
 N_DENSE_LOG2 = 15  # 32,768 Sobol' points, plus corners and centre
 ROUNDING = 64 * np.finfo(float).eps  # finite differences: relative rounding allowance
 
