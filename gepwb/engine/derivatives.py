@@ -27,6 +27,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from gepwb import portable as pm
+
 if TYPE_CHECKING:  # karva imports the genome, which imports the primitives, which import us
     from gepwb.engine.karva import Formula
 
@@ -374,8 +376,6 @@ def _xpow(a: tuple, b: tuple) -> tuple[np.ndarray, np.ndarray]:
     """|a|^b where defined: b ln|a| is bilinear, so the extremes lie at the corners (the
     limits 0^b = 0 or inf, and 1 where b holds 0); portable.power's error is 2 + 2 |b ln a|
     ulp, widened by twice that."""
-    from gepwb import portable as pm
-
     m, big = _xabs(a)
     with np.errstate(all="ignore"):
         vals = [pm.power(x, e) for x in (m, big) for e in (b[0], b[1])]
@@ -400,8 +400,6 @@ def _xmonotone(fn: Callable[[np.ndarray], np.ndarray], x: tuple, ulps: float
 
 
 def _extended_forms() -> dict[str, Callable[..., tuple[np.ndarray, np.ndarray]]]:
-    from gepwb import portable as pm
-
     def periodic(x: tuple) -> tuple[np.ndarray, np.ndarray]:
         return np.full(x[0].shape, -1.0), np.full(x[0].shape, 1.0)
 

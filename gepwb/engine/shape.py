@@ -46,6 +46,7 @@ from typing import Any
 import numpy as np
 
 from gepwb.engine import derivatives as dv
+from gepwb.engine.interval_pass import interval_function
 from gepwb.engine.karva import Formula, Tree
 from gepwb.errors import GepwbError
 
@@ -291,8 +292,6 @@ def box_bounds(qt: _Quantity, c: ShapeConstraint, blo: np.ndarray, bhi: np.ndarr
 
 def _bounded(t: Tree) -> bool:
     """True when every primitive of the tree has an interval form (its bound means something)."""
-    from gepwb.engine.interval_pass import interval_function
-
     if t[0] != "f":
         return True
     return interval_function(t[1]) is not None and all(_bounded(ch) for ch in t[2])

@@ -16,7 +16,11 @@ from typing import Any
 
 import numpy as np
 
+from gepwb.data import read_csv
+from gepwb.engine.pareto import formula_complexity
+from gepwb.engine.shape import parse_shape, parse_shapes
 from gepwb.errors import GepwbError
+from gepwb.report import figures
 from gepwb.report.doc import Figure, Heading, Para, Table
 from gepwb.workflows.report_steady import FEATURES, SYMBOLS, fit_steady
 
@@ -29,8 +33,6 @@ def symbol_constraints(texts: Sequence[str]) -> list[str]:
     """The constraints with column names (``increasing:throttle_pct``) written in the report's
     feature symbols (``increasing:TP``), as the fits name their features; raises GepwbError
     (one line) for a constraint that does not parse."""
-    from gepwb.engine.shape import parse_shape
-
     names = dict(zip(FEATURES, SYMBOLS, strict=True))
     out = []
     for t in texts:
@@ -72,8 +74,6 @@ def _verdicts(res: dict[str, Any]) -> str:
 
 def _table(ctx: dict[str, Any], plain: dict[str, Any], shaped: dict[str, Any],
            shape: Sequence[str]) -> Table:
-    from gepwb.engine.pareto import formula_complexity
-
     rows = []
     for label, res in (("GEP", plain), (f"GEP, {', '.join(shape)}", shaped)):
         rows.append([label, res["train"]["R"], res["test"]["R"], res["test"]["MSE"],
@@ -86,8 +86,6 @@ def _table(ctx: dict[str, Any], plain: dict[str, Any], shaped: dict[str, Any],
 
 def _pd_panels(plain: dict[str, Any], shaped: dict[str, Any], X: np.ndarray,
                shape: Sequence[str]) -> list[dict[str, Any]]:
-    from gepwb.engine.shape import parse_shapes
-
     kinds = {c.feature: c.kind for c in parse_shapes(list(shape), SYMBOLS) if c.feature is not None}
     panels = []
     for k, name in enumerate(FEATURES):
@@ -101,9 +99,6 @@ def _pd_panels(plain: dict[str, Any], shaped: dict[str, Any], X: np.ndarray,
 
 def section(ctx: dict[str, Any], R: dict[str, Any]) -> list[Any]:
     """Heading, note, table, the two formulas and the partial-dependence figure."""
-    from gepwb.data import read_csv
-    from gepwb.report import figures
-
     plain, shaped = R["steady"][TARGET]["GEP"], R["shape"][TARGET]["GEP"]
     shape = R["shape_constraints"]
     ds = read_csv(plain["csv"], require=list(FEATURES))
