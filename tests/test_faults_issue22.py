@@ -595,3 +595,25 @@ def test_the_python_apis_run_folder_writer_takes_the_lock(tmp_path: Path) -> Non
         (stage / "b.txt").write_text("y")
     assert (target / "b.txt").read_text() == "y"
     assert not lock_path(target.resolve(), "run").exists()
+
+
+def test_large_inputs_predictions_csv_is_the_general_writers_text(tmp_path: Path) -> None:
+    """Large inputs: predictions.csv is formatted in one pass (a million rows took a minute
+    through the general CSV writer); the text is the general writer's, to the byte, on odd
+    values (NaN, inf, -0.0, 1e-300) and unsorted test rows."""
+    from gepwb.data import write_csv
+    from gepwb.workflows.steady_run import predictions_text
+
+    rng = np.random.default_rng(0)
+    n = 500
+    y = rng.normal(size=n) * 10.0 ** rng.uniform(-300, 300, n)
+    y[::7] = -0.0
+    p = y * 1.5
+    p[::3], p[1::5] = np.nan, -np.inf
+    perm = rng.permutation(n)
+    tr, te = np.sort(perm[:300]), perm[300:]
+    rows = [(int(i), "train", float(y[i]), float(p[i])) for i in tr]
+    rows += [(int(i), "test", float(y[i]), float(p[i])) for i in te]
+    rows.sort(key=lambda row: row[0])
+    write_csv(tmp_path / "p.csv", ["row", "split", "y_true", "y_pred"], rows)
+    assert (tmp_path / "p.csv").read_text() == predictions_text(y, p, tr, te)

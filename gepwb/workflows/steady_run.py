@@ -62,6 +62,21 @@ def _check_inputs(
     return y, y_pred, tr, te
 
 
+def predictions_text(y: np.ndarray, y_pred: np.ndarray, tr: np.ndarray, te: np.ndarray) -> str:
+    """``predictions.csv``: ``row,split,y_true,y_pred`` in row order (training before test
+    on a tie), the values in round-trip repr; the text :func:`gepwb.data.write_csv` gives,
+    formatted in one pass (a million rows in seconds, not a minute)."""
+    idx = np.concatenate([tr, te]).astype(np.int64)
+    train = np.concatenate([np.ones(tr.size, dtype=bool), np.zeros(te.size, dtype=bool)])
+    order = np.argsort(idx, kind="stable")
+    idx, train = idx[order], train[order]
+    lines = ["row,split,y_true,y_pred"]
+    lines += [f"{i},{'train' if t else 'test'},{a!r},{b!r}" for i, t, a, b in
+              zip(idx.tolist(), train.tolist(), y[idx].tolist(), y_pred[idx].tolist(),
+                  strict=True)]
+    return "\n".join(lines) + "\n"
+
+
 def split_scores(
     y: np.ndarray, y_pred: np.ndarray, train_idx: np.ndarray, test_idx: np.ndarray
 ) -> dict[str, dict[str, float]]:
@@ -184,10 +199,7 @@ def write_steady_run(
         write_json(stage / "metrics.json", metrics)
         for name, text in extra_text.items():  # formula.json early: a later failure keeps it
             atomic_write_text(stage / name, text)
-        rows = [(int(i), "train", float(y[i]), float(y_pred[i])) for i in tr]
-        rows += [(int(i), "test", float(y[i]), float(y_pred[i])) for i in te]
-        rows.sort(key=lambda row: row[0])
-        write_csv(stage / "predictions.csv", ["row", "split", "y_true", "y_pred"], rows)
+        atomic_write_text(stage / "predictions.csv", predictions_text(y, y_pred, tr, te))
         for name, text in (
             ("formula.tex", formula_tex),
             ("formula.py", formula_py),
