@@ -38,10 +38,12 @@ from typing import Any
 import numpy as np
 
 from gepwb.data import DataError, file_sha256, open_regular, read_csv, read_regular
+from gepwb.dynamic import Lags, as_inputs, divergence_bound, free_run, one_step
 from gepwb.engine.karva import Formula
 from gepwb.errors import GepwbError, RunFolderError
 from gepwb.export import formula_from_json, to_latex, to_sympy
 from gepwb.export.names import check_feature_name, code_names
+from gepwb.export.protections import box_from_record
 
 #: bounds on what is read from a run folder (a tampered or corrupt file is refused, in one
 #: line naming the limit, before it can exhaust memory, recursion or time)
@@ -234,7 +236,6 @@ class RunModel:
         """A NARX run's orders (:class:`gepwb.dynamic.Lags`; None for a steady model)."""
         if self.narx is None:
             return None
-        from gepwb.dynamic import Lags
 
         n = self.narx
         return Lags(n["na"], n["nb"], n["nk"], len(n["inputs"]))
@@ -295,8 +296,6 @@ class RunModel:
 
     def _inputs(self, u: Any, what: str) -> np.ndarray:
         """The input signals as (samples, inputs): 1-D for one input, else one column each."""
-        from gepwb.dynamic import as_inputs
-
         if self.narx is None:
             raise GepwbError(f"{what} needs a NARX run (gepwb evolve-narx)")
         U = as_inputs(u)
@@ -311,8 +310,6 @@ class RunModel:
 
         NaN from the sample where the simulation leaves the finite numbers (or the run's
         divergence bound, when its parameters record one)."""
-        from gepwb.dynamic import free_run
-
         U = self._inputs(u, "simulate")
         y0 = np.asarray(y_init, dtype=float).ravel()
         m = self.max_lag
@@ -331,8 +328,6 @@ class RunModel:
 
     def one_step(self, u: Any, y: Any) -> np.ndarray:
         """NARX one-step-ahead prediction from measured outputs (first :attr:`max_lag` kept)."""
-        from gepwb.dynamic import one_step
-
         U = self._inputs(u, "one_step")
         y = np.asarray(y, dtype=float).ravel()
         if U.shape[0] != y.size:
@@ -355,8 +350,6 @@ class RunModel:
 
     def box(self) -> tuple[tuple[float, ...], tuple[float, ...]] | None:
         """The envelope box of ``envelope.json`` (validated), or None without one."""
-        from gepwb.export.protections import box_from_record
-
         path = self.folder / "envelope.json"
         if self.narx is not None or not path.is_file():
             return None
@@ -446,7 +439,6 @@ def _training_bound(manifest: Mapping[str, Any], output: str) -> float | None:
     try:
         if file_sha256(path) != sha:
             return None
-        from gepwb.dynamic import divergence_bound
 
         return float(divergence_bound(read_csv(path, require=[output]).column(output)))
     except (GepwbError, OSError, ValueError, ImportError):
@@ -468,8 +460,6 @@ def _order(key: str, v: Any) -> int | tuple[int, ...]:
 
 def _narx_spec(params: Mapping[str, Any], manifest: Mapping[str, Any],
                formula: Formula) -> dict[str, Any]:
-    from gepwb.dynamic import Lags
-
     spec: dict[str, Any] = {key: _order(key, params.get(key)) for key in ("na", "nb", "nk")}
     given = manifest.get("parameters") if isinstance(manifest.get("parameters"), dict) else {}
     inputs = given.get("inputs", params.get("inputs"))

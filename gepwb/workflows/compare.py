@@ -16,8 +16,17 @@ from typing import Any
 
 import numpy as np
 
-from gepwb import metrics, thesis
+from baselines.ann import SteadyANN
+from baselines.elman import ElmanNARX
+from baselines.ffnn import FFNNNARX
+from baselines.hammerstein import HammersteinModel
+from baselines.narx_sigmoid import SigmoidNARX
+from baselines.rbf import RBFNARX
+from gepwb import GEPRegressor, metrics, thesis
 from gepwb.data import read_csv, split_indices
+from gepwb.engine.narx import GEPNARX
+from gepwb.workflows.dynamic_run import evaluate
+from rig.signals import n_levels
 
 #: Tables 8.2 and 8.5 (test set): R, MSE and MAPE as printed (None where not printed; the
 #: ANN's MSE is on normalised data, so not comparable)
@@ -43,9 +52,6 @@ def compare_steady(csv: str, targets: Sequence[str] = ("torque_nm", "bsfc_g_per_
     """One row per (model, target): train/test R, MSE, MAPE, fit seconds, published figures
     (and, with ``keep_predictions``, the test-set predictions as ``test_pred``).
     ``on_model(text)`` is told which fit starts ("GEP for torque_nm (1 of 4)")."""
-    from baselines.ann import SteadyANN
-    from gepwb import GEPRegressor
-
     ds = read_csv(csv, require=[*targets, *features])
     X = ds.matrix(list(features))
     tr, te = split_indices(ds.n_rows, test_size=test_size, seed=seed)
@@ -84,13 +90,6 @@ def default_dynamic_models(seed: int = 0) -> dict[str, Any]:
     """The five baselines with the thesis's structures (Hammerstein at order 1 when the
     input has two levels: a higher polynomial order is then unidentifiable), and GEP in NARX
     form."""
-    from baselines.elman import ElmanNARX
-    from baselines.ffnn import FFNNNARX
-    from baselines.hammerstein import HammersteinModel
-    from baselines.narx_sigmoid import SigmoidNARX
-    from baselines.rbf import RBFNARX
-    from gepwb.engine.narx import GEPNARX
-
     return {
         "hammerstein": HammersteinModel(order=2, na=4, nb=3, random_state=seed),
         "narx": SigmoidNARX(na=5, nb=4, nk=1, random_state=seed),
@@ -136,9 +135,6 @@ def compare_dynamic(train_csv: str, validation_csv: str, input_col: str = "throt
     (:func:`focus_variants`), so the simulation-focused fit (the default) and the thesis's
     one-step fit stand side by side; the others (RBF, Elman) once. ``on_model(text)`` is
     told which fit starts ("elman (5 of 10)")."""
-    from gepwb.workflows.dynamic_run import evaluate
-    from rig.signals import n_levels
-
     tr = read_csv(train_csv, require=[input_col, output_col])
     va = read_csv(validation_csv, require=[input_col, output_col])
     u, y = tr.column(input_col), tr.column(output_col)

@@ -25,10 +25,16 @@ from typing import Any
 
 import numpy as np
 
+from baselines.ann_export import thesis_printed_bsfc, thesis_printed_torque
+from baselines.elman import ElmanNARX
+from baselines.ffnn import FFNNNARX
+from baselines.narx_sigmoid import SigmoidNARX
 from gepwb.data import atomic_write_text, file_sha256, read_csv, write_json
-from gepwb.errors import GepwbError
+from gepwb.errors import GepwbError, ModelError
+from gepwb.report import html, markdown
 from gepwb.runfolder import staged_dir, versions, write_manifest
 from gepwb.workflows import report_audit, report_dynamic, report_shape, report_steady
+from gepwb.workflows.compare import thesis_eq_8_1, thesis_eq_8_2
 from gepwb.workflows.report_budget import DEFAULT, QUICK, Budget
 from gepwb.workflows.report_content import build_document, json_results
 
@@ -68,9 +74,6 @@ def _tasks(paths: dict[str, str], budget: Budget, seed: int, test_size: int,
             if kind in report_dynamic.FOCUS_KINDS:  # the other focus, side by side
                 other = {**params, "focus": report_dynamic.other_focus(params)}
                 out.append((f"dyn_focus/{kind}", (fd, {"kind": kind, "params": other, **rec})))
-        from baselines.elman import ElmanNARX
-        from baselines.ffnn import FFNNNARX
-        from baselines.narx_sigmoid import SigmoidNARX
 
         grids = {"ffnn": (budget.neural_grid or FFNNNARX.default_grid(), budget.ffnn_sweep),
                  "elman": (budget.neural_grid or ElmanNARX.default_grid(), budget.elman_sweep),
@@ -128,10 +131,6 @@ def compute(paths: dict[str, str], *, budget: Budget, seed: int, test_size: int,
             dynamic: bool, bench: bool, jobs: int, shape: Sequence[str] = ()
             ) -> dict[str, Any]:
     """Every number of the report (fitted models included, for the formulas and figures)."""
-    from baselines.ann_export import thesis_printed_bsfc
-    from gepwb.errors import ModelError
-    from gepwb.workflows.compare import thesis_eq_8_1, thesis_eq_8_2
-
     keyed = _tasks(paths, budget, seed, test_size, dynamic, bench, shape)
     R = _nest([k for k, _ in keyed], _run_tasks([t for _, t in keyed], jobs))
     if shape:
@@ -139,7 +138,6 @@ def compute(paths: dict[str, str], *, budget: Budget, seed: int, test_size: int,
     ds = read_csv(paths["steady"], require=[*report_steady.FEATURES, *report_steady.TARGETS])
     R["y_steady"] = {t: ds.column(t) for t in report_steady.TARGETS}
     sa, tp, n = (ds.column(c) for c in report_steady.FEATURES)
-    from baselines.ann_export import thesis_printed_torque
 
     with np.errstate(all="ignore"):
         R["thesis_preds"] = {"eq_8_1": thesis_eq_8_1(sa, tp, n), "eq_8_2": thesis_eq_8_2(sa, tp, n),
@@ -226,7 +224,6 @@ def write_report(out_dir: str | os.PathLike[str], *, steady_csv: str,
            "train_idx": tr, "test_idx": te, "budget": budget,
            "names": {k: display_path(p) for k, p in paths.items()}}
     doc = build_document(TITLE, ctx, R, prov, dynamic=dynamic, bench=bench)
-    from gepwb.report import html, markdown
 
     with staged_dir(out_dir) as stage:
         write_manifest(stage, command=command, parameters={

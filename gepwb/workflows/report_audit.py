@@ -18,11 +18,14 @@ from typing import Any
 
 import numpy as np
 
+from gepwb.workflows.compare import thesis_eq_8_1, thesis_eq_8_2
+from rig import slider_crank as sc
+from rig import slider_crank_symbolic as sym
+from rig.uncertainty import table_7_2
+
 
 def aliasing(sa: float = 10.0, tp: float = 100.0) -> dict[str, Any]:
     """Eqs. 8.1 and 8.2 along speed: every rpm from 1500 to 3500 against the 250 rpm grid."""
-    from gepwb.workflows.compare import thesis_eq_8_1, thesis_eq_8_2
-
     n_fine = np.linspace(1500.0, 3500.0, 100_001)  # 0.02 rpm steps, ~105 per period
     n_grid = np.arange(1500.0, 3501.0, 250.0)
     n_zoom = np.linspace(1990.0, 2010.0, 2001)
@@ -50,8 +53,6 @@ def aliasing(sa: float = 10.0, tp: float = 100.0) -> dict[str, Any]:
 
 def unit_slips() -> dict[str, Any]:
     """Table 7.2 / §7.5 recomputed: the thesis's arithmetic against the specifications."""
-    from rig.uncertainty import table_7_2
-
     return table_7_2()
 
 
@@ -62,8 +63,6 @@ def eq_3_27(rpm: float = 2000.0, n_theta: int = 73) -> dict[str, Any]:
     import sympy as sp
     from scipy.integrate import solve_ivp
 
-    from rig import slider_crank as sc
-    from rig import slider_crank_symbolic as sym
 
     p = sc.MechanismParams()
     pv = sym.param_values(p)

@@ -6,6 +6,7 @@ from typing import Any
 
 import numpy as np
 
+from gepwb.engine.pareto import formula_complexity
 from gepwb.report.doc import Document, Heading, Para
 from gepwb.thesis import TABLE_8_13
 from gepwb.workflows import (
@@ -14,6 +15,8 @@ from gepwb.workflows import (
     report_sections_steady,
     report_shape,
 )
+from gepwb.workflows.report_dynamic import focus_label
+from gepwb.workflows.report_steady import published
 
 FORMAT = "gepwb.report/1"
 
@@ -63,8 +66,6 @@ def _clean(obj: Any) -> Any:
 
 
 def _formula(res: dict[str, Any]) -> dict[str, Any]:
-    from gepwb.engine.pareto import formula_complexity
-
     m = res["model"]
     if hasattr(m, "best_"):
         return {"sympy": str(m.sympy(exact=False)), "latex": m.latex(),
@@ -77,8 +78,6 @@ def _formula(res: dict[str, Any]) -> dict[str, Any]:
 def flat_rows(R: dict[str, Any]) -> tuple[list[dict], list[dict]]:
     """One flat row per steady (model, target) and per dynamic model, as `gepwb compare`
     gives them: ``{split}_{score}`` and ``{split}_{one_step|free_run}_{score}``."""
-    from gepwb.workflows.report_steady import published
-
     steady = []
     for target, fits in R["steady"].items():
         for kind, r in fits.items():
@@ -106,8 +105,6 @@ def flat_rows(R: dict[str, Any]) -> tuple[list[dict], list[dict]]:
 def focus_rows(R: dict[str, Any]) -> list[dict]:
     """Both focuses side by side, flat: one row per dynamic fit (the chosen model and, for a
     model with a ``focus``, its fit with the other focus), labelled ``focus``."""
-    from gepwb.workflows.report_dynamic import focus_label
-
     out = []
     for key in ("dyn", "dyn_focus"):
         for kind, r in R.get(key, {}).items():

@@ -14,8 +14,12 @@ from typing import Any
 
 import numpy as np
 
+from baselines.hammerstein import HammersteinModel, count_levels, from_published_table_8_6
 from gepwb.data import read_csv
+from gepwb.dynamic_model import evaluate
+from gepwb.errors import ModelError
 from gepwb.thesis import TABLE_8_6, TABLE_8_11, TABLE_8_12
+from gepwb.workflows.compare import FIXED_FOCUS
 
 INPUT, OUTPUT = "throttle_pct", "torque_nm"
 LABELS = {"hammerstein": "Hammerstein (polynomial + ARX, RLS)", "narx": "NARX sigmoidnet",
@@ -34,8 +38,6 @@ def other_focus(params: dict[str, Any]) -> str:
 
 def focus_label(kind: str, res: dict[str, Any]) -> str:
     """What a fitted model minimised: its ``focus``, or (RBF, Elman) what it always fits."""
-    from gepwb.workflows.compare import FIXED_FOCUS
-
     return str(res["model"].get_params().get("focus", FIXED_FOCUS.get(kind, "fixed")))
 
 
@@ -89,8 +91,6 @@ def _one_torch_thread(kind: str):
 def fit_dynamic(kind: str, params: dict[str, Any], train_csv: str, val_csv: str,
                 samples: int | None, seed: int) -> dict[str, Any]:
     """Fit one model; its scores and outputs (one-step and free run) on both records."""
-    from gepwb.dynamic_model import evaluate
-
     rec = records(train_csv, val_csv, samples)
     model = model_class(kind)(**params, random_state=seed)
     with _one_torch_thread(kind):
@@ -118,9 +118,6 @@ def sweep_entry(kind: str, entry: dict[str, Any], params: dict[str, Any], train_
 
 def hammerstein_attempt(train_csv: str, order: int = 2, **params: Any) -> dict[str, Any]:
     """Try the thesis's structure (polynomial order 2) on the PRBS record; the error if any."""
-    from baselines.hammerstein import HammersteinModel
-    from gepwb.errors import ModelError
-
     rec = records(train_csv, train_csv)
     try:
         HammersteinModel(order=order, **params).fit(rec["u_train"], rec["y_train"])
@@ -132,8 +129,6 @@ def hammerstein_attempt(train_csv: str, order: int = 2, **params: Any) -> dict[s
 def published_hammerstein(val_csv: str, samples: int | None = None) -> dict[str, Any]:
     """Table 8.6's model under both sign readings: roots of A, stability, and its free run on
     our validation input (NaN from the sample where it diverges)."""
-    from baselines.hammerstein import from_published_table_8_6
-
     rec = records(val_csv, val_csv, samples)
     out: dict[str, Any] = {"table": TABLE_8_6}
     for sign in ("thesis", "flipped"):
@@ -151,8 +146,6 @@ def published_hammerstein(val_csv: str, samples: int | None = None) -> dict[str,
 
 def two_level_evidence(train_csv: str) -> dict[str, Any]:
     """Why a two-level PRBS cannot identify x = u + gamma_2 u^2: u^2 is affine in u."""
-    from baselines.hammerstein import count_levels
-
     u = records(train_csv, train_csv)["u_train"]
     levels = np.unique(u)
     X = np.column_stack([np.ones_like(u), u, u**2])

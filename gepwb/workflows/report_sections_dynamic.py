@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 import sympy as sp
 
+from gepwb.engine.pareto import formula_complexity
 from gepwb.report import figures
 from gepwb.report.doc import Figure, Heading, Para, Table
 from gepwb.report.equations import equation
@@ -202,7 +203,6 @@ def gep_difference_equation(res: dict[str, Any]):
                 subs[s] = sp.Symbol(f"{stem}(t-{name.split('lag')[1]})")
     v = res["scores"]["validation"]
     fr = v["free_run"]["R"]
-    from gepwb.engine.pareto import formula_complexity
 
     size = formula_complexity(m.formula_)
     return equation("The dynamic GEP difference equation (GEP NARX)", "y(t)", expr.xreplace(subs),

@@ -13,9 +13,13 @@ from typing import Any
 
 import numpy as np
 
-from gepwb import metrics
+from baselines.ann import SteadyANN
+from baselines.ann_export import thesis_printed_bsfc, thesis_printed_torque
+from gepwb import GEPRegressor, metrics
 from gepwb.data import read_csv, split_indices
+from gepwb.engine.envelope import check_envelope, envelope_record, target_band
 from gepwb.thesis import PUBLISHED_STEADY, TABLE_8_1
+from gepwb.workflows.compare import thesis_eq_8_1, thesis_eq_8_2
 
 FEATURES = ("spark_advance_deg", "throttle_pct", "speed_rpm")
 #: the thesis's names for the features, used in the formulas (Eqs. 8.1-8.2)
@@ -39,10 +43,7 @@ def _scores(y: np.ndarray, pred: np.ndarray) -> dict[str, float]:
 def make_model(kind: str, target: str, seed: int, params: dict[str, Any]):
     """The estimator of one steady task: "ANN", "GEP" (our defaults) or "GEP-thesis"."""
     if kind == "ANN":
-        from baselines.ann import SteadyANN
-
         return SteadyANN(**{"hidden": TARGETS[target][2], **params}, random_state=seed)
-    from gepwb import GEPRegressor
 
     if kind == "GEP-thesis":
         params = {"linker": TARGETS[target][3], **params}
@@ -71,8 +72,6 @@ def fit_steady(csv: str, target: str, kind: str, params: dict[str, Any], seed: i
 def envelope(res: dict[str, Any], csv: str, train_idx: np.ndarray) -> dict[str, Any]:
     """The GEP formula's envelope over the box of the training inputs
     (:func:`gepwb.engine.envelope.check_envelope`, band of the training target)."""
-    from gepwb.engine.envelope import check_envelope, envelope_record, target_band
-
     ds = read_csv(csv, require=[*FEATURES, res["target"]])
     X = ds.matrix(list(FEATURES))[train_idx]
     band = target_band(ds.column(res["target"])[train_idx])
@@ -90,9 +89,6 @@ def ranges(csv: str) -> list[dict[str, Any]]:
 def thesis_formulas(csv: str) -> dict[str, Any]:
     """The thesis's printed formulas on our 81 rows: Eq. 8.1 (T), Eq. 8.2 (BSFC), and the
     ANN closed form (T as printed, BSFC bracketed by logsig(U12) = 0 and 1)."""
-    from baselines.ann_export import thesis_printed_bsfc, thesis_printed_torque
-    from gepwb.workflows.compare import thesis_eq_8_1, thesis_eq_8_2
-
     ds = read_csv(csv, require=[*FEATURES, *TARGETS])
     sa, tp, n = (ds.column(c) for c in FEATURES)
     T, B = ds.column("torque_nm"), ds.column("bsfc_g_per_kwh")

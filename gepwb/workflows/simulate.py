@@ -27,8 +27,11 @@ from gepwb.data import atomic_write_bytes, file_sha256, read_csv, write_csv
 from gepwb.errors import GepwbError
 from gepwb.runfolder import staged_dir, write_manifest
 from gepwb.version import __version__
+from gepwb.workflows.mvem_plots import mvem_figures
 from gepwb.workflows.slider_crank_plots import plot_slider_crank
 from rig import slider_crank as sc
+from rig.emulator import RigConfig, run_rig
+from rig.mvem import param_sources
 
 COLUMNS = ["time_s", "throttle_pct", "servo_throttle_pct", "manifold_pressure_kpa",
            "throttle_air_g_per_s", "cylinder_air_g_per_s", "fuel_metered_g_per_s",
@@ -65,10 +68,6 @@ def throttle_samples(opts: Any, times: np.ndarray) -> np.ndarray:
 def simulate_mvem(out: str | os.PathLike[str], options: Mapping[str, Any]) -> dict[str, Any]:
     """Run the MVEM on its brake with ``options`` (the ``simulate mvem`` option names) and write
     the run folder ``out``; returns ``{"csv": path, "samples": n}``."""
-    from gepwb.workflows.mvem_plots import mvem_figures
-    from rig.emulator import RigConfig, run_rig
-    from rig.mvem import param_sources
-
     opts = SimpleNamespace(**options)
     for name in ("duration", "sample_time"):
         v = getattr(opts, name)

@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 import sympy as sp
 
+from gepwb.engine.regressor import GEPRegressor
 from gepwb.workflows.srbench_problems import Problem, suite
 
 SOLVED_R2 = 0.999
@@ -110,8 +111,6 @@ def score_model(problem: Problem, predict: Callable[[np.ndarray], np.ndarray], e
 def fit_gep(problem: Problem, data: tuple[np.ndarray, ...], seed: int,
             params: dict[str, Any]) -> dict[str, Any]:
     """Fit :class:`gepwb.GEPRegressor` (its defaults, updated by ``params``) and score it."""
-    from gepwb.engine.regressor import GEPRegressor
-
     X_train, y_train = data[0], data[1]
     if not _WARM:  # compile the evaluator (numba) outside the timed fit
         GEPRegressor(**{**params, "generations": 1}).fit(X_train, y_train)
