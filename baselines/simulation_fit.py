@@ -26,7 +26,7 @@ from collections.abc import Callable
 import numpy as np
 from scipy.optimize import least_squares
 
-from gepwb.dynamic import Lags, input_regressors
+from gepwb.dynamic import Lags, input_regressors, window_starts
 from gepwb.levmar import levenberg_marquardt, one_blas_thread
 
 #: Methods tried in turn until one lowers the cost: Levenberg-Marquardt
@@ -41,13 +41,6 @@ CLIP = 20.0
 
 #: (theta, phi (rows, n_regressors)) -> (f (rows,), df/dtheta (rows, P), df/dy-lags (rows, na)).
 JacobianMap = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]
-
-
-def window_starts(n: int, m: int, windows: int) -> tuple[np.ndarray, int]:
-    """Start samples of ``windows`` equal stretches of samples m .. n-1, and their length."""
-    windows = max(1, min(int(windows), (n - m) // 2))
-    length = (n - m) // windows
-    return m + length * np.arange(windows), length
 
 
 def simulate_sensitivities(fj: JacobianMap, theta: np.ndarray, u_part: np.ndarray,

@@ -306,3 +306,11 @@ def scored_slice(lags_or_max_lag: Lags | int) -> slice:
     """The samples that count in a score: from ``max_lag`` on."""
     m = lags_or_max_lag.max_lag if isinstance(lags_or_max_lag, Lags) else int(lags_or_max_lag)
     return slice(m, None)
+
+
+def window_starts(n: int, m: int, windows: int) -> tuple[np.ndarray, int]:
+    """Start samples of ``windows`` equal stretches of samples m .. n-1, and their length
+    (multiple shooting: each stretch is simulated from its measured initial outputs)."""
+    windows = max(1, min(int(windows), (n - m) // 2))
+    length = (n - m) // windows
+    return m + length * np.arange(windows), length

@@ -10,6 +10,7 @@ from baselines import simulation_fit as sf
 from baselines.ffnn import FFNNNARX
 from baselines.hammerstein import HammersteinModel
 from baselines.narx_sigmoid import SigmoidNARX
+from gepwb import dynamic
 from gepwb.dynamic import as_inputs, input_regressors
 from gepwb.dynamic_model import evaluate
 from gepwb.errors import GepwbError
@@ -79,7 +80,7 @@ def test_forward_sensitivities_are_the_exact_jacobian(make):
     model = make().fit(u, y)
     theta = (model._theta_oe() if isinstance(model, HammersteinModel) else model.theta_).copy()
     U, lags = as_inputs(u), model.lags_
-    starts, length = sf.window_starts(y.size, lags.max_lag, 3)
+    starts, length = dynamic.window_starts(y.size, lags.max_lag, 3)
     clip = (-1e9, 1e9)
 
     def sim(th):
