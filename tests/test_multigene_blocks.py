@@ -70,18 +70,27 @@ def test_block_scores_are_the_one_pass_scores_to_the_bit(monkeypatch, measure):
 
 
 def test_the_block_evaluator_scores_a_population_to_the_same_bits(monkeypatch):
+    """Generations in a row through one block evaluator (its cache of per-gene and per-pair
+    sums filled by the earlier ones: genes met again, genes new, a population met again)
+    give the per-chromosome evaluator's bits each time."""
     spec = GenomeSpec.build(head=3, n_genes=12, feature_names=["x", "z", "v"],
                             functions=FUNCS, n_constants=5)
     genes, consts = spec.random_population(np.random.default_rng(4), 50)
+    other_g, other_c = spec.random_population(np.random.default_rng(6), 50)
+    mixed_g, mixed_c = genes.copy(), consts.copy()
+    mixed_g[::2, ::3], mixed_c[::2, ::3] = other_g[::2, ::3], other_c[::2, ::3]
     rng = np.random.default_rng(5)
     XT = np.ascontiguousarray(rng.uniform(-3.0, 3.0, size=(3, 2500)))
     y = XT[0] ** 2 + np.exp(0.3 * XT[1]) - XT[2]
     monkeypatch.setattr(mg, "PAIR_ROWS", 10**12)
-    want = mg.evaluator(spec, FitnessSpec(), XT, y, "numba", threads=1)(genes, consts)
+    plain = mg.evaluator(spec, FitnessSpec(), XT, y, "numba", threads=1)
+    pops = [(genes, consts), (mixed_g, mixed_c), (genes[:7], consts[:7]), (genes, consts)]
+    want = [plain(g, c) for g, c in pops]
     monkeypatch.setattr(mg, "PAIR_ROWS", 0)
     monkeypatch.setattr(mg, "LARGE_BYTES", 0)
     monkeypatch.setattr(mg, "BLOCK_ROWS", 700)
     for threads in (1, 2):
-        got = mg.evaluator(spec, FitnessSpec(), XT, y, "numba", threads=threads)(genes, consts)
-        for g, w in zip(got, want, strict=True):
-            assert np.array_equal(g, w)
+        blocked = mg.evaluator(spec, FitnessSpec(), XT, y, "numba", threads=threads)
+        for (g, c), w in zip(pops, want, strict=True):
+            for got, ref in zip(blocked(g, c), w, strict=True):
+                assert np.array_equal(got, ref)

@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 
 from gepwb import portable as pm
-from gepwb.engine.evaluate import distinct_genes, unique_gene_outputs
+from gepwb.engine.evaluate import distinct_genes, gene_keys, unique_gene_outputs
 from gepwb.engine.fitness import FitnessSpec, losses, selection_fitness, seq_sum
 from gepwb.engine.genome import GenomeSpec
 from gepwb.engine.jit import HAVE_NUMBA
@@ -282,7 +282,8 @@ class _Blocks:
         from gepwb.engine import kernel_numba
 
         self.kn, self.module = kernel_numba, kernel_numba.build()[0]
-        self.n_genes, self.rows, self.uout = n_genes, rows, uout
+        self.n_genes, self.rows, self.uout, self.genes = n_genes, rows, uout, source
+        self.threads = threads
         self.n = max(1, min(threads, n_genes))
         self.block = min(BLOCK_ROWS, rows)
         self.chunks = kernel_numba._chunks(n_genes, self.n) or [(0, 0)]
@@ -332,17 +333,92 @@ class _Blocks:
     def split(self, count: int) -> list[tuple[int, int]]:
         return self.kn._chunks(count, self.n)
 
+    def subset(self, genes: np.ndarray) -> _Blocks:
+        """The passes over the distinct genes ``genes`` (indices) only."""
+        if self.uout is not None:
+            return _Blocks(genes.size, self.rows, self.threads, uout=self.uout[genes])
+        spec, ug, uc, XT = self.genes
+        return _Blocks(genes.size, self.rows, self.threads, source=(spec, ug[genes], uc[genes],
+                                                                    XT))
 
-def _moments_blocks(blocks: _Blocks, index: np.ndarray
+
+class _SumCache:
+    """The sums that depend on one distinct gene (its sum, finiteness and centred sum of
+    squares) or on one pair of genes (a Gram entry; a gene with the target: a right-hand
+    side) and on the data alone, kept by :func:`evaluator` from one generation to the next
+    under the genes' keys (:func:`gepwb.engine.evaluate.gene_keys`: expressed symbols and used
+    constants, what fixes a gene's outputs). A gene or pair met again is not summed again: the
+    values are those the same sums gave before, so the bits do not change. Measured on the
+    default run: about a quarter of a generation's distinct genes and half of its pairs are
+    new."""
+
+    LIMIT = 200_000  # entries kept at most (then it starts again)
+
+    def __init__(self) -> None:
+        self.genes: dict[bytes, tuple[float, bool, float]] = {}
+        self.pairs: dict[tuple[bytes, bytes], float] = {}
+        self.keys: list[bytes] = []
+
+    def start(self, keys: list[bytes]) -> None:
+        """The keys of this call's distinct genes (the target's column: ``b""``)."""
+        if len(self.genes) + len(self.pairs) > self.LIMIT:
+            self.genes.clear()
+            self.pairs.clear()
+        self.keys = [*keys, b""]
+
+    def fill_genes(self, sums: np.ndarray, fin: np.ndarray, q: np.ndarray) -> np.ndarray:
+        """Fill the genes met before; the indices of the others."""
+        todo = []
+        for u, key in enumerate(self.keys[:-1]):
+            hit = self.genes.get(key)
+            if hit is None:
+                todo.append(u)
+            else:
+                sums[u], fin[u], q[u] = hit
+        return np.array(todo, dtype=np.int64)
+
+    def store_genes(self, todo: np.ndarray, sums: np.ndarray, fin: np.ndarray,
+                    q: np.ndarray) -> None:
+        for j, u in enumerate(todo.tolist()):
+            self.genes[self.keys[u]] = (float(sums[j]), bool(fin[j]), float(q[j]))
+
+    def _pair(self, a: int, b: int) -> tuple[bytes, bytes]:
+        ka, kb = self.keys[a], self.keys[b]
+        return (ka, kb) if ka <= kb else (kb, ka)
+
+    def fill_pairs(self, pa: np.ndarray, pb: np.ndarray, acc: np.ndarray) -> np.ndarray:
+        todo = []
+        for p, (a, b) in enumerate(zip(pa.tolist(), pb.tolist(), strict=True)):
+            hit = self.pairs.get(self._pair(a, b))
+            if hit is None:
+                todo.append(p)
+            else:
+                acc[p] = hit
+        return np.array(todo, dtype=np.int64)
+
+    def store_pairs(self, pa: np.ndarray, pb: np.ndarray, acc: np.ndarray) -> None:
+        for a, b, v in zip(pa.tolist(), pb.tolist(), acc.tolist(), strict=True):
+            self.pairs[self._pair(a, b)] = v
+
+
+def _moments_blocks(blocks: _Blocks, index: np.ndarray, cache: _SumCache | None = None
                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Finite chromosomes (P,), gene means and centred sums of squares per chromosome (P, G)
-    (``_weighted_moments_of``'s sums, once per distinct gene) and per distinct gene (U,)."""
+    (``_weighted_moments_of``'s sums, once per distinct gene, none for a gene in ``cache``)
+    and the means per distinct gene (U,)."""
     U, n = blocks.n_genes, blocks.rows
-    sums, fin, dummy = np.zeros(U), np.ones(U, dtype=np.bool_), np.zeros(U)
-    blocks.run(0, (dummy, dummy, fin, sums, fin))
+    sums, fin, q = np.zeros(U), np.ones(U, dtype=np.bool_), np.zeros(U)
+    todo = np.arange(U) if cache is None else cache.fill_genes(sums, fin, q)
+    if todo.size:
+        sub = blocks if todo.size == U else blocks.subset(todo)
+        s, f, dummy = np.zeros(todo.size), np.ones(todo.size, dtype=np.bool_), np.zeros(1)
+        sub.run(0, (dummy, dummy, f, s, f))
+        qq = np.zeros(todo.size)
+        sub.run(1, ((s + 0.0) / n, dummy, f, qq, f))
+        sums[todo], fin[todo], q[todo] = s, f, qq
+        if cache is not None:
+            cache.store_genes(todo, s, f, qq)
     mean = (sums + 0.0) / n
-    q = np.zeros(U)
-    blocks.run(1, (mean, dummy, fin, q, fin))
     norm2_u = q + 0.0
     finite = np.all(fin[index], axis=1)
     fm = np.where(finite[:, None], mean[index], 0.0)
@@ -350,17 +426,16 @@ def _moments_blocks(blocks: _Blocks, index: np.ndarray
     return finite, fm, norm2, mean
 
 
-def _fit_blocks(blocks: _Blocks, index: np.ndarray, ym: float, yc: np.ndarray
-                ) -> tuple[np.ndarray, np.ndarray]:
+def _fit_blocks(blocks: _Blocks, index: np.ndarray, ym: float, yc: np.ndarray,
+                cache: _SumCache | None = None) -> tuple[np.ndarray, np.ndarray]:
     """:func:`fit_indexed`'s intercept and weights with each sum of ``_weighted_normal_of``
     taken once per distinct pair of live genes (an entry of a gene without weight is 0
-    there: its unit column is 0): the same products summed in the same row order."""
+    there: its unit column is 0), none for a pair in ``cache``: the same products summed in
+    the same row order."""
     P, G = index.shape
     U = blocks.n_genes
-    finite, fm, norm2, mean = _moments_blocks(blocks, index)
+    finite, fm, norm2, mean = _moments_blocks(blocks, index, cache)
     live, scale = _live_scale(finite, norm2)
-    on = np.zeros(U, dtype=np.bool_)
-    on[index[live]] = True
     scale_u = np.ones(U)
     scale_u[index[live]] = scale[live]
     gi, gj = np.triu_indices(G)
@@ -371,17 +446,11 @@ def _fit_blocks(blocks: _Blocks, index: np.ndarray, ym: float, yc: np.ndarray
     uniq, inv = np.unique(keys, return_inverse=True)
     pa, pb = uniq // (U + 1), uniq % (U + 1)
     acc = np.zeros(uniq.size)
-    chunks = blocks.split(uniq.size)
-
-    def pairs(b0: int, m: int) -> None:
-        blocks.units[U, :m] = yc[b0:b0 + m]
-        if chunks:
-            blocks.kn._on_threads(blocks.n, [(blocks.module._pair_phase,
-                                              (blocks.units, m, pa, pb, p0, p1, acc))
-                                             for p0, p1 in chunks])
-
-    with np.errstate(all="ignore"):
-        blocks.run(2, (mean, scale_u, on, acc, on), pairs)
+    todo = np.arange(uniq.size) if cache is None else cache.fill_pairs(pa, pb, acc)
+    if todo.size:
+        acc[todo] = _pair_sums(blocks, pa[todo], pb[todo], mean, scale_u, yc)
+        if cache is not None:
+            cache.store_pairs(pa[todo], pb[todo], acc[todo])
     vals = acc + 0.0
     tri = np.zeros((P, gi.size))
     tri[both] = vals[inv[:ua.size]]
@@ -391,6 +460,29 @@ def _fit_blocks(blocks: _Blocks, index: np.ndarray, ym: float, yc: np.ndarray
     rhs = np.zeros((P, G))
     rhs[live] = vals[inv[ua.size:]]
     return _solve_weights(gram, rhs, live, scale, fm, finite, ym)
+
+
+def _pair_sums(blocks: _Blocks, pa: np.ndarray, pb: np.ndarray, mean: np.ndarray,
+               scale_u: np.ndarray, yc: np.ndarray) -> np.ndarray:
+    """``sum_k unit_a[k] * unit_b[k]`` for the pairs ``(pa, pb)`` of distinct genes (index U:
+    the centred target), in row order, a block at a time; only the genes named are taken."""
+    U = blocks.n_genes
+    need = np.unique(np.concatenate([pa, pb[pb < U]]))
+    sub = blocks if need.size == U else blocks.subset(need)
+    V = need.size
+    ra, rb = np.searchsorted(need, pa), np.searchsorted(need, pb)  # U (the target) -> V
+    acc = np.zeros(pa.size)
+    on = np.ones(V, dtype=np.bool_)
+    chunks = sub.split(pa.size)
+
+    def pairs(b0: int, m: int) -> None:
+        sub.units[V, :m] = yc[b0:b0 + m]
+        sub.kn._on_threads(sub.n, [(sub.module._pair_phase, (sub.units, m, ra, rb, p0, p1, acc))
+                                   for p0, p1 in chunks])
+
+    with np.errstate(all="ignore"):
+        sub.run(2, (mean[need], scale_u[need], on, acc, on), pairs)
+    return acc
 
 
 def _score_blocks(blocks: _Blocks, index: np.ndarray, a: np.ndarray, w: np.ndarray,
@@ -485,7 +577,9 @@ def evaluator(spec: GenomeSpec, fz: FitnessSpec, XT: np.ndarray, y: np.ndarray,
     def evaluate(genes: np.ndarray, consts: np.ndarray) -> tuple:
         P, G = genes.shape[:2]
         if compiled and (P * G + P) * XT.shape[1] * 8 > LARGE_BYTES:
-            scored = score_large(spec, fz, genes, consts, XT, y, n)
+            if getattr(kept, "sums", None) is None:
+                kept.sums = _SumCache()
+            scored = score_large(spec, fz, genes, consts, XT, y, n, kept.sums)
             if scored is not None:
                 return scored
         uout, index = unique_gene_outputs(spec, genes, consts, XT, backend, n,
@@ -497,7 +591,8 @@ def evaluator(spec: GenomeSpec, fz: FitnessSpec, XT: np.ndarray, y: np.ndarray,
 
 
 def score_large(spec: GenomeSpec, fz: FitnessSpec, genes: np.ndarray, consts: np.ndarray,
-                XT: np.ndarray, y: np.ndarray, threads: int = 1) -> tuple | None:
+                XT: np.ndarray, y: np.ndarray, threads: int = 1,
+                cache: _SumCache | None = None) -> tuple | None:
     """(fitness, loss, intercept, weights) of weighted chromosomes, compiled, the distinct
     genes evaluated a block of :data:`BLOCK_ROWS` rows at a time in each pass (memory: a
     block's outputs, not the rows'); the bits of :func:`score_indexed`. None when the fitness
@@ -507,8 +602,10 @@ def score_large(spec: GenomeSpec, fz: FitnessSpec, genes: np.ndarray, consts: np
         return None
     ug, uc, index = distinct_genes(spec, genes, consts, "numba")
     index = np.ascontiguousarray(index, dtype=np.int64)
+    if cache is not None:
+        cache.start([k.tobytes() for k in gene_keys(spec, ug, uc)])
     blocks = _Blocks(ug.shape[0], XT.shape[1], threads, source=(spec, ug, uc, XT))
-    a, w = _fit_blocks(blocks, index, *_centred(y))
+    a, w = _fit_blocks(blocks, index, *_centred(y), cache)
     fit, loss = _score_blocks(blocks, index, a, w, y, kind, fz)
     return fit, loss, a, w
 
