@@ -73,7 +73,8 @@ def test_summary_lines_match_the_run_folder(text_run) -> None:
     assert lines[0].startswith("gepwb evolve: torque_nm from spark_advance_deg")
     fields = dict(ln.strip().split(": ", 1) for ln in lines[1:])
     keys = [k for k in fields if k != "protected"]  # named when protected functions occur
-    assert keys == ["formula", "size", "train", "test", "pareto", "runs", "time", "folder"]
+    assert keys == ["formula", "size", "train", "test", "pareto", "choice", "runs", "time",
+                    "folder"]
     with (cwd / "r" / "pareto.csv").open() as fh:  # the trade-off line reads pareto.csv's rows
         front = list(csv.DictReader(fh))
     chosen = next(r for r in front if r["chosen"] == "1")
@@ -84,6 +85,15 @@ def test_summary_lines_match_the_run_folder(text_run) -> None:
         shown = [p.split(": ") for p in fields["pareto"].split("; simpler ")[1].split(", ")]
         assert all(int(c) < int(chosen["complexity"]) for c, _ in shown)
         assert all(f"{sizes[int(c)]:.4g}" == v for c, v in shown)
+    # the choice line: the knee (the default) beside the model of lowest validation loss
+    assert fields["choice"].startswith("knee (a node costs ")
+    assert (f"chosen {chosen['complexity']} nodes, train {float(chosen['train_loss']):.4g} / "
+            f"validation {float(chosen['validation_loss']):.4g}") in fields["choice"]
+    accurate = min(front, key=lambda r: (float(r["validation_loss"]), int(r["complexity"])))
+    if accurate is not chosen and accurate["complexity"] != chosen["complexity"]:
+        assert (f"most accurate on the carve-out {accurate['complexity']} nodes, train "
+                f"{float(accurate['train_loss']):.4g} / validation "
+                f"{float(accurate['validation_loss']):.4g}") in fields["choice"]
     metrics = json.loads((cwd / "r" / "metrics.json").read_text())
     for split, n in (("train", 63), ("test", 18)):
         assert f"R {metrics[split]['R']:.5g}" in fields[split]

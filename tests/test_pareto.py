@@ -15,9 +15,13 @@ from gepwb.engine.pareto import (
     empty_archive,
     final_choice,
     formula_complexity,
+    knee_choice,
+    knee_figures,
     non_dominated_mask,
+    optimism_rate,
     population_complexity,
     read_pareto_csv,
+    resample_indices,
     select_nsga2,
     update_archive,
     write_pareto_csv,
@@ -259,3 +263,56 @@ def test_pareto_csv_from_an_archive_of_the_engine_loop(tmp_path):
                if r["validation_loss"] <= np.nanmin(val) * 1.02)
     expr = parse_sympy_string(picked["formula"], spec.feature_names)
     assert expr.free_symbols  # a formula of the features, parsable back
+
+
+# ----------------------------------------------------------------------------- the knee
+
+
+def test_knee_is_the_minimum_of_fitted_error_plus_the_carve_outs_price_of_a_node():
+    comp = np.array([2, 5, 10, 20])
+    fit = np.array([4.0, 1.0, 0.4, 0.1])
+    val = fit + 0.1 * comp  # every node costs exactly 0.1 on the carve-out
+    assert optimism_rate(comp, fit, val) == pytest.approx(0.1)
+    # expected unseen error 4.2, 1.5, 1.4, 2.1: the minimum at 10 nodes
+    same = np.tile(val, (50, 1))
+    assert knee_choice(comp, fit, val, same) == 2
+    # resamples on which the price is 0.1 -/+ 0.02: the minimum's spread is 0.02 * 10 = 0.2,
+    # so 1.5 <= 1.4 + 0.2 is within it and the simpler 5-node model is taken
+    lam = 0.1 + np.where(np.arange(50) % 2 == 0, 0.02, -0.02)
+    boot = fit[None, :] + lam[:, None] * comp[None, :]
+    assert knee_choice(comp, fit, val, boot, spread=1.0) == 1
+    assert knee_choice(comp, fit, val, boot, spread=0.0) == 2
+    figures = knee_figures(comp, fit, val, boot, spread=1.0)
+    assert figures["price"] == pytest.approx(0.1)
+    assert figures["expected"] == pytest.approx(1.4)
+    assert figures["tolerance"] == pytest.approx(0.2)
+    with pytest.raises(ValueError):
+        knee_choice([1, 2], [np.nan, np.inf], [1.0, 1.0], np.ones((3, 2)))
+
+
+def test_knee_keeps_an_exact_small_formula_on_noise_free_data():
+    comp = np.array([3, 7, 40])
+    fit = np.array([1.0, 1e-20, 1e-24])
+    val = np.array([1.1, 1e-20, 1e-24])  # exact from 7 nodes on; more is only rounding
+    assert knee_choice(comp, fit, val, np.tile(val, (20, 1)), absolute=1e-12) == 1
+    # a carve-out easier than the fitted rows prices nodes at 0, never below
+    assert optimism_rate(comp, fit, fit - 0.01) == 0.0
+
+
+def test_knee_finds_the_true_degree_of_a_noisy_polynomial():
+    """Least-squares polynomials of degree 0..8 as the archive (complexity 2 d + 1) of
+    y = 1 + 2 x + 3 x^2 + noise: the knee on a carve-out is the true degree 2."""
+    rng = np.random.default_rng(3)
+    x = rng.uniform(-1, 1, 60)
+    y = 1 + 2 * x + 3 * x**2 + rng.normal(0, 0.3, x.size)
+    fit_rows, val_rows, _ = carve_validation(x.size, 0.25, seed=0)
+    degrees = np.arange(9)
+    coefs = [np.polynomial.polynomial.polyfit(x[fit_rows], y[fit_rows], d) for d in degrees]
+    pv = np.array([np.polynomial.polynomial.polyval(x[val_rows], c) for c in coefs])
+    pf = np.array([np.polynomial.polynomial.polyval(x[fit_rows], c) for c in coefs])
+    yv = y[val_rows]
+    fit = np.mean((pf - y[fit_rows]) ** 2, axis=1)
+    val = np.mean((pv - yv) ** 2, axis=1)
+    boot = np.array([np.mean((pv[:, r] - yv[r]) ** 2, axis=1)
+                     for r in resample_indices(yv.size)])
+    assert degrees[knee_choice(2 * degrees + 1, fit, val, boot)] == 2

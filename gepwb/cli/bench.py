@@ -9,6 +9,18 @@ from gepwb.cli.options import Formatter, add_shape_arg
 from gepwb.data import write_json
 
 
+def generation_list(text: str) -> tuple[int, ...]:
+    """``"100,200,500"`` -> (100, 200, 500): positive generation counts."""
+    try:
+        out = tuple(int(v) for v in text.split(",") if v.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected generation counts G,G,..., got {text!r}") \
+            from None
+    if not out or min(out) <= 0:
+        raise argparse.ArgumentTypeError(f"expected positive generation counts, got {text!r}")
+    return out
+
+
 def _ferreira(args: argparse.Namespace) -> int:
     from gepwb.workflows.bench import ferreira
 
@@ -59,7 +71,7 @@ def _map(args: argparse.Namespace) -> int:
         given["shape"] = list(args.shape)
     res = map_comparison(str(resolve_data(args.data)), args.target, args.features, args.seeds,
                          split=args.split, first_seed=args.first_seed, n_jobs=args.jobs,
-                         **given)
+                         trace=args.trace, reach=args.reach, **given)
     if args.json:
         write_json(args.json, res)
     r2 = " ".join(f"{v:.4f}" for v in res["test_r2"])
@@ -69,6 +81,10 @@ def _map(args: argparse.Namespace) -> int:
           f"{res['median_test_r2']:.4f} (min {res['min_test_r2']:.4f}; per seed {r2}), "
           f"{res['seconds_per_fit']:.2f} s per fit (CPU {res['cpu_seconds_per_fit']:.2f} s), "
           f"sizes {' '.join(map(str, res['sizes']))} nodes")
+    if "trace" in res:
+        from gepwb.workflows.bench_trace import trace_text
+
+        print("\n".join(trace_text(res["trace"])))
     return 0
 
 
@@ -182,6 +198,15 @@ def _register_map(inner: argparse._SubParsersAction) -> None:
                    help="independent runs per fit (default: GEPRegressor's)")
     m.add_argument("--jobs", type=positive_int, default=1,
                    help="workers for the independent runs (parallelises across --runs)")
+    m.add_argument("--trace", type=generation_list, nargs="?", const=(), default=None,
+                   metavar="G,G,...",
+                   help="record test R2 against CPU seconds at these generation counts (given "
+                   "alone: 25,50,100,200,300,500,750,1000,... up to --generations), each fit run "
+                   "in segments on one worker through a checkpoint (the budget stays in "
+                   "generations; the last count is the plain fit)")
+    m.add_argument("--reach", type=float, default=None, metavar="R2",
+                   help="with --trace: report the first count whose median test R2 reaches "
+                   "R2 (e.g. a peer's)")
     m.add_argument("--json", default=None, metavar="FILE", help="also write the result to FILE")
     m.set_defaults(func=_map)
 

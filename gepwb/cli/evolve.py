@@ -86,6 +86,47 @@ def pareto_text(front: list[dict], measure: str, shown: int = 3) -> str:
     return text
 
 
+def choice_record(model) -> dict | None:
+    """The final choice beside the most accurate archived model: rule, the knee's tolerance,
+    and each one's size and train/validation loss (None without an archive)."""
+    front = list(getattr(model, "pareto_", []) or [])
+    chosen = next((m for m in front if m["chosen"]), None)
+    accurate = next((m for m in front if m.get("most_accurate")), None)
+    if chosen is None:
+        return None
+    sel = dict(getattr(model, "selection_", {}) or {})
+
+    def row(m: dict | None) -> dict | None:
+        return None if m is None else {"complexity": int(m["complexity"]),
+                                       "train_loss": m["train_loss"],
+                                       "validation_loss": m["validation_loss"]}
+
+    return {"rule": sel.get("rule"), "price": sel.get("price"),
+            "tolerance": sel.get("tolerance"), "chosen": row(chosen),
+            "most_accurate": row(accurate)}
+
+
+def choice_text(rec: dict, measure: str) -> str:
+    """``knee (a node costs 0.0069 MSE on the carve-out, tolerance 0.041): chosen 30 nodes,
+    train 0.88 / validation 0.98; most accurate 80 nodes, train 0.46 / validation 0.62`` (from
+    :func:`choice_record`; losses in the run's ``measure``)."""
+    def one(m: dict) -> str:
+        return (f"{m['complexity']} nodes, train {num(m['train_loss'], 4)} / validation "
+                f"{num(m['validation_loss'], 4)}")
+
+    text = str(rec["rule"])
+    if rec.get("price") is not None:
+        text += (f" (a node costs {num(rec['price'], 3)} MSE on the carve-out, tolerance "
+                 f"{num(rec.get('tolerance'), 3)} MSE)")
+    text += f": chosen {one(rec['chosen'])} {measure}"
+    acc = rec.get("most_accurate")
+    if acc is not None and acc != rec["chosen"]:
+        text += f"; most accurate on the carve-out {one(acc)}"
+    elif acc is not None:
+        text += " (also the most accurate on the carve-out)"
+    return text
+
+
 def runs_text(runs: list[dict], best: int) -> str:
     """The summary's ``runs`` line: each run's final loss, the compact runs' apart, and the
     run the chosen model comes from."""
@@ -97,8 +138,8 @@ def runs_text(runs: list[dict], best: int) -> str:
             + (" (compact " + ", ".join(num(r.get("loss"), 4) for r in small) + ")"
                if small else ""))
     if len(runs) > 1:
-        # the model is chosen among every run's archive (the simplest within the tolerance of
-        # the best, pareto.csv), so it need not come from the run of lowest final loss
+        # the model is chosen among every run's archive (pareto.csv, by --select-final), so it
+        # need not come from the run of lowest final loss
         which = "compact " if runs[best].get("compact") else ""
         text += f"; the chosen model (pareto.csv) is from {which}run {best}"
     return text
@@ -210,6 +251,8 @@ def print_summary(args: argparse.Namespace, result, console: Console,
     front = list(getattr(model, "pareto_", []) or [])
     payload["pareto"] = [{"complexity": int(m["complexity"]), "train_loss": m["train_loss"],
                           "chosen": bool(m["chosen"])} for m in front]
+    choice = choice_record(model)
+    payload["choice"] = choice
     shape_summary(model, console, payload)
     lines = [
         ("formula", f"{args.target} = {formula_line(text, str(result.folder))}"),
@@ -220,6 +263,7 @@ def print_summary(args: argparse.Namespace, result, console: Console,
         ("train", score_text(train, int(result.train_idx.size))),
         ("test", score_text(test, int(result.test_idx.size)) if test else "no test rows"),
         *([("pareto", pareto_text(front, str(model.fitness)))] if front else []),
+        *([("choice", choice_text(choice, str(model.fitness)))] if choice else []),
         *shape_lines(getattr(model, "shape_", None) or []),
         ("runs", run_text),
         ("time", f"{secs(result.seconds)} evolving, {evaluations:,} evaluations; "

@@ -16,10 +16,15 @@ The bare generational loop (:mod:`gepwb.engine.algorithm`, Ferreira's algorithm,
 
 With the envelope check on, the archive admits only models that do not blow up inside the box
 (:func:`archive_validity`), so a more accurate blow-up cannot push a valid model out of it.
-After the runs, :func:`final_model` picks the model. With ``select_final="validation"`` the runs
-evolve on the training rows less a validation carve-out (never the test set); the choice is the
-simplest archived model whose loss on *every* training row (the evolution rows and the carve-out,
-which evolution never saw) is within ``tolerance`` of the best such loss. Pooling the rows keeps
+After the runs, :func:`final_model` picks the model. With ``select_final="knee"`` (the default)
+or ``"accurate"`` the runs evolve on the training rows less a validation carve-out (never the
+test set). "knee" (:func:`gepwb.engine.pareto.knee_choice`) keeps the model where more size
+stops buying accuracy on the carve-out: where a node's drop of error on the fitted rows stops
+paying the error a node costs on the carve-out (measured over the whole archive), within the
+carve-out's bootstrap spread (README, "How the defaults were chosen", for the figures).
+"accurate" keeps the simplest archived model whose loss on *every* training row (the
+evolution rows and the carve-out, which evolution never saw) is within ``tolerance`` of the
+best such loss. Pooling the rows keeps
 the carve-out's check against over-fitting without letting a dozen validation rows alone decide
 (measured: the carve-out alone took models of test R 0.59 on the rig's BSFC, 63 rows, and of
 test R^2 0.947 on a Saturn-map split, where the archive's lowest-training-loss models had 0.67
@@ -43,8 +48,15 @@ from gepwb.engine.genome import GenomeSpec
 from gepwb.engine.karva import Formula, decode
 from gepwb.engine.multigene import WEIGHTED, scaled_outputs
 from gepwb.errors import check_choice
+from gepwb.portable import seq_sum
 
-SELECT_FINAL = ("validation", "best")
+#: "knee" (the default): where more size stops buying accuracy on the carve-out
+#: (:func:`gepwb.engine.pareto.knee_choice`); "accurate": the simplest model within
+#: ``tolerance`` of the best loss on every training row (the rule before the knee);
+#: "best": no carve-out, the lowest training loss
+SELECT_FINAL = ("knee", "accurate", "best")
+#: earlier names, read as the current ones (run folders and checkpoints written before)
+SELECT_FINAL_ALIASES = {"validation": "accurate"}
 #: "gate": interval gate in evolution and the final check; "final": the final check only;
 #: "off": no check decides (the verdict is still recorded)
 ENVELOPE_MODES = ("gate", "final", "off")
@@ -67,9 +79,12 @@ class GuardConfig:
     ``optimise_every`` generations, ``optimise_iterations`` LM iterations each (on by
     default: our own Levenberg-Marquardt, :mod:`gepwb.levmar`, repeats to the bit in any
     process and with or without numba);
-    ``select_final``: "validation" (carve ``validation_fraction`` of the training rows, keep
-    the simplest archived model within ``tolerance`` of the best loss on every training row,
-    carve-out included) or "best" (the lowest training loss, no carve-out).
+    ``select_final``: "knee" (carve ``validation_fraction`` of the training rows; keep the
+    archived model where more size stops buying accuracy on the carve-out, within the carve-out
+    loss's bootstrap spread: :func:`gepwb.engine.pareto.knee_choice`), "accurate" (the same
+    carve-out; keep the simplest archived model within ``tolerance`` of the best loss on every
+    training row, carve-out included; "validation" is its earlier name) or "best" (the lowest
+    training loss, no carve-out).
     """
 
     envelope: str | bool = "gate"
@@ -81,7 +96,7 @@ class GuardConfig:
     optimise_best: int = 3
     optimise_every: int = 5
     optimise_iterations: int = 10
-    select_final: str = "validation"
+    select_final: str = "knee"
     validation_fraction: float = 0.2
     tolerance: float = pareto.DEFAULT_TOLERANCE
     #: shape constraints (:class:`gepwb.engine.shape.ShapeConstraint`, parsed): the gate of
@@ -93,6 +108,8 @@ class GuardConfig:
             object.__setattr__(self, "envelope", "gate" if self.envelope else "off")
         check_choice("envelope", self.envelope, ENVELOPE_MODES, error=ValueError,
                      also="(or a bool)")
+        object.__setattr__(self, "select_final",
+                           SELECT_FINAL_ALIASES.get(str(self.select_final), self.select_final))
         check_choice("select_final", self.select_final, SELECT_FINAL, error=ValueError)
         if not 0.0 < self.validation_fraction < 1.0:
             raise ValueError("validation_fraction must be in (0, 1)")
@@ -231,6 +248,11 @@ class Candidate:
     pooled_loss: float = float("nan")
     #: the genome spec of its run (a compact run's differs from the others')
     spec: GenomeSpec | None = None
+    #: the knee's errors: mean squared error on the rows evolution fitted, on the carve-out,
+    #: and on each bootstrap resample of the carve-out (:func:`pareto.resample_indices`)
+    fit_mse: float = float("nan")
+    validation_mse: float = float("nan")
+    resampled: np.ndarray | None = None
 
 
 def merged_archive(spec: GenomeSpec | Sequence[GenomeSpec], linker: str,
@@ -254,49 +276,111 @@ def merged_archive(spec: GenomeSpec | Sequence[GenomeSpec], linker: str,
     return out
 
 
+def _mse_spec() -> Any:
+    from gepwb.engine.fitness import FitnessSpec
+
+    return FitnessSpec("mse", linear_scaling=False)
+
+
 def validation_losses(cands: list[Candidate], fitness: Any, X_val: np.ndarray,
                       y_val: np.ndarray, X_all: np.ndarray | None = None,
-                      y_all: np.ndarray | None = None) -> None:
-    """Each candidate's loss (the run's measure, its own scaling) on the validation rows, and
-    with ``X_all``/``y_all`` (every training row) its pooled loss."""
+                      y_all: np.ndarray | None = None, X_fit: np.ndarray | None = None,
+                      y_fit: np.ndarray | None = None) -> None:
+    """Each candidate's loss (the run's measure, its own scaling) on the validation rows; with
+    ``X_all``/``y_all`` (every training row) its pooled loss; with ``X_fit``/``y_fit`` (the
+    rows evolution fitted) the knee's mean squared errors: on those rows, on the validation
+    rows and on each bootstrap resample of them (:func:`gepwb.engine.pareto.resample_indices`)."""
     from gepwb.engine.fitness import losses
 
+    mse = _mse_spec()
+    draws = pareto.resample_indices(y_val.size)
     for c in cands:
         with np.errstate(all="ignore"):
             pred = np.asarray(c.formula.evaluate(X_val), dtype=float)
         c.validation_loss = float(losses(fitness, pred[None, :], y_val)[0])
+        if X_fit is not None and y_fit is not None:
+            c.validation_mse = float(losses(mse, pred[None, :], y_val)[0])
+            c.resampled = resampled_mse(pred, y_val, draws)
+            with np.errstate(all="ignore"):
+                fitted = np.asarray(c.formula.evaluate(X_fit), dtype=float)
+            c.fit_mse = float(losses(mse, fitted[None, :], y_fit)[0])
         if X_all is not None and y_all is not None:
             with np.errstate(all="ignore"):
                 pred = np.asarray(c.formula.evaluate(X_all), dtype=float)
             c.pooled_loss = float(losses(fitness, pred[None, :], y_all)[0])
 
 
+def resampled_mse(pred: np.ndarray, y: np.ndarray, draws: np.ndarray) -> np.ndarray:
+    """Mean squared error of ``pred`` on each bootstrap resample ``draws[r]`` of the rows (each
+    summed left to right, as :func:`gepwb.engine.fitness.losses` sums); inf for all of them
+    when a prediction is not finite."""
+    with np.errstate(all="ignore"):
+        err = pred - y
+    if not np.all(np.isfinite(err)):
+        return np.full(draws.shape[0], np.inf)
+    sq = (err * err)[draws]
+    return seq_sum(sq) / draws.shape[1]
+
+
+def knee_arrays(cands: list[Candidate], sub: Sequence[int] | None = None
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(complexity, fit MSE, validation MSE, resampled validation MSE) of the candidates
+    ``sub`` (all by default), the arguments of :func:`gepwb.engine.pareto.knee_choice`."""
+    idx = range(len(cands)) if sub is None else sub
+    pick = [cands[i] for i in idx]
+    return (np.array([c.complexity for c in pick], dtype=float),
+            np.array([c.fit_mse for c in pick], dtype=float),
+            np.array([c.validation_mse for c in pick], dtype=float),
+            np.stack([c.resampled for c in pick], axis=1))
+
+
+def _choose(cands: list[Candidate], sub: np.ndarray, rule: str, tolerance: float,
+            absolute: float, knee_absolute: float = 0.0) -> int:
+    """Index (into ``cands``) of the final choice among the candidates ``sub`` by ``rule``
+    (:data:`SELECT_FINAL`); ``ValueError`` when no loss is finite."""
+    comp = np.array([cands[i].complexity for i in sub], dtype=float)
+    if rule == "knee":
+        return int(sub[pareto.knee_choice(*knee_arrays(cands, sub), absolute=knee_absolute)])
+    tl = np.array([cands[i].train_loss for i in sub], dtype=float)
+    vl = np.array([cands[i].pooled_loss for i in sub], dtype=float) if rule == "accurate" \
+        else None
+    return int(sub[pareto.final_choice(comp, tl, vl, tolerance, absolute)])
+
+
+def most_accurate(cands: list[Candidate], use_validation: bool) -> int:
+    """Index of the archived model of lowest validation loss (of lowest training loss without
+    a carve-out), ties to the simpler: the one the summary shows beside the choice; -1 when
+    no loss is finite."""
+    key = [(c.validation_loss if use_validation else c.train_loss) for c in cands]
+    order = [i for i in sorted(range(len(cands)), key=lambda i: (key[i], cands[i].complexity))
+             if np.isfinite(key[i])]
+    return order[0] if order else -1
+
+
 def final_model(cands: list[Candidate], lo: np.ndarray, hi: np.ndarray,
                 band: tuple[float, float], tolerance: float, use_validation: bool,
                 check: bool, absolute: float = 0.0,
-                shape_check: Callable[[Formula], bool] | None = None
+                shape_check: Callable[[Formula], bool] | None = None,
+                rule: str = "accurate", knee_absolute: float = 0.0
                 ) -> tuple[int, env.EnvelopeResult | None, list[str]]:
     """Index of the final model in ``cands``, its envelope verdict and notes.
 
-    The choice (:func:`gepwb.engine.pareto.final_choice`, on the pooled loss of every training
-    row when ``use_validation``, else on the training loss; losses within ``absolute`` of the
-    best count as equal) is repeated without a candidate that
-    fails the dense-sample check (``check``), until one passes; if none does, the first choice
-    is kept and a note says so. With ``shape_check`` (True for a formula that keeps every
-    shape constraint) a candidate must pass it too, and when none does the index is -1 (the
-    caller falls back on a model that keeps the constraints).
+    The choice by ``rule`` when ``use_validation`` ("knee": :func:`gepwb.engine.pareto.
+    knee_choice` on the mean squared errors, ``knee_absolute`` its rounding; "accurate":
+    :func:`gepwb.engine.pareto.final_choice` on the pooled loss of every training row), else
+    on the training loss (losses within ``absolute`` of the best count as equal), is repeated
+    without a candidate that fails the dense-sample check (``check``), until one passes; if
+    none does, the first choice is kept and a note says so. With ``shape_check`` (True for a
+    formula that keeps every shape constraint) a candidate must pass it too, and when none
+    does the index is -1 (the caller falls back on a model that keeps the constraints).
     """
-    comp = np.array([c.complexity for c in cands], dtype=float)
-    tl = np.array([c.train_loss for c in cands], dtype=float)
-    vl = np.array([c.pooled_loss for c in cands], dtype=float) if use_validation else None
+    rule = rule if use_validation else "best"
     alive = np.ones(len(cands), dtype=bool)
     notes: list[str] = []
     first = None
     while alive.any():
-        sub = np.flatnonzero(alive)
         try:
-            j = sub[pareto.final_choice(comp[sub], tl[sub], None if vl is None else vl[sub],
-                                        tolerance, absolute)]
+            j = _choose(cands, np.flatnonzero(alive), rule, tolerance, absolute, knee_absolute)
         except ValueError:  # no finite loss left
             break
         first = j if first is None else first
@@ -310,6 +394,7 @@ def final_model(cands: list[Candidate], lo: np.ndarray, hi: np.ndarray,
         alive[j] = False
     if shape_check is not None:
         return -1, None, notes
+    tl = np.array([c.train_loss for c in cands], dtype=float)
     j = int(first) if first is not None else int(np.argmin(tl))
     notes.append("no archived model passed the envelope check; kept the first choice")
     return j, env.check_envelope(cands[j].formula, lo, hi, band), notes

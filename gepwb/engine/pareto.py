@@ -10,9 +10,11 @@
   never non-dominated. One model is kept per distinct (complexity, loss) point: the first seen.
 - **NSGA-II** (Deb et al. 2002) selection over (loss, complexity): :func:`select_nsga2` hands
   lightweight individuals to DEAP's ``tools.selNSGA2``, so its semantics are DEAP's.
-- **Final choice** (:func:`choose_model`): on validation data carved from the training set
-  (never the test set), the simplest archived model whose validation loss is within a stated
-  tolerance of the best validation loss.
+- **Final choice**, on validation data carved from the training set (never the test set):
+  :func:`knee_choice` (the default, "knee": where a node's gain on the fitted rows stops paying
+  the price a node costs on the carve-out, within the carve-out's own sampling spread) or
+  :func:`choose_model` ("accurate": the simplest archived model within a stated relative
+  tolerance of the best loss).
 - ``pareto.csv`` (:func:`write_pareto_csv`): ``complexity,train_loss,validation_loss,formula,
   chosen``, floats in their shortest round-trip ``repr``, ``chosen`` = 1 on one row.
 """
@@ -38,6 +40,13 @@ PARETO_COLUMNS = ("complexity", "train_loss", "validation_loss", "formula", "cho
 
 #: default relative tolerance of :func:`choose_model` (validation loss within 2 % of the best)
 DEFAULT_TOLERANCE = 0.02
+#: bootstrap resamples of the carve-out rows behind the knee's tolerance (:func:`knee_choice`)
+KNEE_RESAMPLES = 400
+#: seed of those resamples (fixed: the choice depends on the rows, not on the run's seed)
+KNEE_SEED = 0
+#: the knee's tolerance in bootstrap standard deviations of its expected error
+#: (:func:`knee_choice`); 0: the minimum itself, within rounding
+KNEE_SPREAD = 0.0
 #: smallest validation carve-out (and smallest training remainder) worth having
 MIN_VALIDATION_ROWS = 8
 
@@ -285,6 +294,89 @@ def choose_model(
     ok = np.flatnonzero(finite & (v <= best * (1.0 + tolerance) + absolute))
     order = np.lexsort((ok, v[ok], c[ok]))
     return int(ok[order[0]])
+
+
+def resample_indices(n_rows: int, resamples: int = KNEE_RESAMPLES,
+                     seed: int = KNEE_SEED) -> np.ndarray:
+    """Bootstrap row indices, shape (resamples, n_rows), drawn with replacement by
+    ``default_rng(seed)`` (the same draws on any machine)."""
+    return np.random.default_rng(seed).integers(0, n_rows, size=(resamples, n_rows))
+
+
+def optimism_rate(complexity: np.ndarray, fit_mse: np.ndarray, validation_mse: np.ndarray
+                  ) -> float:
+    """The carve-out's price of a node: the least-squares slope through the origin of
+    ``validation_mse - fit_mse`` (what a model loses on rows evolution never saw, against the
+    rows it was fitted on) on ``complexity`` over the models with finite losses, at least 0."""
+    c = np.asarray(complexity, dtype=float).ravel()
+    gap = np.asarray(validation_mse, dtype=float).ravel() - np.asarray(fit_mse, float).ravel()
+    ok = np.isfinite(gap) & np.isfinite(c)
+    den = float(np.sum(c[ok] * c[ok]))
+    return max(float(np.sum(gap[ok] * c[ok])) / den, 0.0) if den > 0 else 0.0
+
+
+def knee_choice(complexity: np.ndarray, fit_mse: np.ndarray, validation_mse: np.ndarray,
+                resampled_mse: np.ndarray, absolute: float = 0.0,
+                spread: float = KNEE_SPREAD) -> int:
+    """Index of the knee: the model where more size stops buying accuracy on the carve-out.
+
+    ``fit_mse[i]`` is model i's mean squared error on the rows evolution fitted,
+    ``validation_mse[i]`` on the carve-out, ``resampled_mse[r, i]`` on the r-th bootstrap
+    resample of the carve-out (:func:`resample_indices`). The rule:
+
+    1. the *price of a node* ``lam`` (:func:`optimism_rate`): how much carve-out error each
+       node adds over the fitted rows' error, measured on the whole archive at once;
+    2. each model's *expected unseen error* ``fit_mse + lam * complexity`` (Mallows' Cp with
+       the penalty taken from the carve-out instead of from a known noise variance). Its
+       minimum is where a node's drop of fitted error stops paying its price: in PySR's terms,
+       where the drop of log-loss per added node (``-d log(mse) / d nodes``) falls below
+       ``lam / mse``, a threshold the data set. On a noisy record ``lam`` grows with the noise
+       (a larger model fits it on the fitted rows and pays on the carve-out), so the choice
+       stops at the noise; on a noise-free one ``lam`` is about 0 and the most exact model is
+       kept, the simplest of those within ``absolute`` (rounding) of it;
+    3. the *tolerance* is ``absolute`` plus ``spread`` times the sampling spread of that
+       minimum (the standard deviation of its expected error over the carve-out's resamples,
+       ``lam`` measured again on each); the choice is the simplest model within it. The
+       default ``spread`` is 0 (:data:`KNEE_SPREAD`): measured on the bench-like rig record
+       (torque and BSFC, split seeds 0-4), one spread cost torque 0.002 of median test R and
+       bought little size (docs/decisions, "The knee").
+
+    Raises ``ValueError`` when no model has finite errors.
+    """
+    if absolute < 0 or spread < 0:
+        raise ValueError("tolerances must be non-negative")
+    c, est, best, sd = _knee(complexity, fit_mse, validation_mse, resampled_mse)
+    ok = np.flatnonzero(np.isfinite(est) & (est <= est[best] + spread * sd + absolute))
+    return int(ok[np.lexsort((ok, est[ok], c[ok]))[0]])
+
+
+def _knee(complexity: np.ndarray, fit_mse: np.ndarray, validation_mse: np.ndarray,
+          resampled_mse: np.ndarray) -> tuple[np.ndarray, np.ndarray, int, float]:
+    """(complexity, expected unseen error, index of its minimum, that minimum's bootstrap
+    standard deviation) of :func:`knee_choice`."""
+    c = np.asarray(complexity, dtype=float).ravel()
+    fit = np.asarray(fit_mse, dtype=float).ravel()
+    val = np.asarray(validation_mse, dtype=float).ravel()
+    boot = np.asarray(resampled_mse, dtype=float)
+    if not (c.shape == fit.shape == val.shape) or boot.ndim != 2 or boot.shape[1] != c.size:
+        raise ValueError("complexity, errors and resampled errors differ in shape")
+    est = fit + optimism_rate(c, fit, val) * c
+    finite = np.isfinite(est)
+    if not finite.any():
+        raise ValueError("no model has finite errors")
+    best = int(np.flatnonzero(finite)[np.argmin(est[finite])])
+    lams = np.array([optimism_rate(c, fit, row) for row in boot])
+    sd = float(np.std(lams)) * c[best] if lams.size > 1 else 0.0
+    return c, est, best, sd
+
+
+def knee_figures(complexity: np.ndarray, fit_mse: np.ndarray, validation_mse: np.ndarray,
+                 resampled_mse: np.ndarray, spread: float = KNEE_SPREAD) -> dict[str, float]:
+    """The knee's figures for a summary: the price of a node (``price``, MSE per node), the
+    lowest expected unseen error (``expected``) and the tolerance (``tolerance``, MSE)."""
+    c, est, best, sd = _knee(complexity, fit_mse, validation_mse, resampled_mse)
+    return {"price": optimism_rate(c, fit_mse, validation_mse), "expected": float(est[best]),
+            "tolerance": spread * sd}
 
 
 def carve_validation(

@@ -14,6 +14,7 @@ workers and keeps the best. Learned attributes end in ``_``.
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import fields
 from typing import Any
@@ -76,6 +77,22 @@ def _check_xy(X: Any, y: Any | None = None) -> tuple[np.ndarray, np.ndarray | No
     return Xa, ya
 
 
+def selection_record(rule: str, cands: list) -> dict[str, Any]:
+    """``selection_``: the rule that chose, and for "knee" its figures (the price of a node,
+    the lowest expected unseen error and the tolerance, all in MSE:
+    :func:`gepwb.engine.pareto.knee_figures`)."""
+    from gepwb.engine.guards import knee_arrays
+    from gepwb.engine.pareto import knee_figures
+
+    out: dict[str, Any] = {"rule": rule}
+    if rule == "knee" and cands:
+        try:
+            out.update(knee_figures(*knee_arrays(cands)))
+        except ValueError:  # no model with finite errors
+            pass
+    return out
+
+
 class GEPRegressor(ParamsMixin):
     """Symbolic regression by multigenic GEP with random numerical constants.
 
@@ -103,11 +120,15 @@ class GEPRegressor(ParamsMixin):
     fitness to an individual whose interval bound is unbounded or outside the target band;
     "off"); ``constant_optimisation`` (Levenberg-Marquardt on the constants of the
     ``optimise_best`` best every ``optimise_every`` generations, ``optimise_iterations`` each);
-    ``selection="nsga2"`` (over loss and complexity); ``select_final`` ("validation": the
-    simplest archived model within ``tolerance`` of the best loss on ``validation_fraction``
-    of the training rows; "best": the lowest training loss). Fitted: ``pareto_`` (the
-    non-dominated models in complexity and training loss, ``chosen`` on the final one),
-    ``envelope_`` (its verdict), ``notes_``.
+    ``selection="nsga2"`` (over loss and complexity); ``select_final`` ("knee", the default:
+    on a carve-out of ``validation_fraction`` of the training rows, the model where more size
+    stops buying accuracy: the least fitted MSE plus the carve-out's measured price of a node
+    times the size, :func:`gepwb.engine.pareto.knee_choice`; "accurate": the simplest archived
+    model within ``tolerance`` of the best loss on every training row, the carve-out included,
+    the rule before the knee, earlier called "validation"; "best": the lowest training loss, no
+    carve-out). Fitted: ``pareto_`` (the non-dominated models in complexity and training loss,
+    ``chosen`` on the final one, ``most_accurate`` on the one of lowest validation loss),
+    ``selection_`` (the rule and the knee's figures), ``envelope_`` (its verdict), ``notes_``.
 
     Shape constraints (:mod:`gepwb.engine.shape`): ``shape`` a list such as
     ``["increasing:torque_nm", "convex:speed_rpm", "positive", "bounds:0,50"]``; evolution
@@ -298,24 +319,30 @@ class GEPRegressor(ParamsMixin):
         except ValueError as exc:
             raise DataError(str(exc)) from None
         train, val, note = np.arange(ya.size), np.zeros(0, dtype=np.int64), ""
-        if config.guards.select_final == "validation":  # carved from the training rows
+        if config.guards.select_final != "best":  # carved from the training rows
             seed = 0 if self.random_state is None else int(self.random_state)
             train, val, note = carve_validation(ya.size, config.guards.validation_fraction,
                                                 seed=seed)
         self.notes_ = [note] if note else []
         data = Data(np.ascontiguousarray(Xa[train].T), ya[train], XT_test, y_t)
         bar, callback, hook = self._progress_callback()
+        t0, c0 = time.perf_counter(), time.process_time()
         try:
             results = run_many(spec, config, data, self.random_state, self.n_runs,
                                self.n_jobs, self.backend, callback, hook, compact)
         finally:
             if bar is not None:
                 bar.close()
+        t1, c1 = time.perf_counter(), time.process_time()
         self.spec_ = spec
         self.feature_names_in_ = np.array(names, dtype=object)
         self.n_features_in_ = len(names)
         specs = [spec] * self.n_runs + compact
         self._choose(specs, config, results, Xa, ya, val, box)
+        # seconds of this process (workers of n_jobs > 1 not counted): measured, never used
+        self.timings_ = {"evolve_wall": t1 - t0, "evolve_cpu": c1 - c0,
+                         "choose_wall": time.perf_counter() - t1,
+                         "choose_cpu": time.process_time() - c1}
         self.runs_ = [{"run": i, "loss": r.loss, "fitness": r.fitness,
                        "generations": r.generations, "n_evaluations": r.n_evaluations,
                        "compact": i >= self.n_runs}
@@ -331,13 +358,20 @@ class GEPRegressor(ParamsMixin):
         ``best_``, ``pareto_`` (non-dominated in complexity and training loss, ``chosen`` on
         the final one), ``envelope_`` (its envelope verdict) and the run's figures."""
         from gepwb.engine.fitness import selection_fitness
-        from gepwb.engine.guards import final_model, merged_archive, validation_losses
+        from gepwb.engine.guards import (
+            final_model,
+            merged_archive,
+            most_accurate,
+            validation_losses,
+        )
 
         guards = config.guards
         cands = merged_archive(specs, self.linker, [r.archive for r in results])
         use_val = val.size > 0
         if use_val:
-            validation_losses(cands, config.fitness, Xa[val], ya[val], Xa, ya)
+            fit_rows = np.setdiff1d(np.arange(ya.size), val)
+            validation_losses(cands, config.fitness, Xa[val], ya[val], Xa, ya, Xa[fit_rows],
+                              ya[fit_rows])
         shapes: dict[int, list] = {}
         keeps = self._shape_check(guards, box, shapes) if guards.shape else None
         self.shape_ = []
@@ -345,7 +379,8 @@ class GEPRegressor(ParamsMixin):
         if cands:
             j, self.envelope_, notes = final_model(
                 cands, box[0], box[1], guards.band, guards.tolerance, use_val,
-                guards.envelope != "off", rounding_loss(config.fitness, ya), keeps)
+                guards.envelope != "off", rounding_loss(config.fitness, ya), keeps,
+                guards.select_final, rounding_loss(FitnessSpec("mse"), ya))
             self.notes_ = self.notes_ + notes
         if guards.shape:
             from gepwb.engine.shape import data_notes
@@ -375,9 +410,12 @@ class GEPRegressor(ParamsMixin):
         n_train = ya.size - val.size
         self.best_fitness_ = float(selection_fitness(config.fitness, np.array([self.best_loss_]),
                                                      n_train)[0])
+        m = most_accurate(cands, use_val)
         self.pareto_ = [{"complexity": c.complexity, "train_loss": c.train_loss,
                          "validation_loss": c.validation_loss, "formula": c.formula,
-                         "run": c.run, "chosen": i == j} for i, c in enumerate(cands)]
+                         "run": c.run, "chosen": i == j, "most_accurate": i == m}
+                        for i, c in enumerate(cands)]
+        self.selection_ = selection_record(guards.select_final if use_val else "best", cands)
         self.best_run_ = k
         self.history_ = results[k].history
         self.logbook_ = results[k].logbook

@@ -15,6 +15,7 @@
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -172,32 +173,51 @@ def extrapolation_split(X: np.ndarray, features: list[str], split: str
 
 def map_comparison(csv: str, target: str, features: list[str], seeds: int = 5,
                    split: str = "random", first_seed: int = 0,
+                   trace: Sequence[int] | None = None, reach: float | None = None,
                    **gep_params: Any) -> dict[str, Any]:
     """Median test R^2 of GEPRegressor over ``seeds`` fits of an engine map: seeded 80/20
     splits (``split="random"``), or one extrapolation split (:func:`extrapolation_split`)
-    with the seed varying the evolution only; seeds ``first_seed``, ``first_seed + 1``, ..."""
+    with the seed varying the evolution only; seeds ``first_seed``, ``first_seed + 1``, ...
+
+    With ``trace`` (generation counts; empty: the defaults of
+    :func:`gepwb.workflows.bench_trace.checkpoints`) each fit is run in segments on one worker
+    and test R^2 is recorded against CPU seconds at each count (``"trace"`` in the result,
+    with the first count whose median reaches ``reach``)."""
     from gepwb import GEPRegressor, metrics
     from gepwb.data import read_csv
+    from gepwb.engine.pareto import formula_complexity
+    from gepwb.workflows import bench_trace
 
     ds = read_csv(csv, require=[target, *features])
     X, y = ds.matrix(features), ds.column(target)
-    from gepwb.engine.pareto import formula_complexity
-
-    r2s, secs, cpus, sizes, formulas = [], [], [], [], []
+    points = None
+    if trace is not None:
+        points = bench_trace.checkpoints(int(gep_params.get("generations")
+                                             or GEPRegressor().generations), trace)
+        bench_trace.warm_up(X, y, features, gep_params)
+    r2s, secs, cpus, sizes, formulas, traces = [], [], [], [], [], []
     for seed in range(first_seed, first_seed + seeds):
         tr, te = (sklearn_split(len(y), seed) if split == "random"
                   else extrapolation_split(X, features, split))
         t0, c0 = time.perf_counter(), time.process_time()
-        model = GEPRegressor(random_state=seed, **gep_params).fit(X[tr], y[tr],
-                                                                   feature_names=features)
+        if points is None:
+            model = GEPRegressor(random_state=seed, **gep_params).fit(X[tr], y[tr],
+                                                                       feature_names=features)
+        else:
+            rows, model = bench_trace.traced_fit(X[tr], y[tr], X[te], y[te], features, seed,
+                                                 points, gep_params)
+            traces.append(rows)
         secs.append(time.perf_counter() - t0)
         cpus.append(time.process_time() - c0)  # this process only (workers not counted)
         r2s.append(metrics.r2(y[te], model.predict(X[te])))
         sizes.append(formula_complexity(model.best_))
         formulas.append(str(model.sympy(exact=False)))
-    return {"data": csv, "target": target, "features": features, "seeds": seeds,
-            "first_seed": first_seed, "split": split, "parameters": gep_params,
-            "test_r2": r2s, "median_test_r2": float(np.median(r2s)),
-            "min_test_r2": float(np.min(r2s)), "seconds_per_fit": float(np.mean(secs)),
-            "cpu_seconds_per_fit": float(np.mean(cpus)), "sizes": sizes,
-            "formulas": formulas}
+    out = {"data": csv, "target": target, "features": features, "seeds": seeds,
+           "first_seed": first_seed, "split": split, "parameters": gep_params,
+           "test_r2": r2s, "median_test_r2": float(np.median(r2s)),
+           "min_test_r2": float(np.min(r2s)), "seconds_per_fit": float(np.mean(secs)),
+           "cpu_seconds_per_fit": float(np.mean(cpus)), "sizes": sizes,
+           "formulas": formulas}
+    if points is not None:
+        out["trace"] = {"per_seed": traces, **bench_trace.summarise(traces, reach)}
+    return out
