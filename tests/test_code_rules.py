@@ -24,7 +24,6 @@ NOT_YET = frozenset({
     "gepwb/engine/regressor.py:fit",
     "gepwb/engine/regressor.py:_choose",
     "gepwb/cli/evolve.py:print_summary",
-    "gepwb/cli/evolve_narx.py:run",
     "gepwb/workflows/evolve.py:evolve_steady",
     "gepwb/workflows/steady_run.py:write_steady_run",
 })

@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import shlex
 import time
+from typing import Any
 
 from gepwb.cli.common import nonneg_int, positive_int
 from gepwb.cli.console import Console, compile_note
@@ -130,9 +131,8 @@ def run(args: argparse.Namespace) -> int:
 
     console = Console.from_args(args)
     started = time.perf_counter()
-    shown = {"n_runs": args.runs, "generations": args.generations}
-    if args.method == "multigene":  # the engine that evolves the candidate genes
-        shown = multigene_engine_values(shown)
+    shown = {"n_runs": args.runs, "generations": args.generations}  # multigene: its genes'
+    shown = multigene_engine_values(shown) if args.method == "multigene" else shown
     bar = console.run_bar(shown["n_runs"], shown["generations"])
     try:
         with console.warnings():
@@ -177,21 +177,7 @@ def run(args: argparse.Namespace) -> int:
     if protected:
         lines.append(("protected", "; ".join(protected) + " (the formula shows the plain form)"))
     lines += dynamic_lines(result.metrics)
-    chosen = getattr(model, "training_error_", None)
-    if args.method == "multigene":
-        chosen_row = next((r for r in getattr(model, "pareto_", []) if r["chosen"]), None)
-        runs_text = (f"{len(losses)} evolving the candidate genes; {len(model.pareto_)} models "
-                     f"scored (pareto.csv), chosen on the carve-out (last quarter of the "
-                     f"training record): free-run NMSE "
-                     f"{num(chosen_row['carve_free_run_nmse']) if chosen_row else '-'}")
-    elif args.focus == "prediction" or chosen is None:
-        runs_text = (f"best of {len(losses)}: run {best} (loss {num(losses[best])})"
-                     if len(losses) > 1 else f"1 run (loss {num(losses[0] if losses else None)})")
-    else:  # the runs' own losses mix one-step and free-run errors: say what chose
-        warm = model._warm_starts()
-        runs_text = (f"{len(losses)}, one-step warm start "
-                     f"{', '.join(f'{warm[i % len(warm)]:g}' for i in range(len(losses)))}; "
-                     f"chosen by the training {args.focus} MSE {num(chosen)}")
+    runs_text = runs_line(args, model, losses, best)
     lines += [("runs", runs_text),
               ("time", f"{secs(result.seconds)} fitting and scoring, {evaluations:,} "
                        f"evaluations; {secs(time.perf_counter() - started)} in all"),
@@ -199,3 +185,21 @@ def run(args: argparse.Namespace) -> int:
     emit(f"gepwb evolve-narx: {args.output} from {inputs} (na {args.na}, "
          f"nb {order_text(args.nb)}, nk {order_text(args.nk)})", lines, payload, args.json)
     return 0
+
+
+def runs_line(args: argparse.Namespace, model: Any, losses: list[Any], best: int) -> str:
+    """The summary's "runs" line: what evolved and what chose the formula."""
+    chosen = getattr(model, "training_error_", None)
+    if args.method == "multigene":
+        row = next((r for r in getattr(model, "pareto_", []) if r["chosen"]), None)
+        return (f"{len(losses)} evolving the candidate genes; {len(model.pareto_)} models "
+                f"scored (pareto.csv), chosen on the carve-out (last quarter of the training "
+                f"record): free-run NMSE {num(row['carve_free_run_nmse']) if row else '-'}")
+    if args.focus == "prediction" or chosen is None:
+        return (f"best of {len(losses)}: run {best} (loss {num(losses[best])})"
+                if len(losses) > 1 else f"1 run (loss {num(losses[0] if losses else None)})")
+    # the runs' own losses mix one-step and free-run errors: say what chose
+    warm = model._warm_starts()
+    return (f"{len(losses)}, one-step warm start "
+            f"{', '.join(f'{warm[i % len(warm)]:g}' for i in range(len(losses)))}; "
+            f"chosen by the training {args.focus} MSE {num(chosen)}")

@@ -188,9 +188,6 @@ class GEPNARX(DynamicModel):
         check_choice("focus", self.focus, nf.FOCUS_CHOICES)
         check_choice("method", self.method, METHODS)
         if self.method == "multigene":
-            if self.focus != "simulation":
-                raise GepwbError(f"method 'multigene' fits for simulation (focus "
-                                 f"'simulation'); focus {self.focus!r} needs method 'evolve'")
             return self._fit_multigene(u, y)
         for name in ("k", "rescore_every", "archive_size"):
             v = getattr(self, name)
@@ -271,6 +268,9 @@ class GEPNARX(DynamicModel):
         """The multigene method (:mod:`gepwb.engine.narx_multigene`)."""
         from gepwb.engine import narx_multigene as mg
 
+        if self.focus != "simulation":
+            raise GepwbError(f"method 'multigene' fits for simulation (focus 'simulation'); "
+                             f"focus {self.focus!r} needs method 'evolve'")
         lags, U, y = self._fit_lags(u, y)
         names = self.regressor_names(lags.n_inputs)
         if np.ptp(y) == 0:
