@@ -217,3 +217,13 @@ def test_multigene_refuses_the_one_step_focus():
         GEPNARX(na=2, nb=1, method="multigene", focus="prediction").fit(u, y)
     with pytest.raises(GepwbError, match="method"):
         GEPNARX(na=2, nb=1, method="frols").fit(u, y)
+
+
+@pytest.mark.parametrize("name", ["two_lags", "with_intercept"])
+def test_order_selection_finds_the_true_orders(name):
+    """Noise-free: the smallest orders that hold the system simulate the tail exactly."""
+    _, orders, _ = SYSTEMS[name]
+    u, y = simulate_system(name, 600, 0)
+    chosen, rows = GEPNARX.select_orders(u, y, method="multigene")
+    assert chosen == orders
+    assert len(rows) == len(mg.ORDER_GRID)

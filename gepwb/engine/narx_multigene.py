@@ -42,9 +42,8 @@ from typing import Any
 
 import numpy as np
 
-from baselines.simulation_fit import window_starts
 from gepwb import dynamic
-from gepwb.dynamic import Lags
+from gepwb.dynamic import Lags, window_starts
 from gepwb.engine import narx_fitness as nf
 from gepwb.engine.derivatives import (
     NoDerivative,
@@ -204,7 +203,7 @@ class Simulators:
 def stretches(n: int, m: int, windows: int, budget: int | None = None
               ) -> tuple[np.ndarray, int]:
     """Start samples and length of ``windows`` stretches of samples m .. n-1: consecutive and
-    covering them (``baselines.simulation_fit.window_starts``), or, when ``budget`` is given
+    covering them (``gepwb.dynamic.window_starts``), or, when ``budget`` is given
     and smaller than n - m, stretches of ``budget // windows`` samples spread evenly over the
     record (from its first sample to its last)."""
     if budget is None or n - m <= budget:
@@ -583,11 +582,13 @@ ORDER_GRID = tuple({"na": na, "nb": nb, "nk": nk}
 def select_orders(u: Any, y: Any, holdout: float, grid: Sequence[dict[str, Any]]
                   ) -> tuple[dict[str, Any], list[dict[str, Any]]]:
     """The grid entry whose sparse polynomial NARX (:func:`order_error`), selected on the
-    training record less its last ``holdout`` share, simulates that tail best (ties: the
-    earlier entry). Each entry gives every input the same nb and nk."""
+    training record less its last ``holdout`` share, simulates that tail best (the first
+    entry within :data:`TIE` of the best: the grid runs from small orders to large). Each
+    entry gives every input the same nb and nk."""
     U = dynamic.as_inputs(u)
     y = np.asarray(y, dtype=float).ravel()
     cut = int(round(y.size * (1.0 - holdout)))
+    scale = Record(U, y, Lags(1, 1, 1, U.shape[1])).std ** 2  # NMSE -> MSE
     rows = []
     for g in grid:
         try:
@@ -595,8 +596,10 @@ def select_orders(u: Any, y: Any, holdout: float, grid: Sequence[dict[str, Any]]
             err = order_error(U, y, lags, cut)
         except Exception:  # noqa: BLE001 - orders this record cannot carry: not a candidate
             err = math.inf
-        rows.append({**g, "tail_free_run_MSE": err * float(np.var(y))})
-    best = min(range(len(rows)), key=lambda i: (rows[i]["tail_free_run_MSE"], i))
+        rows.append({**g, "tail_free_run_MSE": err * scale})
+    low = min(r["tail_free_run_MSE"] for r in rows)
+    best = next(i for i, r in enumerate(rows)
+                if r["tail_free_run_MSE"] <= low * (1.0 + TIE) + 1e-24 * scale)
     return dict(grid[best]), rows
 
 
