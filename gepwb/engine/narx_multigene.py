@@ -558,7 +558,15 @@ def order_error(U: np.ndarray, y: np.ndarray, lags: Lags, cut: int, degree: int 
 
 #: the columns of ``pareto.csv`` (the accuracy/size archive of the dynamic run folder)
 ARCHIVE_COLUMNS = ("terms", "nodes", "stage", "estimation_free_run_nmse", "carve_free_run_nmse",
-                   "training_free_run_nmse", "chosen", "formula")
+                   "training_free_run_nmse", "front", "chosen", "formula")
+
+
+def on_front(c: Candidate, archive: Sequence[Candidate]) -> bool:
+    """True when no other model of the archive is as small and has a lower carve-out error,
+    or is smaller with one as low (the accuracy/size front)."""
+    return math.isfinite(c.carve) and not any(
+        (o.size <= c.size and o.carve < c.carve) or (o.size < c.size and o.carve <= c.carve)
+        for o in archive)
 
 
 def archive_rows(fit: MultigeneFit, names: Sequence[str]) -> list[dict[str, Any]]:
@@ -569,7 +577,7 @@ def archive_rows(fit: MultigeneFit, names: Sequence[str]) -> list[dict[str, Any]
         rows.append({"terms": len(c.model.terms) + int(c.model.intercept), "nodes": c.size,
                      "stage": c.stage, "estimation_free_run_nmse": c.estimation,
                      "carve_free_run_nmse": c.carve, "training_free_run_nmse": c.whole,
-                     "chosen": c is fit.chosen,
+                     "front": on_front(c, fit.archive), "chosen": c is fit.chosen,
                      "formula": to_sympy_string(c.model.formula(c.theta, names))})
     return rows
 
