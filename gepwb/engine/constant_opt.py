@@ -26,6 +26,7 @@ LM needs at least as many residuals as parameters; a chromosome with more parame
 
 from __future__ import annotations
 
+import multiprocessing
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -37,6 +38,7 @@ from gepwb.engine.evaluate import (
     individual_outputs,
     population_outputs,
     resolve_backend,
+    row_threads,
     unique_gene_outputs,
 )
 from gepwb.engine.fitness import seq_sum
@@ -105,12 +107,13 @@ class _Problem:
 
     def __init__(self, spec: GenomeSpec, genes: np.ndarray, consts: np.ndarray,
                  XT: np.ndarray, y: np.ndarray, linker: str, scaling: bool, backend: str,
-                 pairs: list[tuple[int, int]]) -> None:
+                 pairs: list[tuple[int, int]], threads: int = 1) -> None:
         self.spec, self.genes, self.consts = spec, genes, consts
         self.XT, self.y, self.linker, self.scaling, self.backend = XT, y, linker, scaling, backend
         self.g = np.array([p[0] for p in pairs], dtype=np.int64)
         self.k = np.array([p[1] for p in pairs], dtype=np.int64)
         self.n_evaluations = 0
+        self.threads = threads  # the weighted linker's row threads (the same bits for any)
         self.weighted = linker == WEIGHTED
         self.kernel = None  # the compiled residuals, when the backend is numba
         if resolve_backend(backend, spec) == "numba" and not self.weighted:
@@ -144,11 +147,12 @@ class _Problem:
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Residuals and (intercept, weights) of the weighted linker: the weights refitted
         by least squares for every trial (variable projection, as the scaling above)."""
-        uout, index = unique_gene_outputs(self.spec, genes, consts, self.XT, self.backend)
+        uout, index = unique_gene_outputs(self.spec, genes, consts, self.XT, self.backend,
+                                          self.threads)
         uout, index = np.ascontiguousarray(uout), np.ascontiguousarray(index, dtype=np.int64)
         self.n_evaluations += index.shape[0]
-        a, w = fit_indexed(uout, index, self.y)
-        r = predict_indexed(uout, index, a, w)
+        a, w = fit_indexed(uout, index, self.y, threads=self.threads)
+        r = predict_indexed(uout, index, a, w, threads=self.threads)
         with np.errstate(all="ignore"):
             r -= self.y  # in place: on a million rows each (trials, rows) copy is tens of MB
         r[~np.isfinite(r)] = 1e150
@@ -207,7 +211,7 @@ def _rmse(r: np.ndarray) -> float:
 def optimise_constants(
     spec: GenomeSpec, genes: np.ndarray, consts: np.ndarray, XT: np.ndarray, y: np.ndarray,
     linker: str = "add", max_iterations: int = 10, linear_scaling: bool = True,
-    backend: str = "auto",
+    backend: str = "auto", threads: int = 1,
 ) -> OptResult:
     """LM on one chromosome's used constants (genes (G, L), consts (G, C), XT (features, rows)).
 
@@ -217,7 +221,8 @@ def optimise_constants(
     consts = np.array(consts, dtype=float, copy=True).reshape(spec.n_genes, spec.n_constants)
     y = np.asarray(y, dtype=float)
     pairs = used_constants(spec, genes)
-    prob = _Problem(spec, genes, consts, XT, y, linker, linear_scaling, backend, pairs)
+    prob = _Problem(spec, genes, consts, XT, y, linker, linear_scaling, backend, pairs,
+                    threads)
     n = len(pairs)
     theta0 = consts[prob.g, prob.k] if n else np.zeros(0)
     r0, a0, b0 = prob.residuals_many(theta0[None])
@@ -244,7 +249,7 @@ def optimise_constants(
 def optimise_population(
     spec: GenomeSpec, genes: np.ndarray, consts: np.ndarray, loss: np.ndarray,
     XT: np.ndarray, y: np.ndarray, linker: str, config: ConstantOptConfig,
-    generation: int = 0, backend: str = "auto",
+    generation: int = 0, backend: str = "auto", threads: int = 1,
 ) -> tuple[np.ndarray, np.ndarray, int]:
     """Optimise the ``config.n_best`` best chromosomes of a population (P, G, L), in place.
 
@@ -259,7 +264,8 @@ def optimise_population(
     spent = 0
     for j, i in enumerate(chosen):
         res = optimise_constants(spec, genes[i], consts[i], XT, y, linker,
-                                 config.max_iterations, config.linear_scaling, backend)
+                                 config.max_iterations, config.linear_scaling, backend,
+                                 threads)
         consts[i] = res.consts
         new_rmse[j] = res.rmse_after
         spent += res.n_evaluations
@@ -284,13 +290,17 @@ class LamarckianStep:
         self.y = np.ascontiguousarray(y, dtype=float)
         self.evaluate = evaluate
         self.n_evaluations = 0
+        # the weighted linker's sums on the row threads of a run in the main process (a
+        # worker of --jobs shares the cores with the others: one thread there)
+        in_worker = multiprocessing.parent_process() is not None
+        self.threads = 1 if in_worker else row_threads(self.XT.shape[1])
 
     def __call__(self, state: Any) -> None:
         pop = state.pop
         old = pop.consts.copy()
         idx, _, spent = optimise_population(self.spec, pop.genes, pop.consts, pop.loss,
                                             self.XT, self.y, self.linker, self.config,
-                                            state.gen, self.backend)
+                                            state.gen, self.backend, self.threads)
         if idx.size == 0:
             return
         scores = self.evaluate(pop.genes[idx], pop.consts[idx])
