@@ -179,17 +179,20 @@ DAISY = os.environ.get("GEPWB_DAISY")
 
 @pytest.mark.slow
 @pytest.mark.skipif(not DAISY, reason="GEPWB_DAISY (the DaISy records' folder) not given")
-@pytest.mark.parametrize(("name", "cols", "peer"), [("dryer", ("u", "y"), 0.1083),
-                                                    ("ballbeam", ("u", "y"), 0.0529)])
-def test_daisy_first_500_last_500_beats_frols(name, cols, peer):
-    """DaISy 96-006 / 96-004 (KU Leuven), first 500 samples to fit, last 500 to validate:
-    free-run RMSE below SysIdentPy FROLS's best (chosen on the validation half itself)."""
+@pytest.mark.parametrize(("name", "cols", "fit", "val", "limit"), [
+    ("exchanger", ("q", "th"), slice(0, 2000), slice(2000, 4000), 0.35),
+    ("ballbeam", ("u", "y"), slice(0, 500), slice(-500, None), 0.0529)])
+def test_daisy_free_run_beats_the_peers(name, cols, fit, val, limit):
+    """DaISy 97-002 (the heat exchanger: its README's split; target 0.35, SysIdentPy FROLS
+    0.725) and 96-004 (ball and beam, first 500 samples to fit, last 500 to validate; FROLS
+    0.0529, chosen on the validation half itself): the default fit's free-run RMSE."""
     data = np.genfromtxt(Path(DAISY) / f"{name}.csv", delimiter=",", names=True)
     u, y = data[cols[0]], data[cols[1]]
-    orders, _ = GEPNARX.select_orders(u[:500], y[:500], method="multigene")
-    m = GEPNARX(**orders, method="multigene").fit(u[:500], y[:500])
-    sim = m.simulate(u[-500:], y[-500:])
-    assert math.sqrt(float(np.mean((sim[m.max_lag_:] - y[-500:][m.max_lag_:]) ** 2))) < peer
+    orders, _ = GEPNARX.select_orders(u[fit], y[fit], method="multigene")
+    m = GEPNARX(**orders, method="multigene").fit(u[fit], y[fit])
+    sim = m.simulate(u[val], y[val])
+    rmse = math.sqrt(float(np.mean((sim[m.max_lag_:] - y[val][m.max_lag_:]) ** 2)))
+    assert rmse < limit
 
 
 def test_same_formula_for_any_number_of_workers():
