@@ -80,7 +80,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    "genes the multigene engine evolves on the one-step table and a polynomial "
                    "library as candidate regressors, selected by forward orthogonal least "
                    "squares, chosen on the last quarter of the training record and refined "
-                   "on the free-run error (pareto.csv in the run folder)")
+                   "on the free-run error (pareto.csv and envelope.json in the run folder; "
+                   "where --generations, --runs, --genes, --head, --linker keep their defaults "
+                   "the genes' engine runs 2 x 200 generations of 6 genes of head 4, weighted)")
     add_engine_args(p, generations=1000, runs=3, functions="+,-,*,/,sq,tanh", genes=3, head=8,
                     linker="add", linkers=("add", "mul"))
     add_output_args(p)

@@ -26,6 +26,13 @@ fits it on the regressor table of :func:`gepwb.dynamic.regressors`. The predicti
   samples, each started from measured outputs, and the final choice the ``k``-step-ahead
   error y(t | t-k).
 
+``method="multigene"`` (``--method multigene``) builds the formula differently: the genes the
+steady multigene engine evolves on the one-step table and a polynomial library are candidate
+regressors, selected by forward orthogonal least squares and by the simulation error, chosen on a
+carve-out of the training record and refined on the free-run error
+(:mod:`gepwb.engine.narx_multigene`); ``pareto_`` holds its accuracy/size archive and
+``stability_`` its contraction certificate. It fits for simulation only.
+
 ``warm_start=1`` evolves on the one-step fitness throughout (the simulation error then only
 chooses among the archived formulas and refines their constants: the previous behaviour).
 
