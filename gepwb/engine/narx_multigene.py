@@ -15,19 +15,26 @@ library has). The fit is
    part of the training record; the information criterion (BIC by default) along the path
    bounds the model size, and a candidate the selected terms already span is never taken, so a
    gene that adds nothing gets weight 0 and leaves the formula.
-2. **Choice on a carve-out**: each prefix of the selection path (1, 2, ... terms) with its
+   Four paths are scored: FROLS over the linear terms, over the polynomial library, over the
+   library with the evolved genes (those bounded over the widened training box,
+   :func:`bounded_genes`), and a forward selection by the simulation error itself
+   (:func:`semp_candidates`).
+2. **Choice on a carve-out**: each prefix of a selection path (1, 2, ... terms) with its
    least-squares weights is simulated in free run over the whole training record; the last
    ``carve`` share of it (never the validation record) scores it. The best few are refined on
-   the free-run error of the estimation part (:func:`refine`) and scored again; the lowest
-   carve-out error wins (the smallest model within :data:`TIE` of it). A model that diverges
-   on the training record never wins. Every scored model is a row of the accuracy/size archive
-   (``pareto.csv`` in the run folder).
+   the free-run error of the estimation part (:func:`refine`) and scored again; the smallest
+   model within one standard error of the lowest carve-out error wins (:func:`choose`). A
+   model that diverges on the training record never wins. Every scored model is a row of the
+   accuracy/size archive (``pareto.csv`` in the run folder, its front marked).
 3. **Fitted for simulation**: the chosen structure's weights, intercept and gene constants are
    refined on the free-run error of the whole training record by our Levenberg-Marquardt
    (:func:`gepwb.levmar.levenberg_marquardt`: the same bits in every process and on every CPU)
    with exact forward sensitivities, ``S(t) = df/dtheta + sum_i df/dy(t-i) S(t-i)``
    (``baselines/simulation_fit.py``'s recursion), by multiple shooting first (many short
-   stretches, then fewer) and then the whole record; kept only where it lowers that error.
+   stretches, then fewer) and then the whole record (at most :data:`REFINE_SAMPLES` samples per
+   evaluation: on a longer record, stretches spread over it); kept only where it lowers that
+   error. :func:`stability` then bounds sum_k |df/dy(t-k)| over the training box
+   (``envelope.json``).
 
 Every sum that decides the result is :mod:`gepwb.portable`'s or numpy's own ordered loop
 (``cumsum``/``einsum``); no LAPACK solve decides anything.
