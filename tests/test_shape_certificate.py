@@ -203,3 +203,12 @@ def test_summary_prints_one_line_per_constraint(tmp_path, capsys) -> None:
     record = json.loads((tmp_path / "r" / "envelope.json").read_text())["shape"]
     assert [r["constraint"] for r in record] == ["increasing:throttle_pct", "positive",
                                                  "bounds:-50,400"]
+
+
+def test_summary_line_names_an_unbounded_side() -> None:
+    """√torque's derivative is +inf at torque 0: the certified bound reads [lo, inf]."""
+    from gepwb.cli.summary import shape_lines
+
+    line = shape_lines([sh.ShapeResult("increasing:t", "certified", 0, (2.4e-4, np.inf),
+                                       "interval")])[0][1]
+    assert line.endswith("derivative in [0.00024, inf]")

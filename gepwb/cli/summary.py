@@ -162,8 +162,9 @@ def shape_lines(results: Sequence[Any]) -> list[tuple[str, str]]:
     """One summary line per shape constraint (``GEPRegressor.shape_``): its verdict, how it
     was reached and the bounds of the constrained quantity."""
     lines = []
-    for r in results:
-        lo, hi = (num(v, 4) for v in r.bounds)
+    for r in results:  # an unbounded side (a pole on the box's face, say) as -inf / inf
+        lo, hi = (num(v, 4) if not (isinstance(v, float) and math.isinf(v))
+                  else ("inf" if v > 0 else "-inf") for v in r.bounds)
         how = ("by interval bounds over the box" if r.verdict == "certified"
                else f"on {r.points:,} points ({r.method})" if r.points else f"by {r.method}")
         what = "value" if r.constraint.startswith(("positive", "bounds")) else "derivative"
