@@ -41,8 +41,12 @@ def symbol_constraints(texts: Sequence[str]) -> list[str]:
             kind.strip() not in ("bounds",) else str(t)
         try:
             parse_shape(text, SYMBOLS)
-        except GepwbError as exc:
-            raise GepwbError(f"--shape: {exc} (features {', '.join(FEATURES)})") from None
+        except GepwbError:
+            try:  # the message in the columns' names, as the user wrote them
+                parse_shape(str(t), FEATURES)
+            except GepwbError as exc:
+                raise GepwbError(f"--shape: {exc}") from None
+            raise
         out.append(text)
     return out
 
