@@ -382,28 +382,51 @@ def seq_sum(x: np.ndarray) -> np.ndarray:
     return np.cumsum(x, axis=-1)[..., -1] + 0.0
 
 
+@_compiled
+def _cholesky_core(M: np.ndarray, g: np.ndarray, L: np.ndarray, z: np.ndarray,
+                   h: np.ndarray) -> bool:
+    """Cholesky factor of ``M`` into ``L``, then ``L z = g`` and ``L^T h = z`` into ``z`` and
+    ``h``; every sum left to right from 0.0. False when ``M`` is not positive definite in
+    floating point."""
+    n = M.shape[0]
+    for j in range(n):
+        acc = 0.0
+        for k in range(j):
+            acc = acc + L[j, k] * L[j, k]
+        d = M[j, j] - acc
+        if not (d > 0.0) or not math.isfinite(d):
+            return False
+        ljj = math.sqrt(d)
+        L[j, j] = ljj
+        for i in range(j + 1, n):
+            acc = 0.0
+            for k in range(j):
+                acc = acc + L[i, k] * L[j, k]
+            L[i, j] = (M[i, j] - acc) / ljj
+    for j in range(n):
+        acc = 0.0
+        for k in range(j):
+            acc = acc + L[j, k] * z[k]
+        z[j] = (g[j] - acc) / L[j, j]
+    for j in range(n - 1, -1, -1):
+        acc = 0.0
+        for k in range(j + 1, n):
+            acc = acc + L[k, j] * h[k]
+        h[j] = (z[j] - acc) / L[j, j]
+    return True
+
+
 def cholesky_solve(M: np.ndarray, g: np.ndarray) -> np.ndarray | None:
     """Solve M h = g for a symmetric positive definite M by Cholesky, sums left to right;
-    None when M is not positive definite in floating point or the result is not finite."""
+    None when M is not positive definite in floating point or the result is not finite
+    (one loop, compiled by numba when it is there: the same bits either way)."""
+    M = np.ascontiguousarray(M, dtype=float)
+    g = np.ascontiguousarray(g, dtype=float)
     n = M.shape[0]
-    L = np.zeros_like(M, dtype=float)
+    L, z, h = np.zeros((n, n)), np.zeros(n), np.zeros(n)
     with np.errstate(all="ignore"):
-        for j in range(n):
-            d = M[j, j] - (seq_sum(L[j, :j] * L[j, :j]) if j else 0.0)
-            if not d > 0.0 or not math.isfinite(d):
-                return None
-            ljj = math.sqrt(d)
-            L[j, j] = ljj
-            if j + 1 < n:
-                below = M[j + 1:, j] - (seq_sum(L[j + 1:, :j] * L[j, :j]) if j else 0.0)
-                L[j + 1:, j] = below / ljj
-        z = np.zeros(n)
-        for j in range(n):
-            z[j] = (g[j] - (seq_sum(L[j, :j] * z[:j]) if j else 0.0)) / L[j, j]
-        h = np.zeros(n)
-        for j in range(n - 1, -1, -1):
-            rest = seq_sum(L[j + 1:, j] * h[j + 1:]) if j + 1 < n else 0.0
-            h[j] = (z[j] - rest) / L[j, j]
+        if not _cholesky_core(M, g, L, z, h):
+            return None
     return h if np.all(np.isfinite(h)) else None
 
 

@@ -112,3 +112,49 @@ def test_cholesky_solve_and_lstsq_recover_known_solutions():
     assert pm.lstsq(A, A @ x) == pytest.approx(x, rel=1e-10)
     assert pm.matmul(A, x) == pytest.approx(A @ x, rel=1e-13)
     assert pm.matmul(A.T, A) == pytest.approx(A.T @ A, rel=1e-13)
+
+
+def _seq(terms) -> float:
+    """A plain left-to-right float sum from 0.0 (not ``sum``: Python 3.12's is compensated)."""
+    acc = 0.0
+    for t in terms:
+        acc = acc + t
+    return acc
+
+
+def _cholesky_reference(M: np.ndarray, g: np.ndarray) -> np.ndarray | None:
+    """The textbook Cholesky solve written with Python floats, every sum left to right."""
+    n = len(g)
+    L = [[0.0] * n for _ in range(n)]
+    for j in range(n):
+        d = float(M[j, j]) - _seq(L[j][k] * L[j][k] for k in range(j))
+        if not d > 0.0 or not np.isfinite(d):
+            return None
+        L[j][j] = float(np.sqrt(d))
+        for i in range(j + 1, n):
+            L[i][j] = (float(M[i, j]) - _seq(L[i][k] * L[j][k] for k in range(j))) / L[j][j]
+    z = [0.0] * n
+    for j in range(n):
+        z[j] = (float(g[j]) - _seq(L[j][k] * z[k] for k in range(j))) / L[j][j]
+    h = [0.0] * n
+    for j in range(n - 1, -1, -1):
+        h[j] = (z[j] - _seq(L[k][j] * h[k] for k in range(j + 1, n))) / L[j][j]
+    return np.array(h)
+
+
+def test_cholesky_solve_is_the_left_to_right_textbook_solve_compiled_or_not():
+    """The compiled loop, its Python form and a plain-float reference agree to the bit."""
+    rng = np.random.default_rng(5)
+    for t in range(200):
+        n = int(rng.integers(1, 13))
+        A = rng.normal(size=(n + 3, n)) * 10 ** rng.uniform(-3, 3, n)
+        M = (A.T @ A) * (-1 if t % 9 == 0 else 1)
+        g = rng.normal(size=n)
+        want = _cholesky_reference(M, g)
+        got = pm.cholesky_solve(M, g)
+        L, z, h = np.zeros((n, n)), np.zeros(n), np.zeros(n)
+        ok = pm._cholesky_core.py_func(M, g, L, z, h)
+        if want is None:
+            assert got is None and not ok
+            continue
+        assert got.tobytes() == want.tobytes() == h.tobytes()
