@@ -316,3 +316,16 @@ def test_knee_finds_the_true_degree_of_a_noisy_polynomial():
     boot = np.array([np.mean((pv[:, r] - yv[r]) ** 2, axis=1)
                      for r in resample_indices(yv.size)])
     assert degrees[knee_choice(2 * degrees + 1, fit, val, boot)] == 2
+
+
+def test_resampled_mse_is_the_mean_squared_error_of_each_resample():
+    from gepwb.engine.guards import resampled_mse
+
+    rng = np.random.default_rng(5)
+    pred, y = rng.normal(size=13), rng.normal(size=13)
+    draws = resample_indices(13, resamples=50, seed=2)
+    expected = np.array([np.mean((pred[d] - y[d]) ** 2) for d in draws])
+    np.testing.assert_allclose(resampled_mse(pred, y, draws), expected, rtol=1e-12)
+    assert np.array_equal(resample_indices(13, resamples=50, seed=2), draws)  # repeatable
+    pred[3] = np.nan
+    assert np.all(np.isinf(resampled_mse(pred, y, draws)))
