@@ -85,8 +85,8 @@ def test_summary_lines_match_the_run_folder(text_run) -> None:
         shown = [p.split(": ") for p in fields["pareto"].split("; simpler ")[1].split(", ")]
         assert all(int(c) < int(chosen["complexity"]) for c, _ in shown)
         assert all(f"{sizes[int(c)]:.4g}" == v for c, v in shown)
-    # the choice line: the knee (the default) beside the model of lowest validation loss
-    assert fields["choice"].startswith("knee (a node costs ")
+    # the choice line: the default rule's choice beside the model of lowest validation loss
+    assert fields["choice"].startswith("accurate: chosen ")
     assert (f"chosen {chosen['complexity']} nodes, train {float(chosen['train_loss']):.4g} / "
             f"validation {float(chosen['validation_loss']):.4g}") in fields["choice"]
     accurate = min(front, key=lambda r: (float(r["validation_loss"]), int(r["complexity"])))

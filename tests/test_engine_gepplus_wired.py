@@ -11,14 +11,7 @@ import numpy as np
 import pytest
 
 from gepwb import GEPRegressor
-from gepwb.engine.pareto import (
-    KNEE_SPREAD,
-    carve_validation,
-    non_dominated_mask,
-    read_pareto_csv,
-    resample_indices,
-    select_nsga2,
-)
+from gepwb.engine.pareto import non_dominated_mask, read_pareto_csv, select_nsga2
 
 ROOT = Path(__file__).resolve().parents[1]
 STEADY = ROOT / "datasets" / "steady_state_81.csv"
@@ -59,11 +52,6 @@ def _blows_up(model: GEPRegressor, X: np.ndarray, y: np.ndarray, seed: int) -> f
     return float(bad.mean())
 
 
-def _mse(front: list[dict], X: np.ndarray, y: np.ndarray, rows: np.ndarray) -> np.ndarray:
-    """Each archived model's mean squared error on ``rows`` (plain numpy)."""
-    return np.array([np.mean((r["formula"].evaluate(X[rows]) - y[rows]) ** 2) for r in front])
-
-
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_final_formula_never_blows_up_inside_the_box(seed):
     for name, X, y, feats in _problems():
@@ -79,20 +67,11 @@ def test_final_formula_never_blows_up_inside_the_box(seed):
         comp = np.array([r["complexity"] for r in front])
         loss = np.array([r["train_loss"] for r in front])
         assert non_dominated_mask(comp, loss).all()
-        # the knee, computed here independently: the carve-out's price of a node (slope through
-        # 0 of carve-out MSE less fitted MSE against size), the expected unseen error fitted
-        # MSE + price * size, the simplest within KNEE_SPREAD bootstrap deviations of its least
-        assert model.selection_["rule"] == "knee"
-        _, val, _ = carve_validation(y.size, 0.2, seed=seed)
-        fit_rows = np.setdiff1d(np.arange(y.size), val)
-        f_mse, v_mse = _mse(front, X, y, fit_rows), _mse(front, X, y, val)
-        price = max(np.sum((v_mse - f_mse) * comp) / np.sum(comp**2), 0.0)
-        est = f_mse + price * comp
-        prices = [max(np.sum((_mse(front, X, y, val[d]) - f_mse) * comp) / np.sum(comp**2), 0.0)
-                  for d in resample_indices(val.size)]
-        tol = KNEE_SPREAD * np.std(prices) * comp[np.argmin(est)] + 1e-12 * np.var(y)
-        ok = est <= est.min() * (1 + 1e-9) + tol
-        assert model.selection_["price"] == pytest.approx(price, rel=1e-6)
+        # the choice: simplest within 2 % of the best loss on every training row (evolution
+        # rows and validation carve-out pooled), computed here independently (RMSE on X, y)
+        pooled = np.array([np.sqrt(np.mean((r["formula"].evaluate(X) - y) ** 2)) for r in front])
+        ok = pooled <= pooled.min() * 1.02
+        assert ok[front.index(chosen)] or model.notes_
         assert chosen["complexity"] == comp[ok].min() or model.notes_
 
 

@@ -197,13 +197,6 @@ def test_the_pareto_figure_marks_the_chosen_model(report):
         # a front: sorted by complexity, the training loss never rises with it
         order = np.argsort(complexity, kind="stable")
         assert all(np.diff(np.asarray(train)[order]) <= 1e-12)
-        # the choice table: the chosen row and the row of lowest validation loss, side by side
-        choice = {r[0]: r[1:] for r in rep["tables"][key.replace("pareto", "choice")]["rows"]}
-        chosen = next(r for r in rows if r[3] == "yes")
-        assert choice["chosen"] == [chosen[0], chosen[1], chosen[2]]
-        best = min(rows, key=lambda r: (r[2], r[0]))
-        assert sum(r[4] == "yes" for r in rows) == 1 and best[4] == "yes"
-        assert choice["most accurate"] == [best[0], best[1], best[2]]
 
 
 def test_inline_marks_and_column_alignment():

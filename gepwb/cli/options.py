@@ -164,14 +164,14 @@ def _add_finer_args(p: argparse.ArgumentParser) -> None:
     a.add_argument("--constant-opt", action=argparse.BooleanOptionalAction, default=None,
                    help="Levenberg-Marquardt on the constants of the best individuals "
                    "(default: the engine's, on)")
-    a.add_argument("--select-final", choices=("knee", "accurate", "best"), default=None,
+    a.add_argument("--select-final", choices=("accurate", "knee", "best", "validation"),
+                   default=None,
                    help="final model, both of the first two evolving on the training rows less "
-                   "a validation carve-out: knee = where more size stops buying accuracy on the "
-                   "carve-out (the largest drop of log-loss per added node among the models "
-                   "within the carve-out loss's bootstrap spread of the best), compact; "
-                   "accurate = the simplest model within 2%% of the best loss on all training "
-                   "rows, larger; best = evolve on every row, keep the lowest training loss "
-                   "(default: the engine's, knee)")
+                   "a validation carve-out: accurate (also called validation) = the simplest "
+                   "model within 2%% of the best loss on all training rows, large; knee = where "
+                   "more size stops buying accuracy (the least fitted MSE plus the carve-out's "
+                   "measured price of a node times the size), compact; best = evolve on every "
+                   "row, keep the lowest training loss (default: the engine's, accurate)")
     a.add_argument("--rates", type=rate_list, default=None, metavar="NAME=P,...",
                    help="operator rates, e.g. mutation=0.05,inversion=0.1; names: "
                    f"{', '.join(RATE_NAMES)} (default: the thesis's Table 8.4 rates)")

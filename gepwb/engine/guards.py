@@ -16,12 +16,12 @@ The bare generational loop (:mod:`gepwb.engine.algorithm`, Ferreira's algorithm,
 
 With the envelope check on, the archive admits only models that do not blow up inside the box
 (:func:`archive_validity`), so a more accurate blow-up cannot push a valid model out of it.
-After the runs, :func:`final_model` picks the model. With ``select_final="knee"`` (the default)
-or ``"accurate"`` the runs evolve on the training rows less a validation carve-out (never the
-test set). "knee" (:func:`gepwb.engine.pareto.knee_choice`) keeps the model where more size
-stops buying accuracy on the carve-out: where a node's drop of error on the fitted rows stops
-paying the error a node costs on the carve-out (measured over the whole archive), within the
-carve-out's bootstrap spread (README, "How the defaults were chosen", for the figures).
+After the runs, :func:`final_model` picks the model. With ``select_final="accurate"`` (the
+default, also called "validation") or ``"knee"`` the runs evolve on the training rows less a
+validation carve-out (never the test set). "knee" (:func:`gepwb.engine.pareto.knee_choice`)
+keeps the model where more size stops buying accuracy on the carve-out: where a node's drop of
+error on the fitted rows stops paying the error a node costs on the carve-out (measured over
+the whole archive) (docs/decisions, "The knee", for the figures; not yet the default).
 "accurate" keeps the simplest archived model whose loss on *every* training row (the
 evolution rows and the carve-out, which evolution never saw) is within ``tolerance`` of the
 best such loss. Pooling the rows keeps
@@ -50,12 +50,13 @@ from gepwb.engine.multigene import WEIGHTED, scaled_outputs
 from gepwb.errors import check_choice
 from gepwb.portable import seq_sum
 
-#: "knee" (the default): where more size stops buying accuracy on the carve-out
-#: (:func:`gepwb.engine.pareto.knee_choice`); "accurate": the simplest model within
-#: ``tolerance`` of the best loss on every training row (the rule before the knee);
-#: "best": no carve-out, the lowest training loss
+#: "knee": where more size stops buying accuracy on the carve-out
+#: (:func:`gepwb.engine.pareto.knee_choice`); "accurate" (the default, also called
+#: "validation", the name the default value keeps): the simplest model within ``tolerance`` of
+#: the best loss on every training row; "best": no carve-out, the lowest training loss
 SELECT_FINAL = ("knee", "accurate", "best")
-#: earlier names, read as the current ones (run folders and checkpoints written before)
+#: other names of the same rules ("validation": the name of the default value, which run
+#: folders, checkpoints and the committed report record)
 SELECT_FINAL_ALIASES = {"validation": "accurate"}
 #: "gate": interval gate in evolution and the final check; "final": the final check only;
 #: "off": no check decides (the verdict is still recorded)
@@ -79,12 +80,11 @@ class GuardConfig:
     ``optimise_every`` generations, ``optimise_iterations`` LM iterations each (on by
     default: our own Levenberg-Marquardt, :mod:`gepwb.levmar`, repeats to the bit in any
     process and with or without numba);
-    ``select_final``: "knee" (carve ``validation_fraction`` of the training rows; keep the
-    archived model where more size stops buying accuracy on the carve-out, within the carve-out
-    loss's bootstrap spread: :func:`gepwb.engine.pareto.knee_choice`), "accurate" (the same
-    carve-out; keep the simplest archived model within ``tolerance`` of the best loss on every
-    training row, carve-out included; "validation" is its earlier name) or "best" (the lowest
-    training loss, no carve-out).
+    ``select_final``: "validation" = "accurate" (the default: carve ``validation_fraction`` of
+    the training rows, keep the simplest archived model within ``tolerance`` of the best loss on
+    every training row, carve-out included), "knee" (the same carve-out; keep the archived model
+    where more size stops buying accuracy: :func:`gepwb.engine.pareto.knee_choice`) or "best"
+    (the lowest training loss, no carve-out).
     """
 
     envelope: str | bool = "gate"
@@ -96,7 +96,7 @@ class GuardConfig:
     optimise_best: int = 3
     optimise_every: int = 5
     optimise_iterations: int = 10
-    select_final: str = "knee"
+    select_final: str = "validation"
     validation_fraction: float = 0.2
     tolerance: float = pareto.DEFAULT_TOLERANCE
     #: shape constraints (:class:`gepwb.engine.shape.ShapeConstraint`, parsed): the gate of

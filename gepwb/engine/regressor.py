@@ -120,12 +120,12 @@ class GEPRegressor(ParamsMixin):
     fitness to an individual whose interval bound is unbounded or outside the target band;
     "off"); ``constant_optimisation`` (Levenberg-Marquardt on the constants of the
     ``optimise_best`` best every ``optimise_every`` generations, ``optimise_iterations`` each);
-    ``selection="nsga2"`` (over loss and complexity); ``select_final`` ("knee", the default:
-    on a carve-out of ``validation_fraction`` of the training rows, the model where more size
-    stops buying accuracy: the least fitted MSE plus the carve-out's measured price of a node
-    times the size, :func:`gepwb.engine.pareto.knee_choice`; "accurate": the simplest archived
-    model within ``tolerance`` of the best loss on every training row, the carve-out included,
-    the rule before the knee, earlier called "validation"; "best": the lowest training loss, no
+    ``selection="nsga2"`` (over loss and complexity); ``select_final`` ("validation", also
+    called "accurate", the default: the simplest archived model within ``tolerance`` of the
+    best loss on every training row, a carve-out of ``validation_fraction`` of them included;
+    "knee": on the same carve-out, the model where more size stops buying accuracy, the least
+    fitted MSE plus the carve-out's measured price of a node times the size,
+    :func:`gepwb.engine.pareto.knee_choice`, compact; "best": the lowest training loss, no
     carve-out). Fitted: ``pareto_`` (the non-dominated models in complexity and training loss,
     ``chosen`` on the final one, ``most_accurate`` on the one of lowest validation loss),
     ``selection_`` (the rule and the knee's figures), ``envelope_`` (its verdict), ``notes_``.

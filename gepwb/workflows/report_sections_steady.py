@@ -139,37 +139,12 @@ def pareto_table(ctx: dict[str, Any], target: str, res: dict[str, Any]) -> Table
                 else str(f))
 
     rows = [[p["complexity"], p["train_loss"], p.get("validation_loss"),
-             "yes" if p.get("chosen") else "", "yes" if p.get("most_accurate") else "",
-             text(p["formula"])] for p in front]
+             "yes" if p.get("chosen") else "", text(p["formula"])] for p in front]
     return Table(f"Pareto front of GEP (our defaults) — {TARGETS[target][0]}: complexity "
-                 "against loss (the engine's archive; the chosen formula and the most accurate "
-                 "on the validation rows marked)",
-                 ["complexity", "train loss", "validation loss", "chosen", "most accurate",
-                  "formula"], rows,
+                 "against loss (the engine's archive; the chosen formula marked)",
+                 ["complexity", "train loss", "validation loss", "chosen", "formula"], rows,
                  digits=4, source=_src(ctx, _call("GEP", res)),
                  key=f"pareto_{TARGETS[target][0].lower()}")
-
-
-def choice_table(ctx: dict[str, Any], target: str, res: dict[str, Any]) -> Table | None:
-    """The final choice beside the archive's most accurate model on the validation rows:
-    size, training and validation loss (and the rule that chose)."""
-    model = res["model"]
-    front = getattr(model, "pareto_", None) or []
-    picked = [(name, next((p for p in front if p.get(key)), None))
-              for name, key in (("chosen", "chosen"), ("most accurate", "most_accurate"))]
-    if picked[0][1] is None:
-        return None
-    sel = getattr(model, "selection_", {}) or {}
-    rows = [[name, p["complexity"], p["train_loss"], p.get("validation_loss")]
-            for name, p in picked if p is not None]
-    rule = sel.get("rule", model.get_params().get("select_final"))
-    extra = (f"; a node costs {sel['price']:.3g} MSE on the validation rows, tolerance "
-             f"{sel['tolerance']:.3g} MSE" if sel.get("price") is not None else "")
-    return Table(f"GEP final choice ({rule}{extra}) — {TARGETS[target][0]}: the chosen "
-                 "formula beside the archive's most accurate one on the validation rows",
-                 ["model", "complexity", "train loss", "validation loss"], rows, digits=4,
-                 source=_src(ctx, _call("GEP", res)),
-                 key=f"choice_{TARGETS[target][0].lower()}")
 
 
 def formulas(ctx: dict[str, Any], steady: dict, envelopes: dict[str, Any]
@@ -182,9 +157,9 @@ def formulas(ctx: dict[str, Any], steady: dict, envelopes: dict[str, Any]
             eq, size = _gep_equation(kind, target, fits[kind], envelopes.get(f"{kind}/{target}"))
             sizes[f"{kind}/{target}"] = size
             blocks.append(eq)
-            if kind == "GEP":
-                blocks += [t for t in (choice_table(ctx, target, fits[kind]),
-                                       pareto_table(ctx, target, fits[kind])) if t is not None]
+            front = pareto_table(ctx, target, fits[kind]) if kind == "GEP" else None
+            if front is not None:
+                blocks.append(front)
         ann = fits["ANN"]["model"]
         n_w = ann.W1_.size + ann.b1_.size + ann.W2_.size + 1
         sizes[f"ANN/{target}"] = n_w
@@ -243,7 +218,7 @@ def pareto_figure(steady: dict) -> Figure | None:
                   "against their complexity, on the training rows the "
                   "runs evolved on and on the validation rows carved from them (never the test "
                   "rows); circled: the engine's final choice (select_final="
-                  f"{gp['select_final']!r}, envelope "
+                  f"{gp['select_final']!r}, tolerance {gp['tolerance']:g}, envelope "
                   f"{gp['envelope']!r}; the rule is `gepwb.engine.guards.final_model`'s), the "
                   "formulas shown above; crossed, if any: models passed over because they blow "
                   "up inside the training box.", figures.pareto(fronts))
