@@ -74,6 +74,34 @@ def test_compiled_sums_are_the_numpy_ones_to_the_bit():
 
 
 @pytest.mark.skipif(not HAVE_NUMBA, reason="numba not installed")
+def test_the_compiled_weight_solve_is_the_array_one_to_the_bit():
+    """Collinear genes (equal, opposite, scaled), flat and dead genes, non-finite systems and
+    chromosomes: the compiled loop and the array operations give the same weights."""
+    rng = np.random.default_rng(11)
+    for _ in range(60):
+        P, G, n = int(rng.integers(1, 7)), int(rng.integers(1, 13)), int(rng.integers(4, 40))
+        parts = rng.normal(size=(P, G, n)) * 10.0 ** rng.uniform(-4, 4, size=(P, G, 1))
+        for p in range(P):  # copies of earlier genes, some negated or scaled
+            for g in range(1, G):
+                if rng.random() < 0.3:
+                    parts[p, g] = parts[p, int(rng.integers(0, g))] * rng.choice([1.0, -1.0, 3.0])
+        parts[0, 0] = 2.0
+        fm = parts.mean(axis=2)
+        fc = parts - fm[..., None]
+        norm2 = np.einsum("pgn,pgn->pg", fc, fc)
+        finite = rng.random(P) > 0.1
+        live, scale = mg._live_scale(finite, norm2)
+        u = np.where(live[..., None], fc / scale[..., None], 0.0)
+        gram = np.einsum("pgn,phn->pgh", u, u)
+        rhs = np.einsum("pgn,n->pg", u, rng.normal(size=n))
+        if P > 1:
+            gram[1, 0, -1] = np.nan
+        want = mg._solve_weights_arrays(gram.copy(), rhs.copy(), live, scale, fm, finite, 0.7)
+        got = mg._solve_weights(gram.copy(), rhs.copy(), live, scale, fm, finite, 0.7)
+        assert want[0].tobytes() == got[0].tobytes() and want[1].tobytes() == got[1].tobytes()
+
+
+@pytest.mark.skipif(not HAVE_NUMBA, reason="numba not installed")
 @pytest.mark.parametrize("measure", ["rmse", "mse", "mae", "r2", "selection-range"])
 def test_compiled_scores_are_the_numpy_losses_to_the_bit(measure):
     # the compiled path predicts and scores each individual in one pass (on 1-3 threads);

@@ -27,6 +27,7 @@ are the same with and without numba, so a run's result is the same on both evalu
 
 from __future__ import annotations
 
+import math
 import threading
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -101,7 +102,7 @@ def fit_indexed(uout: np.ndarray, index: np.ndarray, y: np.ndarray, compiled: bo
                 ui = u[i0:i0 + step]
                 gram[i0:i0 + step] = seq_sum(ui[:, :, None, :] * ui[:, None, :, :])
             rhs = seq_sum(u * yc)  # (P, G)
-    return _solve_weights(gram, rhs, live, scale, fm, finite, ym)
+    return _solve_weights(gram, rhs, live, scale, fm, finite, ym, kernel is not None)
 
 
 def _centred(y: np.ndarray) -> tuple[float, np.ndarray]:
@@ -121,10 +122,28 @@ def _live_scale(finite: np.ndarray, norm2: np.ndarray) -> tuple[np.ndarray, np.n
 
 
 def _solve_weights(gram: np.ndarray, rhs: np.ndarray, live: np.ndarray, scale: np.ndarray,
-                   fm: np.ndarray, finite: np.ndarray, ym: float
+                   fm: np.ndarray, finite: np.ndarray, ym: float, compiled: bool = True
                    ) -> tuple[np.ndarray, np.ndarray]:
     """The intercept and weights from the unit-column normal equations (the last steps of
-    :func:`fit_indexed`)."""
+    :func:`fit_indexed`): one compiled loop with numba (:func:`_solve_weights_loop`), else
+    array operations (:func:`_solve_weights_arrays`); the same operations in the same order,
+    so the same bits."""
+    if compiled and HAVE_NUMBA:
+        P, G = live.shape
+        a, w = np.empty(P), np.empty((P, G))
+        _solve_weights_compiled(np.ascontiguousarray(gram, dtype=float),
+                                np.ascontiguousarray(rhs, dtype=float),
+                                np.ascontiguousarray(live), np.ascontiguousarray(scale),
+                                np.ascontiguousarray(fm), np.ascontiguousarray(finite),
+                                float(ym), a, w)
+        return a, w
+    return _solve_weights_arrays(gram, rhs, live, scale, fm, finite, ym)
+
+
+def _solve_weights_arrays(gram: np.ndarray, rhs: np.ndarray, live: np.ndarray,
+                          scale: np.ndarray, fm: np.ndarray, finite: np.ndarray, ym: float
+                          ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_solve_weights` by array operations (the numpy path)."""
     G = gram.shape[1]
     ok = np.all(np.isfinite(gram), axis=(1, 2)) & np.all(np.isfinite(rhs), axis=1)
     gram[~ok] = np.eye(G)
@@ -181,6 +200,73 @@ def _solve_merged(gram: np.ndarray, rhs: np.ndarray, live: np.ndarray) -> np.nda
     np.add.at(count, (np.broadcast_to(rows, (P, G)), lead), live.astype(float))
     share = np.where(live, count[rows, lead], 1.0)
     return np.where(live, sign * v[rows, lead] / share, 0.0)
+
+
+def _solve_weights_loop(gram: np.ndarray, rhs: np.ndarray, live: np.ndarray,
+                        scale: np.ndarray, fm: np.ndarray, finite: np.ndarray, ym: float,
+                        a: np.ndarray, w: np.ndarray) -> None:
+    """:func:`_solve_weights_arrays` one chromosome at a time, into ``a`` and ``w``: a bad
+    system becomes the identity, collinear genes follow their first (leader,
+    :func:`_collinear_leaders`), the leaders are solved with the rank rule
+    (:func:`gepwb.portable.gram_solve_rank`'s loop) and share the weight equally."""
+    P, G = live.shape
+    gp, rp = np.empty((G, G)), np.empty(G)
+    L, z, v = np.empty((G, G)), np.empty(G), np.empty(G)
+    keep, live2 = np.empty(G, dtype=np.bool_), np.empty(G, dtype=np.bool_)
+    lead, sign, diag, count = (np.empty(G, dtype=np.int64), np.empty(G), np.empty(G),
+                               np.empty(G))
+    for p in range(P):
+        ok = True
+        for i in range(G):
+            rp[i] = rhs[p, i]
+            ok = ok and math.isfinite(rp[i])
+            for j in range(G):
+                gp[i, j] = gram[p, i, j]
+                ok = ok and math.isfinite(gp[i, j])
+        if not ok:
+            for i in range(G):
+                rp[i] = 0.0
+                for j in range(G):
+                    gp[i, j] = 1.0 if i == j else 0.0
+        for g in range(G):
+            live2[g] = live[p, g] and ok
+            if not live[p, g]:
+                rp[g] = 0.0
+            lead[g] = g
+            diag[g] = math.sqrt(abs(gp[g, g]))
+        for j in range(1, G):
+            for i in range(j):
+                if (live2[i] and live2[j] and lead[i] == i and lead[j] == j
+                        and abs(gp[i, j]) >= (1.0 - COLLINEAR) * (diag[i] * diag[j])):
+                    lead[j] = i
+        for g in range(G):
+            sign[g] = -1.0 if gp[lead[g], g] < 0.0 else 1.0
+            keep[g] = live2[g] and lead[g] == g
+            v[g] = 0.0
+            count[g] = 0.0
+        pm._gram_solve_one(gp, rp, keep, RANK_TOL, L, z, v)
+        for g in range(G):
+            if live2[g]:
+                count[lead[g]] += 1.0
+        acc = 0.0
+        good = finite[p] and ok
+        for g in range(G):
+            if live2[g]:
+                u = sign[g] * v[lead[g]] / count[lead[g]]
+            else:
+                u = 0.0
+            w[p, g] = u / scale[p, g] if live[p, g] else 0.0
+            good = good and math.isfinite(w[p, g])
+            acc = acc + w[p, g] * fm[p, g]
+        a[p] = ym - (acc + 0.0)
+        good = good and math.isfinite(a[p])
+        if not good:
+            a[p] = 0.0
+            for g in range(G):
+                w[p, g] = 1.0
+
+
+_solve_weights_compiled = pm._compiled(_solve_weights_loop)
 
 
 #: the compiled loops' scratch, per calling thread, use and shape (kept between generations)
