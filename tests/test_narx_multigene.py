@@ -17,6 +17,7 @@ import pytest
 import sympy as sp
 
 from gepwb.cli.main import main
+from gepwb.data import DataError
 from gepwb.dynamic import Lags
 from gepwb.engine import narx_multigene as mg
 from gepwb.engine.narx import GEPNARX
@@ -230,3 +231,9 @@ def test_order_selection_finds_the_true_orders(name):
     chosen, rows = GEPNARX.select_orders(u, y, method="multigene")
     assert chosen == orders
     assert len(rows) == len(mg.ORDER_GRID)
+
+
+def test_multigene_refuses_a_record_too_short_for_its_carve_out():
+    u, y = simulate_system("two_lags", 24, 0)
+    with pytest.raises(DataError, match="too short for GEP-NARX's multigene method"):
+        GEPNARX(na=2, nb=1, nk=1, method="multigene", generations=2).fit(u, y)

@@ -50,6 +50,7 @@ from typing import Any
 import numpy as np
 
 from gepwb import dynamic
+from gepwb.data import DataError
 from gepwb.dynamic import Lags, window_starts
 from gepwb.engine import narx_fitness as nf
 from gepwb.engine.derivatives import (
@@ -474,6 +475,11 @@ def fit_terms(U: np.ndarray, y: np.ndarray, lags: Lags, extra: Sequence[Tree], *
     rec = Record(U, y, lags)
     m, n = lags.max_lag, y.size
     cut = max(m + 2 * lags.n_regressors + 2, int(round(n * (1.0 - float(carve)))))
+    if n - cut < max(8, 2 * m):
+        need = m + 2 * lags.n_regressors + 2 + max(8, 2 * m)
+        raise DataError(f"the training record is too short for GEP-NARX's multigene method: "
+                        f"{n} samples, at least {need} with these orders (its last quarter "
+                        f"chooses the model)")
     phi, target = dynamic.regressors(U, y, lags)
     lib = library(lags.n_regressors, degree)
     pools = {"linear": library(lags.n_regressors, 1), "polynomial": lib}
