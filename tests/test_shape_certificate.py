@@ -113,7 +113,7 @@ def test_near_a_pole_a_violator_is_never_certified(text: str, formula: Formula) 
     assert r.verdict != "certified", r
 
 
-SATURN_SEED1 = (  # the chosen formula of `gepwb evolve` on the Saturn map, seed 1 (HEAD 427a1b3)
+SATURN_SEED1 = (  # a chosen formula of `gepwb evolve --shape ...`, Saturn map, seed 1, 22 Dec
     _f("mul", _c(-3.533680070112133e-13),
        _f("mul", _f("mul", _x(1), _x(0)), _f("sq", _x(0)))),
     _f("mul", _c(2.239083296810752e-09),
