@@ -202,12 +202,54 @@ def _solve_merged(gram: np.ndarray, rhs: np.ndarray, live: np.ndarray) -> np.nda
     return np.where(live, sign * v[rows, lead] / share, 0.0)
 
 
+def _system_of(p: int, gram: np.ndarray, rhs: np.ndarray, live: np.ndarray, gp: np.ndarray,
+               rp: np.ndarray, live2: np.ndarray) -> bool:
+    """Chromosome ``p``'s normal equations copied into ``gp``, ``rp`` (the identity and 0 when
+    any entry is not finite: False then), its dead genes' right-hand sides 0, and ``live2``
+    the genes that get a weight."""
+    G = rp.size
+    ok = True
+    for i in range(G):
+        rp[i] = rhs[p, i]
+        ok = ok and math.isfinite(rp[i])
+        for j in range(G):
+            gp[i, j] = gram[p, i, j]
+            ok = ok and math.isfinite(gp[i, j])
+    if not ok:
+        for i in range(G):
+            rp[i] = 0.0
+            for j in range(G):
+                gp[i, j] = 1.0 if i == j else 0.0
+    for g in range(G):
+        live2[g] = live[p, g] and ok
+        if not live[p, g]:
+            rp[g] = 0.0
+    return ok
+
+
+def _leaders_of(gp: np.ndarray, live2: np.ndarray, lead: np.ndarray, diag: np.ndarray) -> None:
+    """:func:`_collinear_leaders` of one system, into ``lead`` (``diag`` is scratch)."""
+    G = lead.size
+    for g in range(G):
+        lead[g] = g
+        diag[g] = math.sqrt(abs(gp[g, g]))
+    for j in range(1, G):
+        for i in range(j):
+            if (live2[i] and live2[j] and lead[i] == i and lead[j] == j
+                    and abs(gp[i, j]) >= (1.0 - COLLINEAR) * (diag[i] * diag[j])):
+                lead[j] = i
+
+
+_system_compiled = pm._compiled(_system_of)
+_leaders_compiled = pm._compiled(_leaders_of)
+
+
 def _solve_weights_loop(gram: np.ndarray, rhs: np.ndarray, live: np.ndarray,
                         scale: np.ndarray, fm: np.ndarray, finite: np.ndarray, ym: float,
                         a: np.ndarray, w: np.ndarray) -> None:
     """:func:`_solve_weights_arrays` one chromosome at a time, into ``a`` and ``w``: a bad
-    system becomes the identity, collinear genes follow their first (leader,
-    :func:`_collinear_leaders`), the leaders are solved with the rank rule
+    system becomes the identity (:func:`_system_of`), collinear genes follow their first
+    (:func:`_leaders_of`), the leaders are solved with the rank rule
     (:func:`gepwb.portable.gram_solve_rank`'s loop) and share the weight equally."""
     P, G = live.shape
     gp, rp = np.empty((G, G)), np.empty(G)
@@ -216,29 +258,8 @@ def _solve_weights_loop(gram: np.ndarray, rhs: np.ndarray, live: np.ndarray,
     lead, sign, diag, count = (np.empty(G, dtype=np.int64), np.empty(G), np.empty(G),
                                np.empty(G))
     for p in range(P):
-        ok = True
-        for i in range(G):
-            rp[i] = rhs[p, i]
-            ok = ok and math.isfinite(rp[i])
-            for j in range(G):
-                gp[i, j] = gram[p, i, j]
-                ok = ok and math.isfinite(gp[i, j])
-        if not ok:
-            for i in range(G):
-                rp[i] = 0.0
-                for j in range(G):
-                    gp[i, j] = 1.0 if i == j else 0.0
-        for g in range(G):
-            live2[g] = live[p, g] and ok
-            if not live[p, g]:
-                rp[g] = 0.0
-            lead[g] = g
-            diag[g] = math.sqrt(abs(gp[g, g]))
-        for j in range(1, G):
-            for i in range(j):
-                if (live2[i] and live2[j] and lead[i] == i and lead[j] == j
-                        and abs(gp[i, j]) >= (1.0 - COLLINEAR) * (diag[i] * diag[j])):
-                    lead[j] = i
+        ok = _system_compiled(p, gram, rhs, live, gp, rp, live2)
+        _leaders_compiled(gp, live2, lead, diag)
         for g in range(G):
             sign[g] = -1.0 if gp[lead[g], g] < 0.0 else 1.0
             keep[g] = live2[g] and lead[g] == g
@@ -251,16 +272,12 @@ def _solve_weights_loop(gram: np.ndarray, rhs: np.ndarray, live: np.ndarray,
         acc = 0.0
         good = finite[p] and ok
         for g in range(G):
-            if live2[g]:
-                u = sign[g] * v[lead[g]] / count[lead[g]]
-            else:
-                u = 0.0
+            u = sign[g] * v[lead[g]] / count[lead[g]] if live2[g] else 0.0
             w[p, g] = u / scale[p, g] if live[p, g] else 0.0
             good = good and math.isfinite(w[p, g])
             acc = acc + w[p, g] * fm[p, g]
         a[p] = ym - (acc + 0.0)
-        good = good and math.isfinite(a[p])
-        if not good:
+        if not (good and math.isfinite(a[p])):
             a[p] = 0.0
             for g in range(G):
                 w[p, g] = 1.0
@@ -568,11 +585,15 @@ def _pair_sums(blocks: _Blocks, pa: np.ndarray, pb: np.ndarray, mean: np.ndarray
     the centred target), in row order, a block at a time; only the genes named are taken."""
     U = blocks.n_genes
     need = np.unique(np.concatenate([pa, pb[pb < U]]))
-    sub = blocks if need.size == U else blocks.subset(need)
-    V = need.size
-    ra, rb = np.searchsorted(need, pa), np.searchsorted(need, pb)  # U (the target) -> V
+    if need.size == U or blocks.uout is not None:  # all rows' outputs at hand: no copy
+        sub, V, ra, rb, need = blocks, U, pa, pb, np.arange(U)
+        on = np.zeros(U, dtype=np.bool_)
+        on[np.concatenate([pa, pb[pb < U]])] = True
+    else:
+        sub, V = blocks.subset(need), need.size
+        ra, rb = np.searchsorted(need, pa), np.searchsorted(need, pb)  # U (the target) -> V
+        on = np.ones(V, dtype=np.bool_)
     acc = np.zeros(pa.size)
-    on = np.ones(V, dtype=np.bool_)
     chunks = sub.split(pa.size)
 
     def pairs(b0: int, m: int) -> None:
