@@ -285,22 +285,26 @@ def _mse_spec() -> Any:
 def validation_losses(cands: list[Candidate], fitness: Any, X_val: np.ndarray,
                       y_val: np.ndarray, X_all: np.ndarray | None = None,
                       y_all: np.ndarray | None = None, X_fit: np.ndarray | None = None,
-                      y_fit: np.ndarray | None = None) -> None:
+                      y_fit: np.ndarray | None = None, resample: bool = True) -> None:
     """Each candidate's loss (the run's measure, its own scaling) on the validation rows; with
     ``X_all``/``y_all`` (every training row) its pooled loss; with ``X_fit``/``y_fit`` (the
     rows evolution fitted) the knee's mean squared errors: on those rows, on the validation
-    rows and on each bootstrap resample of them (:func:`gepwb.engine.pareto.resample_indices`)."""
+    rows and on each bootstrap resample of them (:func:`gepwb.engine.pareto.resample_indices`;
+    only with ``resample``: the knee alone reads them, and on a million rows the draws alone
+    are hundreds of MB)."""
     from gepwb.engine.fitness import losses
 
     mse = _mse_spec()
-    draws = pareto.resample_indices(y_val.size)
+    knee = X_fit is not None and y_fit is not None
+    draws = pareto.resample_indices(y_val.size) if knee and resample else None
     for c in cands:
         with np.errstate(all="ignore"):
             pred = np.asarray(c.formula.evaluate(X_val), dtype=float)
         c.validation_loss = float(losses(fitness, pred[None, :], y_val)[0])
-        if X_fit is not None and y_fit is not None:
+        if knee:
             c.validation_mse = float(losses(mse, pred[None, :], y_val)[0])
-            c.resampled = resampled_mse(pred, y_val, draws)
+            if draws is not None:
+                c.resampled = resampled_mse(pred, y_val, draws)
             with np.errstate(all="ignore"):
                 fitted = np.asarray(c.formula.evaluate(X_fit), dtype=float)
             c.fit_mse = float(losses(mse, fitted[None, :], y_fit)[0])

@@ -371,7 +371,7 @@ class GEPRegressor(ParamsMixin):
         if use_val:
             fit_rows = np.setdiff1d(np.arange(ya.size), val)
             validation_losses(cands, config.fitness, Xa[val], ya[val], Xa, ya, Xa[fit_rows],
-                              ya[fit_rows])
+                              ya[fit_rows], resample=guards.select_final == "knee")
         shapes: dict[int, list] = {}
         keeps = self._shape_check(guards, box, shapes) if guards.shape else None
         self.shape_ = []
