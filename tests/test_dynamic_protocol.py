@@ -168,7 +168,7 @@ def test_gep_narx_takes_every_engine_parameter():
     m = GEPNARX(na=1, linker="mul", fitness="mae", head=5)
     engine = set(GEPRegressor().get_params())
     assert engine | {"na", "nb", "nk", "focus", "k", "rescore_every", "archive_size",
-                     "refine", "warm_start"} == set(m.get_params())
+                     "refine", "warm_start", "method"} == set(m.get_params())
     assert (m.get_params()["linker"], m.get_params()["fitness"], m.get_params()["head"]) == (
         "mul", "mae", 5)
     assert m.set_params(mutation=0.1, na=3).get_params()["mutation"] == 0.1 and m.na == 3
