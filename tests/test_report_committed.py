@@ -93,8 +93,10 @@ def test_hammerstein_tables_recomputed(rep):
                          (poly, rep["sweeps"]["hammerstein_poly"])):
         for a, b in zip(mine, theirs, strict=True):
             a = {k: v for k, v in a.items() if k != "fit_seconds"}
+            # BLAS/LAPACK per CPU: 1.5e-7 measured under OpenBLAS's Sandybridge kernels
+            # (tools/portability_check.py), so 1e-6
             close(json.loads(json.dumps(a, default=float)),
-                  {k: v for k, v in b.items() if k != "fit_seconds"}, rel=1e-7)
+                  {k: v for k, v in b.items() if k != "fit_seconds"}, rel=1e-6)
 
 
 @pytest.mark.parametrize("kind", ["ANN", "GEP"])
