@@ -164,7 +164,7 @@ def _collinear_leaders(gram: np.ndarray, live: np.ndarray) -> tuple[np.ndarray, 
     diag = np.sqrt(np.abs(np.diagonal(gram, axis1=1, axis2=2)))
     with np.errstate(all="ignore"):
         corr = np.abs(gram) >= (1.0 - COLLINEAR) * (diag[:, :, None] * diag[:, None, :])
-    upper = _UPPER[G] if G in _UPPER else _upper(G)
+    upper = np.triu(np.ones((G, G), dtype=np.bool_), 1)  # the pairs i < j
     pair = corr & live[:, :, None] & live[:, None, :] & upper[None]
     if not pair.any():  # the common case: no two live genes collinear, every gene its own
         return lead, np.ones((P, G))
@@ -175,16 +175,6 @@ def _collinear_leaders(gram: np.ndarray, live: np.ndarray) -> tuple[np.ndarray, 
         lead[hit, j] = i
     sign = np.where(gram[rows[:, None], lead, np.arange(G)[None, :]] < 0.0, -1.0, 1.0)
     return lead, sign
-
-
-#: the strictly upper triangles (i < j) of the gene-pair masks, by the number of genes
-_UPPER: dict[int, np.ndarray] = {}
-
-
-def _upper(G: int) -> np.ndarray:
-    """The (G, G) mask of the pairs i < j (kept in :data:`_UPPER`)."""
-    mask = _UPPER[G] = np.triu(np.ones((G, G), dtype=bool), 1)
-    return mask
 
 
 def _solve_merged(gram: np.ndarray, rhs: np.ndarray, live: np.ndarray) -> np.ndarray:
